@@ -1,0 +1,98 @@
+"""The frame and ground-truth types of the public contract (ARCHITECTURE.md).
+
+Image arrays are indexed ``[row, col]`` = ``[y, x]``; image coordinates follow OpenCV
+(x = column, y = row, origin top-left, pixel centres at integer coordinates).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class Truth:
+    """Ground truth of one frame.
+
+    Attributes
+    ----------
+    center_px : (2,) float64
+        Projection (x, y) of the target's reference centre [px].
+    corners_px : (4, 2) float64
+        Rotated box around the target's image (minimum-area rectangle of the projected
+        silhouette) [px], in cv2.boxPoints order.
+    range_m : float
+        True range from the sensor to the target centre [m].
+    size_body_m, size_deployed_m : (2,) float64
+        (W, H) extent in the image plane [m] of the body alone and of the body with
+        propellers deployed (equal for targets without propellers).
+    visible : bool
+        The target covers some pixel and returns at least one expected signal photon
+        per frame.
+    mask : (H, W) bool
+        Pixels the target covers (coverage > 0).
+    coverage : (H, W) float32
+        Fraction of each pixel's solid angle the target covers, 0..1.
+    range_map_m : (H, W) float32
+        Coverage-weighted true range per pixel [m], NaN where uncovered.
+    """
+
+    center_px: np.ndarray
+    corners_px: np.ndarray
+    range_m: float
+    size_body_m: np.ndarray
+    size_deployed_m: np.ndarray
+    visible: bool
+    mask: np.ndarray
+    coverage: np.ndarray
+    range_map_m: np.ndarray
+
+
+@dataclass
+class Frame:
+    """One reconstructed Gm-APD frame with its truth.
+
+    Attributes
+    ----------
+    index : int
+        Frame number in the sequence.
+    time_s : float
+        Mid-time of the frame [s].
+    intensity : (H, W) float32
+        Detections in the frame per pixel (0..M).
+    range_m : (H, W) float32
+        Reconstructed range [m], NaN where no significant return.
+    signal_photons : (H, W) float32
+        Expected signal photoelectrons per pulse, before detection (truth).
+    background_pe : (H, W) float32
+        Expected background + dark primary events per gate per pixel (truth).
+    histogram : (H, W, K) uint16
+        TDC histogram of the frame (first detections per bin, summed over M pulses).
+    truth : Truth
+    ifov_deg : float
+        Instantaneous field of view of one pixel [deg].
+    pulses : int
+        M, pulses accumulated in the frame.
+    gate_start_m, bin_width_m : float
+        Range at the start of the gate and range width of one TDC bin [m].
+    """
+
+    index: int
+    time_s: float
+    intensity: np.ndarray
+    range_m: np.ndarray
+    signal_photons: np.ndarray
+    background_pe: np.ndarray
+    histogram: np.ndarray
+    truth: Truth
+    ifov_deg: float
+    pulses: int
+    gate_start_m: float
+    bin_width_m: float
+    extras: dict = field(default_factory=dict)
+
+    @property
+    def flux(self) -> np.ndarray:
+        """Photon-flux estimate -ln(1 - n / M) per pulse, (H, W) float32 (inf at n = M)."""
+        with np.errstate(divide="ignore"):
+            return (-np.log1p(-self.intensity / self.pulses)).astype(np.float32)

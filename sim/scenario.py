@@ -1,0 +1,288 @@
+"""Scenario schema: one TOML file describes sensor, laser, detector, atmosphere, target
+and run (pydantic v2, unknown keys rejected).
+
+Defaults are the paper's system (Guo et al., Drones 2025, 9, 85: 64 x 64 Gm-APD,
+1.8 deg FOV, 1064 nm, 20 kHz) where it gives them; everything else is a documented
+assumption (see each field's ``description``). The notable one: the paper states an
+"output peak power less than 10 W". With 10 W peak, any plausible receiver collects
+~1e-3 photons per pixel per pulse from a drone at 51 m (lidar equation, MODEL.md §2),
+which cannot give the paper's images nor its detections at 700-1200 m. We read the
+10 W as *average* power: 94 kW peak x 5 ns FWHM Gaussian = 0.50 mJ per pulse, x 20 kHz
+= 10.0 W. With a 100 mm aperture this saturates a 51 m target, gives a few detections
+per frame in a pixel at 700 m and fades below one per frame near 1.2 km, where the
+paper loses track.
+
+Errors are :class:`ScenarioError` whose message names the field path and the reason,
+e.g. ``laser.pulse_width_ns: must be > 0, got -5``.
+"""
+from __future__ import annotations
+
+import math
+import tomllib
+from pathlib import Path
+from typing import Annotated, Literal
+
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+
+from .constants import C_M_PER_S
+
+
+class ScenarioError(ValueError):
+    """A scenario (or any input file) is malformed; the message names the field."""
+
+
+Vec3 = Annotated[tuple[float, float, float], Field(description="x, y, z in metres (world: x east, y north, z up)")]
+Pos = Annotated[float, Field(gt=0)]
+Frac = Annotated[float, Field(gt=0, le=1)]
+
+
+class _Section(BaseModel):
+    model_config = ConfigDict(extra="forbid", validate_default=True, frozen=True)
+
+
+class SensorConfig(_Section):
+    fov_deg: float = Field(1.8, gt=0, lt=90, description="full field of view, square [deg] (paper: 1.8)")
+    pixels: int = Field(64, ge=2, le=1024, description="array is pixels x pixels (paper: 64)")
+    aperture_diameter_m: float = Field(0.1, gt=0, le=2, description="receiver aperture diameter [m] (assumption)")
+    optics_transmission: Frac = Field(0.8, description="receiver optics transmission, filter excluded (assumption)")
+    filter_bandwidth_nm: float = Field(0.5, gt=0, le=200, description="band-pass filter FWHM [nm] (assumption)")
+    position_m: Vec3 = (0.0, 0.0, 50.0)
+    look_at_m: Vec3 = (0.0, 51.0, 50.0)
+    up: Vec3 = (0.0, 0.0, 1.0)
+
+    @property
+    def ifov_rad(self) -> float:
+        """Instantaneous FOV of one pixel [rad]: fov / pixels (paper Eq. 18)."""
+        return math.radians(self.fov_deg) / self.pixels
+
+    @property
+    def aperture_area_m2(self) -> float:
+        return math.pi * (self.aperture_diameter_m / 2) ** 2
+
+    @model_validator(mode="after")
+    def _look_somewhere(self):
+        d = [b - a for a, b in zip(self.position_m, self.look_at_m)]
+        n = math.sqrt(sum(c * c for c in d))
+        if n == 0:
+            raise ValueError("look_at_m: must differ from position_m")
+        cross = (d[1] * self.up[2] - d[2] * self.up[1], d[2] * self.up[0] - d[0] * self.up[2], d[0] * self.up[1] - d[1] * self.up[0])
+        if math.sqrt(sum(c * c for c in cross)) < 1e-9 * n:
+            raise ValueError("up: must not be parallel to the viewing direction")
+        return self
+
+
+class LaserConfig(_Section):
+    wavelength_nm: float = Field(1064.0, ge=200, le=20000, description="laser wavelength [nm] (paper: 1064)")
+    peak_power_w: float = Field(94_000.0, gt=0, description="peak power [W]; 94 kW x 5 ns = 0.5 mJ = 10 W average at 20 kHz (see module docstring)")
+    pulse_width_ns: float = Field(5.0, gt=0, le=1000, description="Gaussian pulse FWHM [ns] (assumption; paper gives none)")
+    repetition_hz: float = Field(20_000.0, gt=0, description="pulse repetition frequency [Hz] (paper: 20 kHz)")
+    divergence_deg: float = Field(1.8, gt=0, lt=180, description="full angle of the flood-illumination cone [deg] (assumption: matched to the FOV)")
+    transmission: Frac = Field(0.9, description="transmitter optics transmission (assumption)")
+    profile: Literal["tophat", "gaussian"] = Field("tophat", description="beam profile: top-hat cone, or Gaussian with 1/e^2 full angle = divergence")
+
+    @property
+    def pulse_energy_j(self) -> float:
+        """E_p = P tau sqrt(pi / (4 ln 2)) for a Gaussian pulse of FWHM tau [J]."""
+        return self.peak_power_w * self.pulse_width_ns * 1e-9 * math.sqrt(math.pi / (4 * math.log(2)))
+
+    @property
+    def pulse_sigma_s(self) -> float:
+        return self.pulse_width_ns * 1e-9 / (2 * math.sqrt(2 * math.log(2)))
+
+
+class DetectorConfig(_Section):
+    pde: Frac = Field(0.3, description="photon detection efficiency (typical InGaAsP at 1.06 um: 20-40 %)")
+    fill_factor: Frac = Field(0.7, description="fill factor with microlenses (> 70 %)")
+    dark_count_rate_hz: float = Field(10_000.0, ge=0, description="dark count rate per pixel [Hz] (2-20 kHz typical)")
+    hot_pixel_fraction: float = Field(0.005, ge=0, le=1, description="fraction of pixels with raised DCR (assumption)")
+    hot_pixel_rate_hz: float = Field(2.0e6, ge=0, description="DCR of a hot pixel [Hz] (assumption)")
+    dead_pixel_fraction: float = Field(0.001, ge=0, le=1, description="fraction of pixels that never fire (assumption)")
+    tdc_bin_ps: float = Field(500.0, gt=0, description="TDC bin width [ps] (64x64 ROIC: < 1 ns)")
+    gate_start_m: float = Field(40.0, ge=0, description="range at the start of the gate [m]")
+    gate_width_m: float = Field(30.0, gt=0, description="range extent of the gate [m] (30 m = 400 bins of 500 ps)")
+    timing_jitter_ps: float = Field(300.0, ge=0, description="detector timing jitter, Gaussian SIGMA [ps] (assumption: not published for 64x64 arrays)")
+    crosstalk_probability: float = Field(0.02, ge=0, lt=0.25, description="probability that a firing pixel fires each 4-neighbour in the same pulse (assumption)")
+    pulses_per_frame: int = Field(200, ge=1, le=1_000_000, description="M laser pulses accumulated into one frame")
+    mode: Literal["histogram", "events"] = Field("histogram", description="sampling: frame histograms, or raw per-pulse events")
+
+    @property
+    def tdc_bin_s(self) -> float:
+        return self.tdc_bin_ps * 1e-12
+
+    @property
+    def n_bins(self) -> int:
+        """K = gate width / TDC bin (range bin = c dt / 2)."""
+        return int(round(self.gate_width_m / (C_M_PER_S * self.tdc_bin_s / 2)))
+
+    @property
+    def gate_start_s(self) -> float:
+        return 2 * self.gate_start_m / C_M_PER_S
+
+    @model_validator(mode="after")
+    def _gate_holds_bins(self):
+        bin_m = C_M_PER_S * self.tdc_bin_s / 2
+        if self.gate_width_m < bin_m:
+            raise ValueError(f"gate_width_m: gate shorter than one TDC bin ({bin_m:.4g} m), got {self.gate_width_m}")
+        if self.n_bins > 100_000:
+            raise ValueError(f"gate_width_m: gate holds {self.n_bins} TDC bins, more than 100000")
+        return self
+
+
+class AtmosphereConfig(_Section):
+    visibility_km: float = Field(3.0, gt=0, description="meteorological visibility [km]; inf for no extinction (paper: < 3 km)")
+    illuminance_lux: float = Field(2219.0, ge=0, le=200_000, description="ambient illuminance [lux] (paper: 2219, cloudy)")
+    sky: Literal["overcast", "clear"] = "overcast"
+    sun_elevation_deg: float = Field(45.0, ge=-90, le=90, description="sun elevation for a clear sky [deg]")
+    sun_azimuth_deg: float = Field(180.0, ge=-360, le=360, description="sun azimuth from north towards east [deg]")
+
+
+class TargetConfig(_Section):
+    model: str | None = Field(None, description="built-in target name (sim.targets.names())")
+    mesh: Path | None = Field(None, description="external mesh file (STL, OBJ, PLY)")
+    mesh_unit: Literal["m", "cm", "mm", "in"] = "m"
+    mesh_scale: float = Field(1.0, gt=0)
+    reflectance: Frac = Field(0.3, description="Lambertian reflectance at the laser wavelength")
+    size_m: float = Field(1.0, gt=0, description="plate side or sphere diameter [m] (built-in validation targets)")
+    position_m: Vec3 = (0.0, 51.0, 50.0)
+    orientation_deg: Vec3 = Field((0.0, 0.0, 0.0), description="yaw (about +z), pitch (about +x), roll (about +y) [deg]")
+
+    @model_validator(mode="after")
+    def _one_source(self):
+        if (self.model is None) == (self.mesh is None):
+            raise ValueError("model: give exactly one of target.model or target.mesh")
+        if self.model is not None:
+            from .targets import names  # registry lives with the generators
+
+            if self.model not in names():
+                raise ValueError(f"model: unknown target model {self.model!r}; known: {', '.join(names())}")
+        if self.mesh is not None and not Path(self.mesh).is_file():
+            raise ValueError(f"mesh: file does not exist: {self.mesh}")
+        return self
+
+
+class RenderConfig(_Section):
+    spp: int = Field(64, ge=1, le=65536, description="samples per pixel (pixel-area integration of coverage)")
+    max_depth: int = Field(2, ge=2, le=16, description="path depth; 2 = single bounce (camera-surface-laser)")
+    variant: Literal["llvm_ad_mono", "cuda_ad_mono", "scalar_mono"] = "llvm_ad_mono"
+    crop: bool = Field(True, description="render only the window where the target can return")
+    crop_margin_px: int = Field(2, ge=0, le=64)
+
+
+class RunConfig(_Section):
+    frames: int = Field(1, ge=1, le=10_000_000)
+    seed: int = Field(0, ge=0, lt=2**63)
+
+
+class Scenario(_Section):
+    name: str = "scenario"
+    description: str = ""
+    sensor: SensorConfig
+    laser: LaserConfig
+    detector: DetectorConfig
+    atmosphere: AtmosphereConfig
+    target: TargetConfig
+    render: RenderConfig = RenderConfig()
+    run: RunConfig = RunConfig()
+
+    @property
+    def frame_time_s(self) -> float:
+        """Frame time = pulses_per_frame / repetition_hz [s]."""
+        return self.detector.pulses_per_frame / self.laser.repetition_hz
+
+    @model_validator(mode="after")
+    def _cross_checks(self):
+        period_m = C_M_PER_S / self.laser.repetition_hz / 2
+        gate_end = self.detector.gate_start_m + self.detector.gate_width_m
+        if gate_end > period_m:
+            raise ValueError(f"detector.gate_width_m: gate ends at {gate_end:.1f} m, beyond the unambiguous range {period_m:.1f} m of laser.repetition_hz")
+        return self
+
+
+_REQUIRED = ("sensor", "laser", "detector", "atmosphere", "target")
+
+
+def _format_error(err: dict) -> str:
+    loc = ".".join(str(p) for p in err["loc"])
+    kind = err["type"]
+    ctx = err.get("ctx") or {}
+    got = err.get("input")
+    if kind == "missing":
+        return f"{loc}: required field is missing"
+    if kind == "extra_forbidden":
+        return f"{loc}: unknown key"
+    if kind in ("greater_than", "greater_than_equal", "less_than", "less_than_equal"):
+        op = {"greater_than": ">", "greater_than_equal": ">=", "less_than": "<", "less_than_equal": "<="}[kind]
+        bound = next(iter(ctx.values()))
+        return f"{loc}: must be {op} {bound:g}, got {got!r}"
+    if kind == "value_error":
+        msg = str(ctx.get("error", err["msg"]))
+        head, _, rest = msg.partition(": ")
+        if rest and " " not in head:  # validator named a sub-field
+            return f"{loc + '.' if loc else ''}{head}: {rest}"
+        return f"{loc}: {msg}"
+    return f"{loc}: {err['msg'].lower()}, got {got!r}"
+
+
+def scenario_from_dict(data: dict, *, source: str = "<dict>", base_dir: Path | None = None) -> Scenario:
+    """Validate a parsed scenario mapping. Relative mesh paths resolve against ``base_dir``.
+
+    Raises
+    ------
+    ScenarioError
+        Naming the first offending field path and the reason.
+    """
+    if not isinstance(data, dict):
+        raise ScenarioError(f"{source}: a scenario must be a table, got {type(data).__name__}")
+    for section in _REQUIRED:
+        if section not in data:
+            raise ScenarioError(f"{source}: {section}: required section is missing")
+    tgt = data.get("target")
+    if isinstance(tgt, dict) and isinstance(tgt.get("mesh"), str) and base_dir is not None:
+        p = Path(tgt["mesh"])
+        if not p.is_absolute() and not p.is_file():
+            data = {**data, "target": {**tgt, "mesh": str(base_dir / p)}}
+    try:
+        return Scenario.model_validate(data)
+    except ValidationError as exc:
+        raise ScenarioError(f"{source}: {_format_error(exc.errors()[0])}") from None
+
+
+def load_scenario(path: str | Path, **overrides) -> Scenario:
+    """Load and validate a scenario TOML file.
+
+    ``overrides`` are dotted field paths (``{"run.frames": 10}``) applied before validation.
+
+    Raises
+    ------
+    ScenarioError
+        Missing or unreadable file, TOML syntax error, or an invalid field (named).
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ScenarioError(f"{path}: scenario file does not exist")
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: TOML syntax error: {exc}") from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise ScenarioError(f"{path}: cannot read scenario: {exc}") from None
+    data.setdefault("name", path.stem)
+    for key, value in overrides.items():
+        _set_dotted(data, key, value)
+    return scenario_from_dict(data, source=str(path), base_dir=path.parent)
+
+
+def _set_dotted(data: dict, key: str, value) -> None:
+    parts = key.split(".")
+    node = data
+    for p in parts[:-1]:
+        node = node.setdefault(p, {})
+    node[parts[-1]] = value
+
+
+def with_overrides(scn: Scenario, **overrides) -> Scenario:
+    """A validated copy of ``scn`` with dotted-path overrides (``**{"run.seed": 3}``)."""
+    data = scn.model_dump(mode="python")
+    for key, value in overrides.items():
+        _set_dotted(data, key, value)
+    return scenario_from_dict(data, source=scn.name)
