@@ -1,0 +1,72 @@
+"""``simulate(scenario, out, ...)``: run the frame pipeline over a sequence into a store,
+resumably, in-process or on Dask (see :mod:`sim.execution`)."""
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+from . import execution
+from .scenario import Scenario, with_overrides
+from .sequence import Sequence, open_sequence
+from .store import SequenceWriter, fingerprint
+
+
+def store_record(scn: Scenario) -> dict:
+    """What identifies a store's content: the validated scenario (with frames and seed)."""
+    rec = {"name": scn.name, "scenario": scn.model_dump(mode="json"), "seed": scn.run.seed, "n_frames": scn.run.frames}
+    rec["fingerprint"] = fingerprint(rec)
+    return rec
+
+
+def simulate(scn: Scenario, out, *, frames: int | None = None, seed: int | None = None,
+             workers: int | None = None, scheduler: str | None = None, resume: bool = False,
+             force: bool = False, progress: bool = True, chunk_size: int = 8) -> Sequence:
+    """Simulate ``scn`` into the store ``out`` and return it opened.
+
+    Parameters
+    ----------
+    frames, seed : override ``scn.run.frames`` / ``scn.run.seed``.
+    workers : start a local Dask cluster with this many single-threaded workers.
+    scheduler : address of an existing Dask scheduler (``tcp://host:8786``).
+    resume : continue a partial store made from the same scenario and seed.
+    force : overwrite whatever is at ``out``.
+    progress : show a progress bar on stderr.
+
+    Raises
+    ------
+    sim.ScenarioError, sim.store.StoreError
+        Bad overrides, or a store that exists (without resume/force) or differs.
+    """
+    from .pipeline import array_specs, preflight
+
+    over = {}
+    if frames is not None:
+        over["run.frames"] = frames
+    if seed is not None:
+        over["run.seed"] = seed
+    if over:
+        scn = with_overrides(scn, **over)
+    if workers is not None and workers < 1:
+        raise ValueError(f"workers: must be >= 1, got {workers}")
+    preflight(scn)  # fail on bad targets/flights before anything is written
+    record = store_record(scn)
+    writer = SequenceWriter(out, array_specs(scn), scn.run.frames, record, resume=resume, force=force)
+    todo = [int(i) for i in (~writer.done_frames()).nonzero()[0]]
+    scenario_json = json.dumps(scn.model_dump(mode="json"))
+    it = execution.run(scenario_json, scn.run.seed, todo, workers=workers, scheduler=scheduler, chunk_size=chunk_size)
+    if progress and todo:
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+        from rich.console import Console
+
+        cols = (TextColumn(f"simulate {scn.name}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TimeRemainingColumn())
+        with Progress(*cols, console=Console(file=sys.stderr), transient=False) as bar:
+            task = bar.add_task("frames", total=scn.run.frames, completed=scn.run.frames - len(todo))
+            for i, data, events in it:
+                writer.write_frame(i, data, events)
+                bar.advance(task)
+    else:
+        for i, data, events in it:
+            writer.write_frame(i, data, events)
+    writer.finish()
+    return open_sequence(Path(out))

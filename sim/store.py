@@ -1,0 +1,230 @@
+"""Sequence store: a directory holding a Zarr v3 group, chunked one frame per chunk.
+
+Layout::
+
+    DIR/zarr.json            group; attributes hold the record below under "gmapd"
+    DIR/<array>/...          (N, ...) arrays, chunk (1, ...): one chunk per frame
+    DIR/checksum/...         (N, 32) uint8: SHA-256 of each finished frame (manifest)
+    DIR/events/<i>/...       per-frame sparse event arrays (events mode only)
+
+The record (``store.meta``) carries the format version, the validated scenario, the
+seed, the frame count, software versions, and ``status`` = ``"partial"`` until the last
+frame is written, then ``"complete"``. A frame counts as written only once its checksum
+row is non-zero, and the checksum is written after all of that frame's arrays, so a
+killed run leaves no frame that looks finished but is not; ``--resume`` continues with
+the frames whose checksum is missing. Readers refuse a partial store unless asked.
+
+Checksums hash the decoded array bytes (name, dtype, shape, data) in a fixed order, so
+they do not depend on compression, chunk layout, worker count or timestamps.
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import shutil
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import zarr
+
+FORMAT = "gmapd-sequence"
+FORMAT_VERSION = 1
+
+
+class StoreError(ValueError):
+    """A directory is not a (valid, complete) sequence store, or would be overwritten."""
+
+
+@dataclass(frozen=True)
+class ArraySpec:
+    """One per-frame array: ``shape`` excludes the leading frame axis."""
+
+    name: str
+    shape: tuple[int, ...]
+    dtype: str
+    fill: float | int = 0
+
+
+def frame_checksum(data: dict[str, np.ndarray], events: dict[str, np.ndarray] | None = None) -> bytes:
+    """SHA-256 (32 bytes) over the frame's arrays in sorted name order."""
+    h = hashlib.sha256()
+    items = sorted(data.items())
+    if events:
+        items += sorted(("events/" + k, v) for k, v in events.items())
+    for name, arr in items:
+        a = np.ascontiguousarray(arr)
+        h.update(name.encode())
+        h.update(str(a.dtype).encode())
+        h.update(repr(a.shape).encode())
+        h.update(a.tobytes())
+    return h.digest()
+
+
+def software_versions() -> dict[str, str]:
+    """Versions of the packages that determine a store's bytes."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    out = {}
+    for pkg in ("gmapd-bench", "mitsuba", "drjit", "mitransient", "numpy", "zarr", "trimesh", "scipy"):
+        try:
+            out[pkg] = version(pkg)
+        except PackageNotFoundError:
+            out[pkg] = "absent"
+    return out
+
+
+def _is_store(path: Path) -> bool:
+    try:
+        return FORMAT in zarr.open_group(str(path), mode="r").attrs.asdict().get("gmapd", {}).get("format", "")
+    except Exception:
+        return False
+
+
+class SequenceWriter:
+    """Create (or resume) a store and write frames into it, in any order.
+
+    Parameters
+    ----------
+    path : directory of the store.
+    specs : the per-frame arrays.
+    n_frames : N.
+    record : JSON-serialisable dict saved in the store (scenario, seed, ...).
+    resume : continue a partial store with the same ``record["fingerprint"]``.
+    force : delete whatever is at ``path`` first.
+
+    Raises
+    ------
+    StoreError
+        ``path`` exists and neither ``resume`` nor ``force`` is given, or the store to
+        resume was made from a different scenario/seed.
+    """
+
+    def __init__(self, path, specs: list[ArraySpec], n_frames: int, record: dict, *,
+                 resume: bool = False, force: bool = False):
+        self.path = Path(path)
+        self.specs = {s.name: s for s in specs}
+        self.n_frames = int(n_frames)
+        exists = self.path.exists() and any(self.path.iterdir()) if self.path.is_dir() else self.path.exists()
+        if exists and force:
+            shutil.rmtree(self.path) if self.path.is_dir() else self.path.unlink()
+            exists = False
+        if exists:
+            if not resume:
+                raise StoreError(f"{self.path}: already exists; pass --resume to continue it or --force to overwrite it")
+            if not _is_store(self.path):
+                raise StoreError(f"{self.path}: exists and is not a sequence store; refusing to touch it")
+            self.group = zarr.open_group(str(self.path), mode="r+")
+            old = self.group.attrs["gmapd"]
+            if old.get("fingerprint") != record.get("fingerprint"):
+                raise StoreError(f"{self.path}: was made from a different scenario, seed or frame count; use --force to overwrite it")
+            return
+        self.path.mkdir(parents=True, exist_ok=True)
+        self.group = zarr.open_group(str(self.path), mode="w")
+        for s in specs:
+            self.group.create_array(s.name, shape=(self.n_frames, *s.shape), chunks=(1, *s.shape),
+                                    dtype=s.dtype, fill_value=s.fill)
+        self.group.create_array("checksum", shape=(self.n_frames, 32), chunks=(1, 32), dtype="u1", fill_value=0)
+        meta = {"format": FORMAT, "format_version": FORMAT_VERSION, "status": "partial",
+                "n_frames": self.n_frames, "created_unix": time.time(),
+                "software": software_versions(), **record}
+        self.group.attrs["gmapd"] = meta
+
+    def done_frames(self) -> np.ndarray:
+        """(N,) bool: frames whose checksum has been written."""
+        return np.asarray(self.group["checksum"][:]).any(axis=1)
+
+    def write_frame(self, index: int, data: dict[str, np.ndarray], events: dict[str, np.ndarray] | None = None) -> bytes:
+        """Write one frame's arrays, then its checksum (which marks it finished)."""
+        if set(data) != set(self.specs):
+            missing, extra = set(self.specs) - set(data), set(data) - set(self.specs)
+            raise ValueError(f"data: frame arrays differ from the store's: missing {sorted(missing)}, extra {sorted(extra)}")
+        for name, arr in data.items():
+            spec = self.specs[name]
+            a = np.asarray(arr)
+            if a.shape != spec.shape:
+                raise ValueError(f"data[{name!r}]: shape must be {spec.shape}, got {a.shape}")
+            self.group[name][index] = a.astype(spec.dtype, copy=False)
+        if events is not None:
+            eg = self.group.require_group(f"events/{index}")
+            for k, v in events.items():
+                v = np.ascontiguousarray(v)
+                arr = eg.create_array(k, shape=v.shape, chunks=(max(1, v.shape[0]),) + v.shape[1:] if v.ndim else (), dtype=v.dtype, overwrite=True)
+                if v.size:
+                    arr[...] = v
+        digest = frame_checksum({k: np.asarray(v).astype(self.specs[k].dtype, copy=False) for k, v in data.items()}, events)
+        self.group["checksum"][index] = np.frombuffer(digest, dtype="u1")
+        return digest
+
+    def finish(self) -> None:
+        """Mark the store complete (only when every frame is written)."""
+        if not self.done_frames().all():
+            missing = int((~self.done_frames()).sum())
+            raise StoreError(f"{self.path}: {missing} frames not written; cannot mark complete")
+        meta = dict(self.group.attrs["gmapd"])
+        meta["status"] = "complete"
+        meta["finished_unix"] = time.time()
+        self.group.attrs["gmapd"] = meta
+
+
+def open_group(path, *, allow_partial: bool = False):
+    """Open a store's Zarr group read-only; StoreError if it is not a (complete) store."""
+    path = Path(path)
+    if not path.exists():
+        raise StoreError(f"{path}: does not exist")
+    if not _is_store(path):
+        raise StoreError(f"{path}: is not a gmapd sequence store")
+    g = zarr.open_group(str(path), mode="r")
+    meta = g.attrs["gmapd"]
+    if meta.get("format_version", 0) > FORMAT_VERSION:
+        raise StoreError(f"{path}: store format {meta['format_version']} is newer than this software ({FORMAT_VERSION})")
+    if meta.get("status") != "complete" and not allow_partial:
+        raise StoreError(f"{path}: store is partial (an interrupted run); finish it with `gmapd simulate ... --resume`")
+    return g
+
+
+def verify(path) -> list[tuple[int, str]]:
+    """Recompute every written frame's checksum against the manifest.
+
+    Returns
+    -------
+    list of (frame index, problem) ; empty when the store is intact.
+    """
+    g = open_group(path, allow_partial=True)
+    names = sorted(k for k in g.array_keys() if k != "checksum")
+    sums = np.asarray(g["checksum"][:])
+    problems = []
+    for i in range(sums.shape[0]):
+        if not sums[i].any():
+            problems.append((i, "not written"))
+            continue
+        try:
+            data = {k: np.asarray(g[k][i]) for k in names}
+            events = None
+            if "events" in g and str(i) in g["events"]:
+                eg = g["events"][str(i)]
+                events = {k: np.asarray(eg[k][...]) for k in eg.array_keys()}
+            ok = frame_checksum(data, events) == sums[i].tobytes()
+        except Exception as exc:  # unreadable chunk
+            problems.append((i, f"unreadable: {type(exc).__name__}: {exc}"))
+            continue
+        if not ok:
+            problems.append((i, "checksum mismatch"))
+    return problems
+
+
+def manifest(path) -> list[str]:
+    """Hex SHA-256 of every frame, in order ('' for unwritten frames)."""
+    g = open_group(path, allow_partial=True)
+    sums = np.asarray(g["checksum"][:])
+    return [s.tobytes().hex() if s.any() else "" for s in sums]
+
+
+def read_meta(path) -> dict:
+    return dict(open_group(path, allow_partial=True).attrs["gmapd"])
+
+
+def fingerprint(record: dict) -> str:
+    """Stable hash of what determines a store's content (scenario, seed, frames)."""
+    return hashlib.sha256(json.dumps(record, sort_keys=True, default=str).encode()).hexdigest()[:16]
