@@ -13,6 +13,8 @@ by its four corners ``(4, 2)``; sizes ``(W, H)`` in metres; NaN marks "no predic
 
 from __future__ import annotations
 
+import textwrap
+
 import numpy as np
 import shapely
 
@@ -40,7 +42,7 @@ ABSENT_FRAME_RULE = (
 RULES = f"""Metric rules (benchmarks.metrics)
 - A frame has a prediction when the tracker did not flag it lost and its centre is finite;
   a lost frame counts as "no target reported" for every metric.
-- {ABSENT_FRAME_RULE}
+{textwrap.fill(ABSENT_FRAME_RULE, 88, initial_indent='- ', subsequent_indent='  ')}
 - CLE: Euclidean centre distance in px. Mean and median over present frames with a
   prediction; frames without one are excluded from the mean but count as failures in
   every fraction (precision, normalised precision, success, size).

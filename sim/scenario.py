@@ -104,6 +104,7 @@ class DetectorConfig(_Section):
     crosstalk_probability: float = Field(0.02, ge=0, lt=0.25, description="probability that a firing pixel fires each 4-neighbour in the same pulse (assumption)")
     pulses_per_frame: int = Field(200, ge=1, le=1_000_000, description="M laser pulses accumulated into one frame")
     mode: Literal["histogram", "events"] = Field("histogram", description="sampling: frame histograms, or raw per-pulse events")
+    gate_tracking: bool = Field(False, description="centre the gate on the target's true range each frame (a range-gate servo); gate_start_m is then ignored")
 
     @property
     def tdc_bin_s(self) -> float:
