@@ -25,6 +25,7 @@ from typing import Annotated, Literal
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
 from .constants import C_M_PER_S
+from .flight import FlightConfig
 
 
 class ScenarioError(ValueError):
@@ -146,6 +147,11 @@ class TargetConfig(_Section):
     size_m: float = Field(1.0, gt=0, description="plate side or sphere diameter [m] (built-in validation targets)")
     position_m: Vec3 = (0.0, 51.0, 50.0)
     orientation_deg: Vec3 = Field((0.0, 0.0, 0.0), description="yaw (about +z), pitch (about +x), roll (about +y) [deg]")
+    body_reflectance: Frac | None = Field(None, description="vehicles (elf4, fixed-wing, bird, balloon): body reflectance at the laser wavelength; unset: the model's documented value (elf4 white polycarbonate 0.55)")
+    propeller_reflectance: Frac | None = Field(None, description="propeller reflectance at the laser wavelength; unset: the model's (elf4 polypropylene 0.40)")
+    propeller_rpm: float | None = Field(None, ge=0, le=100_000, description="rotor speed [rev/min]; unset: the model's (elf4 5500, hover)")
+    propeller_blur: Literal["disc", "blades"] = Field("disc", description="propellers within a frame: time-averaged swept disc, or the blades at each instant")
+    flap_hz: float | None = Field(None, gt=0, le=50, description="bird wing-beat frequency [Hz]; unset: 4")
 
     @model_validator(mode="after")
     def _one_source(self):
@@ -184,6 +190,7 @@ class Scenario(_Section):
     target: TargetConfig
     render: RenderConfig = RenderConfig()
     run: RunConfig = RunConfig()
+    flight: FlightConfig | None = Field(None, description="trajectory (sim.flight); unset: static at target.position_m")
 
     @property
     def frame_time_s(self) -> float:
