@@ -77,12 +77,12 @@ Kind = Literal["waypoints", "hover", "turn", "drift", "approach", "recede"]
 
 # fields that belong to one kind or a few; any other kind must leave them unset (None)
 _KIND_FIELDS = {
-    "waypoints": {"waypoints_m", "speed_m_s", "segment_speeds_m_s"},
+    "waypoints": {"waypoints_m", "speed_m_s", "segment_speeds_m_s", "yaw_deg"},
     "hover": {"position_m", "yaw_deg"},
     "turn": {"position_m", "yaw_deg", "speed_m_s", "radius_m", "direction", "turn_angle_deg", "straight_m"},
-    "drift": {"start_px", "end_px", "range_m", "speed_m_s"},
-    "approach": {"start_range_m", "end_range_m", "los_px", "speed_m_s"},
-    "recede": {"start_range_m", "end_range_m", "los_px", "speed_m_s"},
+    "drift": {"start_px", "end_px", "range_m", "speed_m_s", "yaw_deg"},
+    "approach": {"start_range_m", "end_range_m", "los_px", "speed_m_s", "yaw_deg"},
+    "recede": {"start_range_m", "end_range_m", "los_px", "speed_m_s", "yaw_deg"},
 }
 _REQUIRED = {"waypoints": ("waypoints_m",), "hover": (), "turn": ("speed_m_s", "radius_m"),
              "drift": ("end_px", "speed_m_s"), "approach": ("speed_m_s",), "recede": ("speed_m_s",)}
@@ -100,7 +100,7 @@ class FlightConfig(BaseModel):
     segment_speeds_m_s: tuple[Pos, ...] | None = Field(None, description="waypoints: speed on each leg [m/s], one per leg, instead of speed_m_s")
     waypoints_m: tuple[Vec3, ...] | None = Field(None, description="waypoints: positions [m], at least 2, consecutive ones distinct")
     position_m: Vec3 | None = Field(None, description="hover: position; turn: start [m]; default target.position_m")
-    yaw_deg: float | None = Field(None, ge=-360, le=360, description="hover: yaw; turn: initial yaw [deg] (0 nose north, 90 west); default target yaw")
+    yaw_deg: float | None = Field(None, ge=-360, le=360, description="hover: yaw; turn: initial yaw; waypoints/drift/approach/recede: hold this heading (a multirotor flying sideways) instead of following the velocity [deg] (0 nose north, 90 west); default target yaw")
     radius_m: float | None = Field(None, gt=0, description="turn: radius [m]")
     direction: Literal["left", "right", "alternate"] | None = Field(None, description="turn: direction of the turns (default left; alternate starts left)")
     turn_angle_deg: float | None = Field(None, gt=0, le=3600, description="turn: heading change of each turn [deg]; unset: circle for ever")
@@ -119,6 +119,7 @@ class FlightConfig(BaseModel):
     wobble: Literal["noise", "sine"] = Field("noise", description="wobble form: seeded smooth noise or a sinusoid")
     wander_m: float = Field(0.0, ge=0, le=100, description="position wander amplitude per axis [m] (RMS = amplitude / sqrt 2)")
     wander_hz: float = Field(0.2, gt=0, le=100, description="wander band centre [Hz]")
+    follow_lag_s: float | None = Field(None, ge=0, le=10, description="sensor pointing follows the flight path (wander excluded) with this delay [s], an operator-driven servo; waypoints, hover and turn only")
     look_at_schedule: tuple[tuple[float, float, float, float], ...] | None = Field(
         None, description="sensor pointing over time: rows (t_s, x, y, z) [s, m], linear in between, held outside; default sensor.look_at_m")
 
@@ -150,6 +151,11 @@ class FlightConfig(BaseModel):
                 raise ValueError(f"end_range_m: an approach must end nearer than it starts ({a:g} m), got {b:g}")
             if self.kind == "recede" and not b > a:
                 raise ValueError(f"end_range_m: a recede must end farther than it starts ({a:g} m), got {b:g}")
+        if self.follow_lag_s is not None:
+            if self.kind in ("drift", "approach", "recede"):
+                raise ValueError(f"follow_lag_s: not used by flight kind {self.kind!r} (its path is defined through the initial pointing)")
+            if self.look_at_schedule is not None:
+                raise ValueError("follow_lag_s: give either follow_lag_s or look_at_schedule, not both")
         if self.look_at_schedule is not None:
             ts = [row[0] for row in self.look_at_schedule]
             if len(ts) == 0 or any(t1 <= t0 for t0, t1 in zip(ts, ts[1:])):
@@ -414,7 +420,7 @@ class Trajectory:
         if f is None:
             return _Static(p_cfg)
         yaw0 = f.yaw_deg if f.yaw_deg is not None else self.orientation_deg[0]
-        look0 = self.look_at(0.0)
+        look0 = self.look_at(0.0) if f.follow_lag_s is None else None  # follow: not used by these kinds
         centre = ((sensor.pixels - 1) / 2, (sensor.pixels - 1) / 2)
         if f.kind == "hover":
             return _Hover(f.position_m if f.position_m is not None else p_cfg, yaw0)
@@ -444,6 +450,8 @@ class Trajectory:
         """Sensor look-at point at ``t_s`` [m]."""
         if self._look_at_fn is not None:
             return np.asarray(self._look_at_fn(float(t_s)), float)
+        if self.flight is not None and self.flight.follow_lag_s is not None:
+            return self._path(np.array([max(float(t_s) - self.flight.follow_lag_s, 0.0)]))[0][0].copy()
         sch = None if self.flight is None else self.flight.look_at_schedule
         if sch is None:
             return np.asarray(self.sensor.look_at_m, float)
@@ -474,7 +482,8 @@ class Trajectory:
             return np.full(len(t), y), np.full(len(t), p), np.full(len(t), r)
         path = self._path
         vh = np.hypot(v[:, 0], v[:, 1])
-        if path.fixed_yaw is not None or f.attitude == "upright":
+        held = f.yaw_deg is not None and f.kind in ("waypoints", "drift", "approach", "recede")
+        if path.fixed_yaw is not None or f.attitude == "upright" or held:
             base = path.fixed_yaw if path.fixed_yaw is not None else (f.yaw_deg if f.yaw_deg is not None else self.orientation_deg[0])
             yaw = np.full(len(t), float(base))
         else:

@@ -73,6 +73,25 @@ def test_heading_and_forward_tilt_follow_the_velocity():
     assert tr.pose(100.0).yaw_deg == pytest.approx(-90.0)
 
 
+def test_follow_pointing_looks_where_the_target_was():
+    tr = traj(kind="turn", speed_m_s=4.0, radius_m=10.0, position_m=(0, 60, 50), yaw_deg=-90.0, follow_lag_s=0.25)
+    for t in (0.1, 1.0, 3.7):
+        assert tr.look_at(t) == pytest.approx(tr.sample([max(t - 0.25, 0)])["position_m"][0], abs=1e-9)
+    with pytest.raises(ScenarioError, match="flight.follow_lag_s: not used by flight kind 'recede'"):
+        traj(kind="recede", speed_m_s=10.0, follow_lag_s=0.1)
+
+
+def test_held_heading_flies_sideways_and_tilts_along_the_velocity():
+    # nose held east (yaw -90, side view for a sensor looking north) while flying north
+    tr = traj(kind="waypoints", waypoints_m=[[0, 51, 50], [0, 91, 50]], speed_m_s=10.0, yaw_deg=-90.0)
+    p = tr.pose(1.0)
+    assert p.yaw_deg == pytest.approx(-90.0)
+    # the drag tilt now goes to roll (velocity along the body's left-right axis), not pitch
+    tilt = math.degrees(math.atan(0.025 * 100 / F.G_M_S2))
+    assert abs(p.roll_deg) == pytest.approx(tilt, abs=1e-6)
+    assert p.pitch_deg == pytest.approx(0.0, abs=1e-9)
+
+
 @pytest.mark.parametrize("direction, sign", [("left", -1), ("right", +1)])
 @pytest.mark.parametrize("attitude", ["multirotor", "fixed-wing"])
 def test_turn_bank_is_coordinated(direction, sign, attitude):
