@@ -3,14 +3,12 @@ and run (pydantic v2, unknown keys rejected).
 
 Defaults are the paper's system (Guo et al., Drones 2025, 9, 85: 64 x 64 Gm-APD,
 1.8 deg FOV, 1064 nm, 20 kHz) where it gives them; everything else is a documented
-assumption (see each field's ``description``). The notable one: the paper states an
-"output peak power less than 10 W". With 10 W peak, any plausible receiver collects
-~1e-3 photons per pixel per pulse from a drone at 51 m (lidar equation, MODEL.md §2),
-which cannot give the paper's images nor its detections at 700-1200 m. We read the
-10 W as *average* power: 94 kW peak x 5 ns FWHM Gaussian = 0.50 mJ per pulse, x 20 kHz
-= 10.0 W. With a 100 mm aperture this saturates a 51 m target, gives a few detections
-per frame in a pixel at 700 m and fades below one per frame near 1.2 km, where the
-paper loses track.
+assumption (see each field's ``description``). The paper's laser is
+"peak power less than 10 W"; with 10 W x 5 ns (53 nJ per pulse) and a 100 mm aperture
+the lidar equation (MODEL.md §2) gives ~4 signal photoelectrons per pulse in a pixel
+filled by the drone's body at 51 m (saturating the Gm-APD) and ~5e-3 at 700 m in the
+single pixel the drone then covers, against ~0.7 (2219 lux) to ~1.1 (3600 lux)
+background events per 200 ns gate.
 
 Errors are :class:`ScenarioError` whose message names the field path and the reason,
 e.g. ``laser.pulse_width_ns: must be > 0, got -5``.
@@ -74,10 +72,10 @@ class SensorConfig(_Section):
 
 class LaserConfig(_Section):
     wavelength_nm: float = Field(1064.0, ge=200, le=20000, description="laser wavelength [nm] (paper: 1064)")
-    peak_power_w: float = Field(94_000.0, gt=0, description="peak power [W]; 94 kW x 5 ns = 0.5 mJ = 10 W average at 20 kHz (see module docstring)")
+    peak_power_w: float = Field(10.0, gt=0, description="peak power [W] (paper: < 10 W)")
     pulse_width_ns: float = Field(5.0, gt=0, le=1000, description="Gaussian pulse FWHM [ns] (assumption; paper gives none)")
     repetition_hz: float = Field(20_000.0, gt=0, description="pulse repetition frequency [Hz] (paper: 20 kHz)")
-    divergence_deg: float = Field(1.8, gt=0, lt=180, description="full angle of the flood-illumination cone [deg] (assumption: matched to the FOV)")
+    divergence_deg: float = Field(2.6, gt=0, lt=180, description="full angle of the flood-illumination cone [deg] (assumption: 2.6 deg covers the diagonal of the 1.8 deg square FOV)")
     transmission: Frac = Field(0.9, description="transmitter optics transmission (assumption)")
     profile: Literal["tophat", "gaussian"] = Field("tophat", description="beam profile: top-hat cone, or Gaussian with 1/e^2 full angle = divergence")
 

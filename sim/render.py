@@ -1,0 +1,520 @@
+"""Radiometrically calibrated 1064 nm transient renderer (Mitsuba 3 + mitransient).
+
+:class:`Renderer` builds the Mitsuba scene once per scenario: a perspective sensor at
+``sensor.position_m`` looking at ``look_at_m``, a ``transient_hdr_film`` binned in optical
+path length (OPL = 2 R for the co-located laser), a ``spot`` emitter at the sensor, the
+target parts as meshes with two-sided Lambertian BSDFs at the laser wavelength, and the
+``transient_path`` integrator (``max_depth = render.max_depth``; 2 = single bounce).
+Each :meth:`Renderer.render` moves the parts (a :class:`sim.targets.Target` at a pose and
+time, or any list of ``(Part, 4x4 part-to-world)``) by writing vertex positions through
+``mi.traverse`` (no rebuild, no recompilation) and returns the photons of one pulse.
+
+Translucent parts (``Part.opacity < 1``: a propeller's time-averaged swept disc) are
+rendered opaque with ``effective_reflectance = reflectance * opacity``, the stand-in
+:mod:`sim.targets` documents: the mean return of the disc is right, but it hides what lies
+behind it (Mitsuba's shadow rays treat a ``mask`` BSDF as opaque, so a true mask would
+darken the body behind the disc completely). The truth coverage counts such a part by
+its opacity.
+
+Units, verified against the closed-form lidar equation on plates (tests/sim/test_render.py)
+    The spot emitter's ``intensity`` is radiant intensity (Mitsuba: "power per unit
+    steradian"); we give it the energy of one pulse, ``I_0 = E_p eta_tx / Omega_beam``
+    [J/sr] (``beam_width = cutoff_angle = divergence / 2`` for the top-hat profile, so
+    Mitsuba's linear fall-off between the two angles is empty). A mitransient bin then
+    holds the pixel-averaged radiant exposure per steradian of the paths whose OPL falls
+    in the bin, *summed* over the bin (not a density: the film scatter-adds
+    ``value / spp`` per sample; the bins of a pixel sum to its steady radiance), and the
+    box reconstruction filter puts every sample in the pixel it was drawn in, so a pixel
+    holds its area average. Photons per bin
+    ``= L_bin A_rx Omega_pix eta_rx / (h nu)``, ``Omega_pix = ifov^2``.
+
+Time axis
+    mitransient ignores temporal filters, so the film is rendered on a fine grid
+    (``time_oversample`` sub-bins per TDC bin, default 4, i.e. 125 ps for 500 ps bins)
+    over the gate widened by 5 pulse sigmas on each side; the two-way atmospheric
+    transmission ``T^2 = exp(-2 sigma R) = exp(-sigma OPL)`` is applied per fine bin from
+    the OPL at the bin centre (exact for any path: several surfaces in a pixel, bounces),
+    the result is convolved with the Gaussian pulse (sigma = FWHM / 2.3548, kernel
+    integrated over each sub-bin and normalised to 1, so photons are conserved), summed
+    into TDC bins and cut to the gate. Photons pushed outside the gate by the pulse are
+    lost, as in the instrument; photons from just outside the gate that the pulse spreads
+    into it are kept.
+
+Crop
+    Only a square window around the projected target (bounding box of the projected
+    vertices + ``render.crop_margin_px``) is rendered and pasted into the full frame.
+    Mitsuba bakes a film's ``crop_offset`` into the compiled kernel as a literal (measured:
+    every new offset recompiles, ~0.13 s), so instead of moving a film crop the renderer
+    holds one extra sensor per window size (8, 16, 24, 32, 48, 64, ... pixels) whose film is exactly
+    the window and whose ``principal_point_offset`` (an opaque, traversable parameter)
+    shifts it onto the window: its pixels coincide with the full frame's, and moving the
+    window compiles nothing. Each window size compiles once, on first use.
+
+Sampling
+    ``render.spp`` is the minimum; a small window gets more samples per pixel, up to a
+    budget of ``sample_budget`` (default 2^18) samples per frame, in powers of 4: an 8 x 8
+    window renders at 4096 spp, 16 x 16 at 1024, 32 x 32 at 256, the 64 x 64 frame at 64.
+    A far target that covers a fraction of a pixel thus gets its partial coverage (and
+    signal) right to about 1 % at the cost of a full-frame render, instead of the ~10-30 %
+    sampling noise of 64 spp on a sub-pixel edge.
+
+Truth and background (a ray-cast pass on the same sensor, ``g x g`` jittered-stratified
+rays per pixel, ``g = max(coverage_grid, sqrt(sample_budget) / w)``: 16 for the frame,
+64 for an 8 x 8 window)
+    coverage = fraction of a pixel's rays that hit the target; range map = mean
+    Euclidean distance from the sensor of the hits. Background: a sky ray sees the sky
+    radiance of MODEL.md §3 exactly; a target hit sees the Lambertian target lit by the
+    uniform sky dome over the whole sphere (``rho L_sky``; for an overcast sky this is the
+    documented analytic ``rho E_lambda / pi``) plus, for a clear sky, the sun
+    (``rho / pi E_sun max(n.s, 0)``, shadow ray towards the sun), seen through the
+    atmosphere with Koschmieder's airlight: ``T(R) L_target + (1 - T(R)) L_sky``.
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import radiometry
+from .atmosphere import extinction_per_m
+from .backend import set_variant
+from .constants import C_M_PER_S
+from .frame import Truth
+from .targets import Part
+from .truth import Camera, make_truth, pose_matrix, transform_points
+
+WINDOW_SIZES_PX = (8, 16, 24, 32, 48, 64, 96, 128, 192, 256, 384, 512)
+PULSE_SUPPORT_SIGMA = 5.0  # the pulse kernel and the gate margin reach 5 sigma
+NEAR_CLIP_M = 1e-3  # ray origins start this far in front of the pinhole (OPL offset negligible)
+
+
+@dataclass
+class RenderResult:
+    """Photons of one laser pulse at the pixels, before PDE and fill factor.
+
+    Attributes
+    ----------
+    signal_photons : (H, W, K) float32
+        Expected signal photons per pulse per TDC bin per pixel, after the pulse shape and
+        the two-way atmosphere.
+    background_rate_hz : (H, W) float32
+        Expected background photons per second per pixel (sky or ambient-lit target,
+        through the filter band); uniform in time, never time-binned.
+    truth : sim.frame.Truth
+        ``visible`` = the target covers a pixel and returns at least one expected signal
+        photoelectron per frame (``sum(signal) * pde * fill * pulses_per_frame >= 1``).
+    window_px : (x0, y0, w, h)
+        The rendered pixel window (the full frame when not cropped; w = h = 0 when the
+        target is out of view).
+    render_time_s : float
+        Wall time of the call [s].
+    """
+
+    signal_photons: np.ndarray
+    background_rate_hz: np.ndarray
+    truth: Truth
+    window_px: tuple[int, int, int, int]
+    render_time_s: float
+
+
+def scenario_target(scenario):
+    """The :class:`sim.targets.Target` of ``scenario.target`` (built-in model or mesh)."""
+    from . import targets
+
+    return targets.from_config(scenario.target)
+
+
+def target_pose(scenario) -> np.ndarray:
+    """(4, 4) target-to-world transform of ``scenario.target`` (position + yaw/pitch/roll)."""
+    return pose_matrix(scenario.target.position_m, scenario.target.orientation_deg)
+
+
+def gaussian_kernel(sigma_bins: float, support_sigma: float = PULSE_SUPPORT_SIGMA) -> np.ndarray:
+    """Gaussian pulse integrated over unit bins, centred on the middle tap, sum 1.
+
+    Returns (2 M + 1,) float64 with ``M = ceil(support_sigma * sigma_bins)``.
+    """
+    from scipy.special import ndtr
+
+    if sigma_bins <= 0:
+        return np.ones(1)
+    m = int(math.ceil(support_sigma * sigma_bins))
+    d = np.arange(-m, m + 1, dtype=float)
+    k = ndtr((d + 0.5) / sigma_bins) - ndtr((d - 0.5) / sigma_bins)
+    return k / k.sum()
+
+
+class Renderer:
+    """Transient renderer of one scenario; build once, render many poses.
+
+    Parameters
+    ----------
+    scenario : sim.scenario.Scenario
+    target : sim.targets.Target or list of sim.targets.Part, optional
+        The target (parts in their local frames, metres); default: built from
+        ``scenario.target``. Parts and topology are fixed here; each render only moves
+        vertices. A plain list of parts is a static target whose every part is body.
+    time_oversample : int, keyword-only
+        Sub-bins per TDC bin on which the film is rendered before the pulse convolution.
+    coverage_grid : int, keyword-only
+        The truth / background pass casts at least ``coverage_grid**2`` rays per pixel.
+    sample_budget : int, keyword-only
+        Samples per frame that a small window may use above ``render.spp`` (0: never
+        more than ``render.spp``); also sets the truth pass's rays per pixel.
+
+    Notes
+    -----
+    The signal sampler is Mitsuba's ``stratified`` when ``render.spp`` is a power of 4
+    (1, 4, 16, 64, 256, ...) and ``independent`` otherwise.
+    """
+
+    def __init__(self, scenario, target=None, *, time_oversample: int = 4,
+                 coverage_grid: int = 16, sample_budget: int = 2**18):
+        if int(time_oversample) < 1:
+            raise ValueError(f"time_oversample: must be >= 1, got {time_oversample!r}")
+        if int(coverage_grid) < 1:
+            raise ValueError(f"coverage_grid: must be >= 1, got {coverage_grid!r}")
+        self.scenario = scenario
+        from .targets import Target
+
+        if target is None:
+            target = scenario_target(scenario)
+        if isinstance(target, Target):
+            self.target = target
+        else:
+            parts = list(target)
+            if not parts or not all(isinstance(p, Part) for p in parts):
+                raise ValueError(f"target: must be a Target or a non-empty list of Part, got {target!r}")
+            self.target = Target("parts", tuple(parts), tuple(True for _ in parts))
+        self.parts = list(self.target.parts)
+        self.time_oversample = int(time_oversample)
+        self.coverage_grid = int(coverage_grid)
+        if int(sample_budget) < 0:
+            raise ValueError(f"sample_budget: must be >= 0, got {sample_budget!r}")
+        self.sample_budget = int(sample_budget)
+        self.mi = mi = set_variant(scenario.render.variant)
+        import drjit as dr
+
+        self._dr = dr
+        sen, las, det, atm = scenario.sensor, scenario.laser, scenario.detector, scenario.atmosphere
+        self.camera = Camera.from_sensor(sen)
+        self.pixels = sen.pixels
+        self.n_bins = det.n_bins
+        self.bin_width_m = C_M_PER_S * det.tdc_bin_s / 2
+        self.sigma_ext_per_m = extinction_per_m(atm.visibility_km, las.wavelength_nm)
+        self.sky = radiometry.scenario_sky(scenario)
+        self.photons_per_exposure = radiometry.scenario_photons_per_exposure(scenario)
+        self.intensity_j_per_sr = radiometry.scenario_intensity_j_per_sr(scenario)
+        self.sky_rate_hz = float(radiometry.scenario_background_rate_hz(scenario, self.sky.sky_radiance))
+
+        # fine time grid: gate widened by the pulse support on each side
+        ovs = self.time_oversample
+        sigma_fine = las.pulse_sigma_s / (det.tdc_bin_s / ovs)
+        self._kernel = gaussian_kernel(sigma_fine)
+        half = len(self._kernel) // 2
+        self._margin_bins = int(math.ceil(half / ovs))
+        self._fine_bins = (self.n_bins + 2 * self._margin_bins) * ovs
+        bin_opl = C_M_PER_S * det.tdc_bin_s
+        self._fine_opl = bin_opl / ovs
+        self._start_opl = 2 * det.gate_start_m - self._margin_bins * bin_opl
+        fine_range = (self._start_opl + (np.arange(self._fine_bins) + 0.5) * self._fine_opl) / 2
+        self._t2_fine = np.exp(-2 * self.sigma_ext_per_m * fine_range)
+
+        spp = scenario.render.spp
+        pow4 = spp > 0 and (spp & (spp - 1)) == 0 and (spp.bit_length() - 1) % 2 == 0
+        self._sampler = {"type": "stratified" if pow4 else "independent", "sample_count": spp}
+        self.spp = spp
+
+        self._windows = [w for w in WINDOW_SIZES_PX if w < self.pixels] + [self.pixels]
+        self._build_scene()
+
+    def spp_for_window(self, w: int) -> int:
+        """Signal samples per pixel for a ``w`` x ``w`` window: ``render.spp`` raised to
+        the largest power of 4 within ``sample_budget / w^2``."""
+        per_px = self.sample_budget // (w * w)
+        if per_px < 1:
+            return self.spp
+        return max(self.spp, 4 ** ((per_px.bit_length() - 1) // 2))
+
+    def grid_for_window(self, w: int) -> int:
+        """Rays per pixel side of the truth pass for a ``w`` x ``w`` window."""
+        return max(self.coverage_grid, math.isqrt(self.sample_budget) // w)
+
+    # -- scene ---------------------------------------------------------------------------
+    def _sensor_dict(self, w: int, to_world) -> dict:
+        tan_half = math.tan(math.radians(self.scenario.sensor.fov_deg) / 2)
+        fov_w = math.degrees(2 * math.atan(tan_half * w / self.pixels))
+        return {
+            "type": "perspective", "fov": fov_w, "fov_axis": "x", "to_world": to_world,
+            "near_clip": NEAR_CLIP_M, "far_clip": 1e7,
+            "sampler": dict(self._sampler),
+            "film": {"type": "transient_hdr_film", "width": w, "height": w,
+                     "temporal_bins": self._fine_bins, "start_opl": self._start_opl,
+                     "bin_width_opl": self._fine_opl, "rfilter": {"type": "box"}},
+        }
+
+    def _emitter_dict(self, to_world) -> dict:
+        las = self.scenario.laser
+        cut = math.degrees(radiometry.beam_cutoff_rad(las.divergence_deg, las.profile))
+        d = {"type": "spot", "to_world": to_world, "cutoff_angle": cut, "beam_width": cut,
+             "intensity": {"type": "uniform", "value": self.intensity_j_per_sr}}
+        if las.profile == "gaussian":
+            # radial profile as a texture over the cone: uv = 0.5 + 0.5 tan(theta_xy) / tan(cutoff)
+            n = 257
+            u = (np.arange(n) + 0.5) / n * 2 - 1
+            r = np.hypot(u[None, :], u[:, None]) * math.tan(math.radians(cut))
+            f = radiometry.beam_profile(np.arctan(r), las.divergence_deg, "gaussian").astype(np.float32)
+            d["texture"] = {"type": "bitmap", "bitmap": self.mi.Bitmap(f[:, :, None]), "raw": True,
+                            "filter_type": "bilinear", "wrap_mode": "clamp"}
+        return d
+
+    def _build_scene(self) -> None:
+        mi = self.mi
+        sen = self.scenario.sensor
+        to_world = mi.ScalarTransform4f().look_at(origin=list(map(float, sen.position_m)),
+                                                  target=list(map(float, sen.look_at_m)),
+                                                  up=list(map(float, sen.up)))
+        scene = {"type": "scene",
+                 "integrator": {"type": "transient_path", "max_depth": self.scenario.render.max_depth},
+                 "laser": self._emitter_dict(to_world)}
+        self._sensor_ids = {}
+        for w in self._windows:
+            sid = f"sensor_{w}"
+            self._sensor_ids[w] = sid
+            scene[sid] = self._sensor_dict(w, to_world)
+        self._part_ids, self._meshes = [], []
+        for i, part in enumerate(self.parts):
+            pid = f"part{i}"
+            mesh = self._mesh(pid, part)
+            scene[pid] = mesh
+            self._part_ids.append(pid)
+            self._meshes.append(mesh)
+        self.scene = mi.load_dict(scene)
+        self.params = mi.traverse(self.scene)
+        self._sensors = {s.id(): s for s in self.scene.sensors()}
+        self.integrator = self.scene.integrator()
+        # Write every per-frame parameter once now: Mitsuba turns a parameter into an
+        # opaque kernel input when it is first updated, so later frames reuse the kernels.
+        for sid in self._sensor_ids.values():
+            self.params[f"{sid}.principal_point_offset_x"] = 0.0
+            self.params[f"{sid}.principal_point_offset_y"] = 0.0
+        self._current_ppo = {sid: (0.0, 0.0) for sid in self._sensor_ids.values()}
+        for pid, v in zip(self._part_ids, self._world_vertices(self.placed())):
+            self.params[f"{pid}.vertex_positions"] = mi.Float(v.astype(np.float32).ravel())
+        self.params.update()
+
+    def _mesh(self, pid: str, part: Part):
+        mi = self.mi
+        v = np.asarray(part.mesh.vertices, dtype=np.float64)
+        f = np.asarray(part.mesh.faces, dtype=np.uint32)
+        props = mi.Properties()
+        rho = float(part.reflectance) * float(getattr(part, "opacity", 1.0))  # opaque stand-in
+        props["bsdf"] = mi.load_dict({"type": "twosided", "material": {
+            "type": "diffuse", "reflectance": {"type": "uniform", "value": rho}}})
+        mesh = mi.Mesh(pid, len(v), len(f), props=props)
+        p = mi.traverse(mesh)
+        p["vertex_positions"] = mi.Float(v.astype(np.float32).ravel())
+        p["faces"] = mi.UInt32(f.ravel())
+        p.update()
+        return mesh
+
+    # -- per frame -----------------------------------------------------------------------
+    def placed(self, pose=None, t_s: float = 0.0) -> list[tuple[Part, np.ndarray]]:
+        """``(Part, 4x4 part-to-world)`` of the target at ``pose`` (default: the scenario's)
+        and time ``t_s`` [s] (propeller and wing motion)."""
+        pose = target_pose(self.scenario) if pose is None else np.asarray(pose, float)
+        if pose.shape != (4, 4):
+            raise ValueError(f"pose: must be a (4, 4) transform, got shape {pose.shape}")
+        return self.target.placed(t_s, pose)
+
+    def _world_vertices(self, placed) -> list[np.ndarray]:
+        placed = list(placed)
+        if len(placed) != len(self.parts):
+            raise ValueError(f"placed: need one (Part, transform) per part ({len(self.parts)}), got {len(placed)}")
+        out = []
+        for (part, t), mine in zip(placed, self.parts):
+            if part is not mine and part.name != mine.name:
+                raise ValueError(f"placed: parts must come in the renderer's order; got {part.name!r} "
+                                 f"where {mine.name!r} was built")
+            t = np.asarray(t, float)
+            if t.shape != (4, 4):
+                raise ValueError(f"placed: transform of part {part.name!r} must be (4, 4), got {t.shape}")
+            out.append(transform_points(t, mine.mesh.vertices))
+        return out
+
+    def render(self, pose=None, *, t_s: float = 0.0, placed=None, seed: int = 0,
+               crop: bool | None = None) -> RenderResult:
+        """Render one pulse with the target at ``pose`` and time ``t_s``.
+
+        Parameters
+        ----------
+        pose : (4, 4) array, optional
+            Target-to-world transform; its translation is the target's reference centre
+            (truth ``center_px``, ``range_m``). Default: the scenario's target position and
+            orientation.
+        t_s : float, keyword-only
+            Time [s] for the target's part motion (``Target.transforms``).
+        placed : list of (Part, (4, 4)), keyword-only
+            Explicit part-to-world transforms, one per part in ``self.parts`` order (as
+            ``Target.placed`` gives them); overrides ``pose`` / ``t_s`` for the geometry.
+        seed : int, keyword-only
+            Seed of the signal sampler and of the truth pass jitter.
+        crop : bool, optional, keyword-only
+            Render only the window around the target (default ``render.crop``).
+        """
+        t0 = time.perf_counter()
+        mi = self.mi
+        pose = target_pose(self.scenario) if pose is None else np.asarray(pose, float)
+        verts = self._world_vertices(self.placed(pose, t_s) if placed is None else placed)
+        for pid, v in zip(self._part_ids, verts):
+            self.params[f"{pid}.vertex_positions"] = mi.Float(v.astype(np.float32).ravel())
+        crop = self.scenario.render.crop if crop is None else bool(crop)
+        all_verts = np.concatenate(verts)
+        window = self._window(all_verts, crop)
+
+        H = W = self.pixels
+        K = self.n_bins
+        signal = np.zeros((H, W, K), np.float32)
+        coverage = np.zeros((H, W), np.float32)
+        range_map = np.full((H, W), np.nan, np.float32)
+        radiance = np.full((H, W), self.sky.sky_radiance, np.float64)
+        if window is None:
+            self.params.update()
+            win = (0, 0, 0, 0)
+        else:
+            ox, oy, w = window
+            sid = self._sensor_ids[w]
+            ppo = ((ox + w / 2 - W / 2) / w, (oy + w / 2 - H / 2) / w)
+            if ppo != self._current_ppo[sid]:
+                self.params[f"{sid}.principal_point_offset_x"] = ppo[0]
+                self.params[f"{sid}.principal_point_offset_y"] = ppo[1]
+                self._current_ppo[sid] = ppo
+            self.params.update()
+            sig_w = self._transient(sid, seed)
+            cov_w, rng_w, rad_w = self._truth_pass(sid, w, seed)
+            # paste the part of the window inside the frame
+            ys, xs = slice(oy, oy + w), slice(ox, ox + w)
+            signal[ys, xs] = sig_w
+            coverage[ys, xs] = cov_w
+            range_map[ys, xs] = rng_w
+            radiance[ys, xs] = rad_w
+            win = (ox, oy, w, w)
+
+        background = radiometry.scenario_background_rate_hz(self.scenario, radiance).astype(np.float32)
+        det = self.scenario.detector
+        pe_per_frame = float(signal.sum(dtype=np.float64)) * det.pde * det.fill_factor * det.pulses_per_frame
+        visible = bool(coverage.max() > 0 and pe_per_frame >= 1.0)
+        sen = self.scenario.sensor
+        size_body = self.target.image_extent_m(t_s, pose, sen.position_m, which="body", up=sen.up)[:2]
+        size_deployed = self.target.image_extent_m(t_s, pose, sen.position_m, which="deployed", up=sen.up)[:2]
+        truth = make_truth(self.camera, origin_m=pose[:3, 3], vertices_m=all_verts, size_body_m=size_body,
+                           size_deployed_m=size_deployed, coverage=coverage, range_map_m=range_map,
+                           visible=visible)
+        return RenderResult(signal, background, truth, win, time.perf_counter() - t0)
+
+    def _window(self, verts: np.ndarray, crop: bool):
+        """(x0, y0, w) of the square window to render, or None when out of view."""
+        W = self.pixels
+        xy, depth = self.camera.project(verts)
+        if not crop or np.any(depth <= NEAR_CLIP_M):
+            return (0, 0, W)
+        m = self.scenario.render.crop_margin_px
+        x0 = max(int(math.floor(xy[:, 0].min() + 0.5)) - m, 0)
+        y0 = max(int(math.floor(xy[:, 1].min() + 0.5)) - m, 0)
+        x1 = min(int(math.floor(xy[:, 0].max() + 0.5)) + 1 + m, W)
+        y1 = min(int(math.floor(xy[:, 1].max() + 0.5)) + 1 + m, W)
+        if x1 <= x0 or y1 <= y0:
+            return None
+        need = max(x1 - x0, y1 - y0)
+        w = next(s for s in self._windows if s >= need)
+        ox = min(max((x0 + x1 - w) // 2, 0), W - w)
+        oy = min(max((y0 + y1 - w) // 2, 0), W - w)
+        return (ox, oy, w)
+
+    def _transient(self, sid: str, seed: int) -> np.ndarray:
+        """(w, w, K) float32 signal photons per pulse of the window sensor ``sid``."""
+        dr = self._dr
+        sensor = self._sensors[sid]
+        with dr.suspend_grad():
+            spp = self.spp_for_window(sensor.film().size()[0])
+            _, transient = self.integrator.render(self.scene, sensor, seed=int(seed), spp=spp)
+        x = np.asarray(transient, dtype=np.float64)[..., 0]  # (rows, cols, fine bins)
+        h, w, kf = x.shape
+        x = x.reshape(-1, kf)
+        out = np.zeros((h * w, self.n_bins), np.float64)
+        rows = np.flatnonzero(x.any(axis=1))
+        if len(rows):
+            from scipy.signal import fftconvolve
+
+            # two-way transmission per fine bin: exp(-sigma OPL), exact for any path
+            y = x[rows] * self._t2_fine[None, :]
+            if len(self._kernel) > 1:
+                y = fftconvolve(y, self._kernel[None, :], mode="same", axes=-1)
+                y[y < 1e-12 * y.max(axis=1, keepdims=True)] = 0.0  # FFT round-off
+            y = y.reshape(len(rows), -1, self.time_oversample).sum(axis=-1)
+            out[rows] = y[:, self._margin_bins:self._margin_bins + self.n_bins]
+        out *= self.photons_per_exposure
+        return out.reshape(h, w, self.n_bins).astype(np.float32)
+
+    def _truth_pass(self, sid: str, w: int, seed: int):
+        """Coverage (w, w), coverage-weighted range (w, w) [m] and seen ambient radiance
+        (w, w) [W m^-2 sr^-1 nm^-1] from g x g jittered rays per pixel (:meth:`grid_for_window`).
+
+        Runs as one Dr.Jit kernel (per window size); the per-renderer constants enter as
+        opaque values, so new poses, seeds or renderers compile nothing new."""
+        mi, dr = self.mi, self._dr
+        g = self.grid_for_window(w)
+        n_s = g * g
+        sensor = self._sensors[sid]
+        sun = self.sky.sun_irradiance > 0
+        with dr.suspend_grad():
+            idx = dr.arange(mi.UInt32, w * w * n_s)  # pixel-major: (row, col, sub-row, sub-col)
+            pix = idx // n_s
+            sub = idx - pix * n_s
+            iy = pix // w
+            ix = pix - iy * w
+            sy = sub // g
+            sx = sub - sy * g
+            pcg = mi.PCG32(size=w * w * n_s, initstate=dr.opaque(mi.UInt64, (int(seed) * 0x9E3779B97F4A7C15 + 0x7275) % 2**64),
+                           initseq=mi.UInt64(idx))
+            jx, jy = pcg.next_float32(), pcg.next_float32()
+            inv_g, inv_w = dr.opaque(mi.Float, 1.0 / g), dr.opaque(mi.Float, 1.0 / w)
+            u = (mi.Float(ix) + (mi.Float(sx) + jx) * inv_g) * inv_w
+            v = (mi.Float(iy) + (mi.Float(sy) + jy) * inv_g) * inv_w
+            ray, _ = sensor.sample_ray(0.0, 0.5, mi.Point2f(u, v), mi.Point2f(0.5, 0.5))
+            si = self.scene.ray_intersect(ray)
+            hit = si.is_valid()
+            rho = mi.Float(si.bsdf().eval_diffuse_reflectance(si, hit)[0])  # reflectance * opacity
+            opacity = mi.Float(1.0)
+            for part, mesh in zip(self.parts, self._meshes):
+                o = float(getattr(part, "opacity", 1.0))
+                if o < 1.0:
+                    opacity = dr.select(si.shape == mi.ShapePtr(mesh), dr.opaque(mi.Float, o), opacity)
+            opacity = dr.select(hit, opacity, 0.0)
+            cam = mi.Point3f(*(dr.opaque(mi.Float, float(c)) for c in self.camera.position_m))
+            dist = dr.select(hit, dr.norm(si.p - cam), 0.0)
+            t = dr.exp(-dr.opaque(mi.Float, self.sigma_ext_per_m) * dist)  # Koschmieder airlight
+            l_sky = dr.opaque(mi.Float, self.sky.sky_radiance)
+            l_tgt = rho * l_sky  # uniform dome over the sphere: rho / pi * (pi L_sky)
+            if sun:
+                n = dr.select(dr.dot(si.n, ray.d) > 0, -si.n, si.n)  # normal towards the viewer
+                s = mi.Vector3f(*(dr.opaque(mi.Float, float(c)) for c in self.sky.sun_direction))
+                cos_s = dr.maximum(dr.dot(n, s), 0.0)
+                lit = hit & (cos_s > 0)
+                shadowed = self.scene.ray_test(si.spawn_ray(s), lit)
+                e_sun = dr.opaque(mi.Float, self.sky.sun_irradiance / math.pi)
+                l_tgt += dr.select(lit & ~shadowed, rho * e_sun * cos_s, 0.0)
+            # a translucent part lets (1 - opacity) of the sky behind it through
+            seen = dr.select(hit, t * (l_tgt + (1 - opacity) * l_sky) + (1 - t) * l_sky, l_sky)
+            n_hit = dr.block_sum(opacity, n_s)
+            sum_dist = dr.block_sum(opacity * dist, n_s)
+            sum_seen = dr.block_sum(seen, n_s)
+            dr.eval(n_hit, sum_dist, sum_seen)
+        nh = np.asarray(n_hit, np.float64).reshape(w, w)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            rng_map = np.where(nh > 0, np.asarray(sum_dist, np.float64).reshape(w, w) / nh, np.nan)
+        coverage = (nh / n_s).astype(np.float32)
+        radiance = np.asarray(sum_seen, np.float64).reshape(w, w) / n_s
+        return coverage, rng_map.astype(np.float32), radiance
