@@ -46,3 +46,128 @@ def array_specs(scn: Scenario) -> list[ArraySpec]:
         ArraySpec("time_s", (), "f8", NAN),
         ArraySpec("gate_start_m", (), "f8", NAN),
     ]
+
+
+FRAME_STREAM = 0x46524D45  # "FRME": spawn key of the per-frame detector streams
+RENDER_STREAM = 0x524E4452  # "RNDR": the renderer's per-frame sampler seeds
+
+
+def frame_rng(seed: int, index: int) -> np.random.Generator:
+    """The detector's random stream of frame ``index``: from (seed, index) alone."""
+    return np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(FRAME_STREAM, int(index))))
+
+
+def render_seed(seed: int, index: int) -> int:
+    """The renderer's sampler seed of frame ``index`` (32-bit), from (seed, index) alone."""
+    return int(np.random.SeedSequence(int(seed), spawn_key=(RENDER_STREAM, int(index))).generate_state(1)[0])
+
+
+def preflight(scn: Scenario) -> None:
+    """Build what can fail on bad input (target geometry, flight) without rendering, so
+    that ``simulate`` raises before anything is written."""
+    from . import flight, targets
+
+    try:
+        targets.from_config(scn.target)
+        flight.trajectory(scn).pose(0.0)
+    except (ValueError, OSError) as exc:
+        from .scenario import ScenarioError
+
+        raise ScenarioError(f"{scn.name}: {exc}") from None
+
+
+def _rig_rotation(sensor, look_at_m) -> np.ndarray:
+    """(3, 3) rotation taking the sensor pointed at ``look_at_m`` back to its initial
+    pointing (``sensor.look_at_m``): world' = R (world - s) + s."""
+    from .pose import camera_basis
+
+    b0 = np.stack(camera_basis(sensor.position_m, sensor.look_at_m, sensor.up), axis=1)
+    b1 = np.stack(camera_basis(sensor.position_m, look_at_m, sensor.up), axis=1)
+    return b0 @ b1.T
+
+
+class FrameSimulator:
+    """Computes frames of one scenario: pose at the frame's mid-time -> render one pulse's
+    photon budget -> Gm-APD histogram (or events) over M pulses -> intensity and range
+    images, and the truth.
+
+    The Mitsuba scene is built once (the first frame compiles its kernels); each frame
+    only moves vertices. Frames are independent: frame ``i`` depends on (scenario, seed,
+    i) only, so any split of the work gives the same bytes.
+
+    A pointing change (``flight.follow_lag_s`` or ``look_at_schedule``) is rendered by
+    rotating the target about the sensor into the sensor's initial frame (the scene
+    holds only the target, the laser rides with the sensor and the overcast sky is
+    isotropic; for a clear sky the sun direction is kept fixed relative to the sensor,
+    an error of the pointing change, a few degrees at most). The gate follows the true
+    range when ``detector.gate_tracking`` (centred on it), else stays at
+    ``detector.gate_start_m``.
+    """
+
+    def __init__(self, scn: Scenario, *, seed: int | None = None):
+        from . import flight, targets
+        from .detector import Detector
+        from .render import Renderer
+
+        self.scn = scn
+        self.seed = scn.run.seed if seed is None else int(seed)
+        self.target = targets.from_config(scn.target)
+        self.trajectory = flight.trajectory(scn, seed=self.seed)
+        self.renderer = Renderer(scn, self.target)
+        self.detector = Detector(scn.detector, scn.sensor.pixels, seed=self.seed)
+        self.times = None
+
+    def gate_start_m(self, true_range_m: float) -> float:
+        det = self.scn.detector
+        if det.gate_tracking:
+            return max(0.0, float(true_range_m) - det.gate_width_m / 2)
+        return det.gate_start_m
+
+    def frame(self, index: int) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray] | None]:
+        """Arrays of frame ``index`` (names as :func:`array_specs`) and its raw events
+        (events mode) or None."""
+        from . import reconstruct
+        from .constants import C_M_PER_S
+        from .flight import frame_times
+
+        scn, det = self.scn, self.scn.detector
+        t = float(frame_times(scn, frames=1, start=int(index))[0])
+        pose = self.trajectory.pose(t)
+        m = np.array(pose.matrix, float)
+        if not np.allclose(pose.look_at_m, scn.sensor.look_at_m):
+            s = np.asarray(scn.sensor.position_m, float)
+            rig = np.eye(4)
+            rig[:3, :3] = _rig_rotation(scn.sensor, pose.look_at_m)
+            rig[:3, 3] = s - rig[:3, :3] @ s
+            m = rig @ m
+        gate = self.gate_start_m(pose.range_m)
+        res = self.renderer.render(m, t_s=t, seed=render_seed(self.seed, index), gate_start_m=gate)
+        out = self.detector.sample(res.signal_photons, res.background_rate_hz, frame_rng(self.seed, index))
+        hist = out.histogram
+        gate_start_s = 2 * gate / C_M_PER_S
+        rng_img = reconstruct.range_image(hist, pulses=det.pulses_per_frame, bin_width_s=det.tdc_bin_s,
+                                          gate_start_s=gate_start_s, pulse_sigma_s=scn.laser.pulse_sigma_s,
+                                          jitter_sigma_s=det.timing_jitter_ps * 1e-12)
+        tr = res.truth
+        data = {
+            "intensity": reconstruct.intensity(hist).astype(np.float32),
+            "range_m": rng_img.astype(np.float32),
+            "signal_photons": self.detector.expected_signal_pe(res.signal_photons),
+            "background_pe": self.detector.expected_background_pe(res.background_rate_hz),
+            "histogram": hist,
+            "coverage": tr.coverage.astype(np.float32),
+            "range_map_m": tr.range_map_m.astype(np.float32),
+            "center_px": np.asarray(tr.center_px, float),
+            "corners_px": np.asarray(tr.corners_px, float),
+            "true_range_m": np.asarray(tr.range_m, float),
+            "size_body_m": np.asarray(tr.size_body_m, float),
+            "size_deployed_m": np.asarray(tr.size_deployed_m, float),
+            "visible": np.asarray(tr.visible, np.uint8),
+            "time_s": np.asarray(t, float),
+            "gate_start_m": np.asarray(gate, float),
+        }
+        events = None
+        if out.events is not None:
+            ev = out.events
+            events = {"pulse": ev.pulse, "row": ev.row, "col": ev.col, "tdc_bin": ev.tdc_bin}
+        return data, events

@@ -218,9 +218,8 @@ class Renderer:
         self._fine_bins = (self.n_bins + 2 * self._margin_bins) * ovs
         bin_opl = C_M_PER_S * det.tdc_bin_s
         self._fine_opl = bin_opl / ovs
-        self._start_opl = 2 * det.gate_start_m - self._margin_bins * bin_opl
-        fine_range = (self._start_opl + (np.arange(self._fine_bins) + 0.5) * self._fine_opl) / 2
-        self._t2_fine = np.exp(-2 * self.sigma_ext_per_m * fine_range)
+        self._bin_opl = bin_opl
+        self._set_gate_opl(det.gate_start_m)
 
         spp = scenario.render.spp
         pow4 = spp > 0 and (spp & (spp - 1)) == 0 and (spp.bit_length() - 1) % 2 == 0
@@ -229,6 +228,27 @@ class Renderer:
 
         self._windows = [w for w in WINDOW_SIZES_PX if w < self.pixels] + [self.pixels]
         self._build_scene()
+
+    def _set_gate_opl(self, gate_start_m: float) -> None:
+        """Fine-grid start OPL and per-bin two-way transmission for a gate at ``gate_start_m``."""
+        self.gate_start_m = float(gate_start_m)
+        self._start_opl = 2 * self.gate_start_m - self._margin_bins * self._bin_opl
+        fine_range = (self._start_opl + (np.arange(self._fine_bins) + 0.5) * self._fine_opl) / 2
+        self._t2_fine = np.exp(-2 * self.sigma_ext_per_m * fine_range)
+
+    def set_gate(self, gate_start_m: float) -> None:
+        """Move the range gate to start at ``gate_start_m`` [m] (a range-gate servo).
+
+        The films' ``start_opl`` becomes an opaque Dr.Jit value on first use, so moving
+        the gate compiles nothing new."""
+        if not gate_start_m >= 0:
+            raise ValueError(f"gate_start_m: must be >= 0, got {gate_start_m!r}")
+        if float(gate_start_m) == self.gate_start_m and self._gate_opaque:
+            return
+        self._set_gate_opl(gate_start_m)
+        for sensor in self._sensors.values():
+            sensor.film().start_opl = self._dr.opaque(self.mi.Float, self._start_opl)
+        self._gate_opaque = True
 
     def spp_for_window(self, w: int) -> int:
         """Signal samples per pixel for a ``w`` x ``w`` window: ``render.spp`` raised to
@@ -301,6 +321,8 @@ class Renderer:
             self.params[f"{sid}.principal_point_offset_x"] = 0.0
             self.params[f"{sid}.principal_point_offset_y"] = 0.0
         self._current_ppo = {sid: (0.0, 0.0) for sid in self._sensor_ids.values()}
+        self._gate_opaque = False
+        self.set_gate(self.gate_start_m)
         for pid, v in zip(self._part_ids, self._world_vertices(self.placed())):
             self.params[f"{pid}.vertex_positions"] = mi.Float(v.astype(np.float32).ravel())
         self.params.update()
@@ -345,7 +367,7 @@ class Renderer:
         return out
 
     def render(self, pose=None, *, t_s: float = 0.0, placed=None, seed: int = 0,
-               crop: bool | None = None) -> RenderResult:
+               crop: bool | None = None, gate_start_m: float | None = None) -> RenderResult:
         """Render one pulse with the target at ``pose`` and time ``t_s``.
 
         Parameters
@@ -363,9 +385,13 @@ class Renderer:
             Seed of the signal sampler and of the truth pass jitter.
         crop : bool, optional, keyword-only
             Render only the window around the target (default ``render.crop``).
+        gate_start_m : float, optional, keyword-only
+            Move the range gate first (:meth:`set_gate`); default: keep the current one.
         """
         t0 = time.perf_counter()
         mi = self.mi
+        if gate_start_m is not None:
+            self.set_gate(gate_start_m)
         pose = target_pose(self.scenario) if pose is None else np.asarray(pose, float)
         verts = self._world_vertices(self.placed(pose, t_s) if placed is None else placed)
         for pid, v in zip(self._part_ids, verts):
