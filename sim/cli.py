@@ -27,7 +27,9 @@ def _input_errors():
 def main(argv: list[str] | None = None) -> int:
     """Console-script entry point."""
     try:
-        app(args=argv, standalone_mode=False)
+        rv = app(args=argv, standalone_mode=False)
+        if isinstance(rv, int) and rv:
+            return rv
     except _input_errors() as exc:
         print(f"error: {exc}", file=sys.stderr)
         return _exit(2)
@@ -122,6 +124,124 @@ def demo(out: Path = typer.Option(Path("gmapd-out"), "--out", help="output direc
     from .demo import run_demo
 
     run_demo(out)
+
+
+
+# --- benchmark commands (benchmarks/): bench, track, view, export -------------------------
+
+def _int_list(text: str | None, option: str) -> list[int] | None:
+    if text is None:
+        return None
+    try:
+        vals = [int(v) for v in text.replace(" ", "").split(",") if v]
+    except ValueError:
+        raise InputError(f"{option}: expected comma-separated integers, got {text!r}") from None
+    if not vals or any(v < 0 for v in vals):
+        raise InputError(f"{option}: expected non-negative integers, got {text!r}")
+    return vals
+
+
+@app.command()
+def bench(
+    suite: str = typer.Option("default", "--suite", help="suite under scenes/suites/ (default, paper, long-range)"),
+    trackers: Optional[str] = typer.Option(None, "--trackers", help="comma-separated tracker names (default: all; 'oracle' = truth replayed)"),
+    out: Path = typer.Option(Path("gmapd-out"), "--out", help="output directory"),
+    import_dir: Optional[Path] = typer.Option(None, "--import", help="results of outside trackers (OTB or GOT-10k layout) to rank with the built-in ones"),
+    seeds: Optional[str] = typer.Option(None, "--seeds", help="comma-separated seeds overriding the suite's"),
+    frames: Optional[int] = typer.Option(None, "--frames", help="override the suite's frame counts"),
+    data: Optional[Path] = typer.Option(None, "--data", help="where suite sequences are stored/simulated (default OUT/sequences)"),
+    sequence: Optional[list[Path]] = typer.Option(None, "--sequence", help="benchmark this store instead of a suite (repeatable)"),
+    force: bool = typer.Option(False, "--force", help="rerun (tracker, sequence) pairs already finished"),
+    quiet: bool = typer.Option(False, "--quiet", help="no progress lines"),
+):
+    """Run trackers on a suite (simulating missing sequences); write the leaderboard,
+    figures and HTML report into --out and print the leaderboard."""
+    import benchmarks
+
+    if frames is not None and frames < 2:
+        raise InputError(f"--frames: must be >= 2, got {frames}")
+    res = benchmarks.run(suite=suite, trackers=trackers, out=out, seeds=_int_list(seeds, "--seeds"),
+                         frames=frames, sequences=sequence or None, data=data, import_dir=import_dir,
+                         force=force, progress=not quiet)
+    if quiet:
+        from benchmarks.leaderboard import print_table
+
+        print_table(res.board)
+    print(f"wrote {res.files['md']}, {res.files['csv']}, {res.files['json']}"
+          + (f", {res.files['report']}" if "report" in res.files else ""))
+
+
+@app.command()
+def track(directory: Path = typer.Argument(..., help="sequence store"),
+          tracker_name: str = typer.Option(..., "--tracker", help="tracker name ('oracle' = truth replayed)"),
+          out: Optional[Path] = typer.Option(None, "--out", help="result JSON (default ./<store>-<tracker>.json); an OTB .txt is written beside it")):
+    """Run one tracker over a sequence store (one pass) and write its result file."""
+    from benchmarks import harness
+    from benchmarks.importer import format_boxes, result_boxes_xywh
+
+    spec = harness.resolve_trackers([tracker_name])[0]
+    data = harness.load_sequence(directory)
+    out = out or Path(f"{data.id}-{spec.name}.json")
+    rec = harness.track_sequence(spec, data)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.with_suffix(".txt").write_text(format_boxes(result_boxes_xywh(rec, convention="otb")))
+    out.write_text(json.dumps(harness.jsonable(rec), indent=1, allow_nan=False))
+    if rec["status"] != "ok":
+        e = rec["error"]
+        print(f"error: tracker {spec.name} crashed at frame {e['frame']}: {e['type']}: {e['message']} "
+              f"(details in {out})", file=sys.stderr)
+        raise typer.Exit(1)
+    s = rec["summary"]
+    keys = ("n_frames", "n_present", "cle_mean_px", "precision_2px", "success_auc", "average_overlap",
+            "state_accuracy", "size_err_w_body_mm", "size_err_h_body_mm", "fps")
+    print(f"{spec.name} on {data.id} (scored frames {rec['scored_from']}..{data.n_frames - 1}):")
+    for k in keys:
+        v = s[k]
+        print(f"  {k:20s} {v:.4g}" if isinstance(v, float) else f"  {k:20s} {v}")
+    print(f"wrote {out}")
+
+
+@app.command()
+def view(directory: Path = typer.Argument(..., help="sequence store"),
+         out: Path = typer.Option(..., "--out", help=".png (strip of frames), .gif or .mp4"),
+         tracker_name: Optional[str] = typer.Option(None, "--tracker", help="run this tracker and overlay it"),
+         result: Optional[Path] = typer.Option(None, "--result", help="overlay a result JSON (from gmapd track/bench)"),
+         panels: int = typer.Option(8, "--panels", help="frames in a PNG strip")):
+    """Frames of a store with the truth (green) and a tracker (red) drawn over them."""
+    import numpy as np
+
+    from benchmarks import harness
+    from benchmarks.plots import write_view
+
+    if tracker_name and result:
+        raise InputError("--tracker and --result: give one of them")
+    if panels < 1:
+        raise InputError(f"--panels: must be >= 1, got {panels}")
+    data = harness.load_sequence(directory)
+    intensity = np.stack([f.intensity for f in data.frames])
+    rec = None
+    if tracker_name:
+        rec = harness.track_sequence(harness.resolve_trackers([tracker_name])[0], data)
+    elif result:
+        rec = harness.read_result(result)
+        if rec["sequence"]["n_frames"] != data.n_frames:
+            raise InputError(f"--result: {result} has {rec['sequence']['n_frames']} frames, the store {data.n_frames}")
+    path = write_view(data, intensity, out, rec=rec, panels=panels)
+    print(f"wrote {path}")
+
+
+@app.command()
+def export(directory: Path = typer.Argument(..., help="sequence store"),
+           fmt: str = typer.Option("otb", "--format", help="otb or got10k"),
+           out: Path = typer.Option(..., "--out", help="output directory (new or empty)")):
+    """Write a store as an OTB / GOT-10k sequence (PNG frames + ground-truth text) for
+    outside trackers; rank their results with `gmapd bench --import`."""
+    from benchmarks.importer import export_sequence
+
+    if fmt not in ("otb", "got10k"):
+        raise InputError(f"--format: must be otb or got10k, got {fmt!r}")
+    path = export_sequence(directory, out, fmt=fmt)
+    print(f"wrote {path}")
 
 
 if __name__ == "__main__":
