@@ -9,8 +9,9 @@ which writes the store: no shared filesystem is needed.
 """
 from __future__ import annotations
 
+import contextlib
 import json
-from collections.abc import Callable, Iterable, Iterator
+from collections.abc import Iterable, Iterator
 
 _CACHE: dict[str, object] = {}
 
@@ -44,43 +45,63 @@ def chunks(indices: Iterable[int], size: int) -> list[list[int]]:
     return [idx[k:k + size] for k in range(0, len(idx), size)]
 
 
-def run(scenario_json: str, seed: int, indices: list[int], *, workers: int | None = None,
-        scheduler: str | None = None, chunk_size: int = 8,
-        on_start: Callable[[], None] | None = None) -> Iterator[tuple[int, dict, dict | None]]:
-    """Yield (index, arrays, events) for each frame in ``indices``, in completion order."""
+@contextlib.contextmanager
+def dask_client(*, workers: int | None = None, scheduler: str | None = None):
+    """A Dask client on a new local cluster of ``workers`` single-threaded processes, or
+    on the scheduler at ``scheduler``; None when neither is given (run in-process)."""
+    if not workers and not scheduler:
+        yield None
+        return
+    from distributed import Client, LocalCluster
+
+    if scheduler:
+        try:
+            client = Client(scheduler, timeout="20s")
+        except (OSError, TimeoutError) as exc:
+            raise ValueError(f"scheduler: cannot connect to {scheduler}: {exc}") from None
+        try:
+            yield client
+        finally:
+            client.close()
+        return
+    if workers < 1:
+        raise ValueError(f"workers: must be >= 1, got {workers}")
+    cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
+                           dashboard_address=None, silence_logs=40)
+    client = Client(cluster)
+    client.gmapd_threads = 1  # Dr.Jit threads per worker process
+    try:
+        yield client
+    finally:
+        client.close()
+        cluster.close()
+
+
+def run(scenario_json: str, seed: int, indices: list[int], *, client=None,
+        chunk_size: int = 8) -> Iterator[tuple[int, dict, dict | None]]:
+    """Yield (index, arrays, events) for each frame in ``indices``, in completion order,
+    in-process (``client`` None) or on the Dask ``client``."""
     if not indices:
         return
-    if not workers and not scheduler:
+    if client is None:
         for part in chunks(indices, chunk_size):
             yield from simulate_chunk(scenario_json, seed, part)
         return
-    from distributed import Client, LocalCluster, as_completed
+    from distributed import as_completed
 
-    cluster = None
-    if scheduler:
-        client = Client(scheduler, timeout="20s")
-        n_workers = max(1, len(client.scheduler_info().get("workers", {})))
-        threads = None
-    else:
-        cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
-                               dashboard_address=None, silence_logs=40)
-        client = Client(cluster)
-        n_workers = int(workers)
-        threads = 1
-    try:
-        parts = chunks(indices, chunk_size)
-        pending = iter(parts)
-        ac = as_completed()
-        for _ in range(min(len(parts), 2 * n_workers)):
-            ac.add(client.submit(simulate_chunk, scenario_json, seed, next(pending), threads, pure=False))
-        for fut in ac:
-            result = fut.result()
-            fut.release()
-            nxt = next(pending, None)
-            if nxt is not None:
-                ac.add(client.submit(simulate_chunk, scenario_json, seed, nxt, threads, pure=False))
-            yield from result
-    finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
+    threads = getattr(client, "gmapd_threads", None)
+    n_workers = max(1, len(client.scheduler_info().get("workers", {})))
+    pending = iter(chunks(indices, chunk_size))
+    ac = as_completed()
+    for _ in range(2 * n_workers):
+        part = next(pending, None)
+        if part is None:
+            break
+        ac.add(client.submit(simulate_chunk, scenario_json, seed, part, threads, pure=False))
+    for fut in ac:
+        result = fut.result()
+        fut.release()
+        part = next(pending, None)
+        if part is not None:
+            ac.add(client.submit(simulate_chunk, scenario_json, seed, part, threads, pure=False))
+        yield from result

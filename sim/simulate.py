@@ -21,7 +21,7 @@ def store_record(scn: Scenario) -> dict:
 
 def simulate(scn: Scenario, out, *, frames: int | None = None, seed: int | None = None,
              workers: int | None = None, scheduler: str | None = None, resume: bool = False,
-             force: bool = False, progress: bool = True, chunk_size: int = 8) -> Sequence:
+             force: bool = False, progress: bool = True, chunk_size: int = 8, client=None) -> Sequence:
     """Simulate ``scn`` into the store ``out`` and return it opened.
 
     Parameters
@@ -32,6 +32,7 @@ def simulate(scn: Scenario, out, *, frames: int | None = None, seed: int | None 
     resume : continue a partial store made from the same scenario and seed.
     force : overwrite whatever is at ``out``.
     progress : show a progress bar on stderr.
+    client : an open Dask client to use (see :func:`sim.execution.dask_client`).
 
     Raises
     ------
@@ -54,19 +55,29 @@ def simulate(scn: Scenario, out, *, frames: int | None = None, seed: int | None 
     writer = SequenceWriter(out, array_specs(scn), scn.run.frames, record, resume=resume, force=force)
     todo = [int(i) for i in (~writer.done_frames()).nonzero()[0]]
     scenario_json = json.dumps(scn.model_dump(mode="json"))
-    it = execution.run(scenario_json, scn.run.seed, todo, workers=workers, scheduler=scheduler, chunk_size=chunk_size)
-    if progress and todo:
-        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
-        from rich.console import Console
-
-        cols = (TextColumn(f"simulate {scn.name}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TimeRemainingColumn())
-        with Progress(*cols, console=Console(file=sys.stderr), transient=False) as bar:
-            task = bar.add_task("frames", total=scn.run.frames, completed=scn.run.frames - len(todo))
-            for i, data, events in it:
-                writer.write_frame(i, data, events)
-                bar.advance(task)
+    if client is None and todo and (workers or scheduler):
+        with execution.dask_client(workers=workers, scheduler=scheduler) as own:
+            _write(writer, scn, execution.run(scenario_json, scn.run.seed, todo, client=own, chunk_size=chunk_size),
+                   len(todo), progress)
     else:
-        for i, data, events in it:
-            writer.write_frame(i, data, events)
+        _write(writer, scn, execution.run(scenario_json, scn.run.seed, todo, client=client, chunk_size=chunk_size),
+               len(todo), progress)
     writer.finish()
     return open_sequence(Path(out))
+
+
+def _write(writer: SequenceWriter, scn: Scenario, frames, n_todo: int, progress: bool) -> None:
+    """Write (index, arrays, events) as they arrive, with a progress bar on stderr."""
+    if not (progress and n_todo):
+        for i, data, events in frames:
+            writer.write_frame(i, data, events)
+        return
+    from rich.console import Console
+    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+    cols = (TextColumn(f"simulate {scn.name}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TimeRemainingColumn())
+    with Progress(*cols, console=Console(file=sys.stderr), transient=False) as bar:
+        task = bar.add_task("frames", total=scn.run.frames, completed=scn.run.frames - n_todo)
+        for i, data, events in frames:
+            writer.write_frame(i, data, events)
+            bar.advance(task)
