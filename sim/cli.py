@@ -232,16 +232,38 @@ def view(directory: Path = typer.Argument(..., help="sequence store"),
 
 @app.command()
 def export(directory: Path = typer.Argument(..., help="sequence store"),
-           fmt: str = typer.Option("otb", "--format", help="otb or got10k"),
+           fmt: str = typer.Option("otb", "--format", help="otb, got10k or exr"),
            out: Path = typer.Option(..., "--out", help="output directory (new or empty)")):
     """Write a store as an OTB / GOT-10k sequence (PNG frames + ground-truth text) for
-    outside trackers; rank their results with `gmapd bench --import`."""
+    outside trackers (rank their results with `gmapd bench --import`), or as OpenEXR
+    frames (intensity, range, truth, transient)."""
+    if fmt not in ("otb", "got10k", "exr"):
+        raise InputError(f"--format: must be otb, got10k or exr, got {fmt!r}")
+    if fmt == "exr":
+        from .export_exr import export_exr
+
+        files = export_exr(directory, out)
+        print(f"wrote {len(files)} EXR files to {out}")
+        return
     from benchmarks.importer import export_sequence
 
-    if fmt not in ("otb", "got10k"):
-        raise InputError(f"--format: must be otb or got10k, got {fmt!r}")
     path = export_sequence(directory, out, fmt=fmt)
     print(f"wrote {path}")
+
+
+@app.command()
+def dataset(spec: Path = typer.Argument(..., help="dataset spec TOML (see scenes/datasets/)"),
+            out: Path = typer.Option(..., "--out", help="dataset directory"),
+            workers: Optional[int] = typer.Option(None, "--workers", help="start a local Dask cluster of N workers"),
+            scheduler: Optional[str] = typer.Option(None, "--scheduler", help="address of a Dask scheduler"),
+            resume: bool = typer.Option(False, "--resume", help="keep finished sequences, resume a partial one"),
+            force: bool = typer.Option(False, "--force", help="overwrite an existing dataset"),
+            quiet: bool = typer.Option(False, "--quiet", help="no progress bars")):
+    """Draw N sequences from the spec's distributions and simulate them, with a dataset card."""
+    from .dataset import make_dataset
+
+    card = make_dataset(spec, out, workers=workers, scheduler=scheduler, resume=resume, force=force, progress=not quiet)
+    print(f"wrote {len(card['sequences'])} sequences and {out / 'dataset.md'}")
 
 
 if __name__ == "__main__":

@@ -118,3 +118,49 @@ def test_inspect_reports_totals_and_detects_corruption(hover_seq, tmp_path, cli)
     g["intensity"][1] = np.asarray(g["intensity"][1]) + 1
     r = cli("inspect", copy)
     assert r.returncode == 1 and "frame 1: checksum mismatch" in r.stdout
+
+
+def test_exr_export_round_trips(hover_seq, tmp_path):
+    import OpenEXR
+
+    from sim.export_exr import export_exr
+
+    files = export_exr(hover_seq.path, tmp_path / "exr", frames=range(2))
+    assert [p.name for p in files] == ["frame_0000.exr", "transient_0000.exr", "frame_0001.exr", "transient_0001.exr"]
+    f = hover_seq[1]
+    with OpenEXR.File(str(tmp_path / "exr" / "frame_0001.exr")) as exr:
+        ch = exr.channels()
+        np.testing.assert_array_equal(ch["intensity"].pixels, f.intensity)
+        np.testing.assert_array_equal(ch["range_m"].pixels, f.range_m)
+        assert exr.header()["gate_start_m"] == pytest.approx(f.gate_start_m)
+    with OpenEXR.File(str(tmp_path / "exr" / "transient_0001.exr")) as exr:
+        ch = exr.channels()
+        assert len(ch) == f.histogram.shape[2]
+        k = int(np.argmax(f.histogram.sum(axis=(0, 1))))
+        np.testing.assert_array_equal(ch[f"t{k:04d}"].pixels, f.histogram[:, :, k])
+
+
+def test_dataset_spec_draws_validates_and_writes_a_card(tmp_path, cli):
+    import json
+
+    spec = tmp_path / "ds.toml"
+    spec.write_text('sequences = 2\nframes = 2\nseed = 3\nscenes = ["elf4_hover_100m"]\n[draw]\n'
+                    '"atmosphere.visibility_km" = { uniform = [3.0, 20.0] }\n"target.model" = { choice = ["elf4", "balloon"] }\n')
+    r = cli("dataset", spec, "--out", tmp_path / "ds", "--quiet")
+    assert r.returncode == 0, r.stderr
+    card = json.loads((tmp_path / "ds" / "dataset.json").read_text())
+    assert [e["name"] for e in card["sequences"]] == ["seq_0000", "seq_0001"]
+    from sim.dataset import draw, load_spec
+
+    drawn = draw(load_spec(spec))
+    for (name, values, scn), e in zip(drawn, card["sequences"]):
+        assert 3.0 <= values["atmosphere.visibility_km"] <= 20.0
+        assert open_sequence(tmp_path / "ds" / name).scenario.target.model == values["target.model"] == e["drawn"]["target.model"]
+    assert "| seq_0001 |" in (tmp_path / "ds" / "dataset.md").read_text()
+    # rerun without --resume refuses; with --resume it keeps the finished sequences
+    assert cli("dataset", spec, "--out", tmp_path / "ds", "--quiet").returncode == 2
+    assert cli("dataset", spec, "--out", tmp_path / "ds", "--quiet", "--resume").returncode == 0
+    bad = tmp_path / "bad.toml"
+    bad.write_text('sequences = 2\nframes = 2\nscenes = ["elf4_hover_100m"]\n[draw]\n"atmosphere.visibility_km" = { uniform = [-3.0, -1.0] }\n')
+    r = cli("dataset", bad, "--out", tmp_path / "bad")
+    assert r.returncode == 2 and "atmosphere.visibility_km: must be > 0" in r.stderr and not (tmp_path / "bad").exists()

@@ -1,0 +1,184 @@
+"""Datasets: N sequences drawn from distributions over scenes, targets, flights, weather,
+light and sensor settings (a seeded TOML spec), written resumably with a dataset card.
+
+Spec (TOML)::
+
+    name = "mixed-lss"
+    sequences = 12           # N
+    frames = 50              # frames per sequence
+    seed = 0                 # seeds the draws; sequence k gets run.seed = seed * 1000 + k
+    scenes = ["elf4_hover_100m", "elf4_turn_left"]   # base scenes, drawn uniformly
+
+    [draw]                   # dotted scenario field = distribution
+    "atmosphere.visibility_km" = { uniform = [3.0, 20.0] }
+    "atmosphere.illuminance_lux" = { loguniform = [500.0, 50000.0] }
+    "target.model" = { choice = ["elf4", "fixed-wing", "bird", "balloon"] }
+    "detector.pulses_per_frame" = { integers = [100, 400] }
+
+Distributions: ``uniform = [lo, hi]``, ``loguniform = [lo, hi]``, ``normal = [mean,
+sd]``, ``integers = [lo, hi]`` (inclusive), ``choice = [...]``, ``value = x`` (fixed).
+Draw k uses ``numpy.random.default_rng([seed, k])`` in the sorted order of the fields,
+so adding sequences never changes earlier ones. Every drawn scenario is validated
+before anything is written; a bad spec names its field.
+"""
+from __future__ import annotations
+
+import json
+import math
+import tomllib
+from pathlib import Path
+
+import numpy as np
+
+from . import catalog
+from .scenario import Scenario, ScenarioError, with_overrides
+
+_DISTS = ("uniform", "loguniform", "normal", "integers", "choice", "value")
+_SPEC_KEYS = {"name", "description", "sequences", "frames", "seed", "scenes", "draw"}
+
+
+def load_spec(path) -> dict:
+    """Parse and check a dataset spec; ScenarioError naming the field on any problem."""
+    path = Path(path)
+    if not path.is_file():
+        raise ScenarioError(f"{path}: dataset spec does not exist")
+    try:
+        spec = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as exc:
+        raise ScenarioError(f"{path}: TOML syntax error: {exc}") from None
+    where = str(path)
+    unknown = set(spec) - _SPEC_KEYS
+    if unknown:
+        raise ScenarioError(f"{where}: {sorted(unknown)[0]}: unknown key")
+    for key in ("sequences", "frames"):
+        v = spec.get(key)
+        if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+            raise ScenarioError(f"{where}: {key}: must be an int >= 1, got {v!r}")
+    seed = spec.setdefault("seed", 0)
+    if not isinstance(seed, int) or seed < 0:
+        raise ScenarioError(f"{where}: seed: must be a non-negative int, got {seed!r}")
+    scenes = spec.get("scenes")
+    if not isinstance(scenes, list) or not scenes:
+        raise ScenarioError(f"{where}: scenes: must be a non-empty list of scene names")
+    for s in scenes:
+        catalog.scene_path(s)
+    spec.setdefault("name", path.stem)
+    spec.setdefault("draw", {})
+    for field, dist in spec["draw"].items():
+        if not isinstance(dist, dict) or len(dist) != 1 or next(iter(dist)) not in _DISTS:
+            raise ScenarioError(f"{where}: draw.{field}: must be one of {{{', '.join(_DISTS)} = ...}}, got {dist!r}")
+        kind, arg = next(iter(dist.items()))
+        if kind in ("uniform", "loguniform", "normal", "integers"):
+            if not (isinstance(arg, list) and len(arg) == 2 and all(isinstance(a, (int, float)) for a in arg)):
+                raise ScenarioError(f"{where}: draw.{field}.{kind}: must be [a, b], got {arg!r}")
+            if kind != "normal" and arg[1] < arg[0]:
+                raise ScenarioError(f"{where}: draw.{field}.{kind}: upper bound {arg[1]} below lower bound {arg[0]}")
+            if kind == "loguniform" and arg[0] <= 0:
+                raise ScenarioError(f"{where}: draw.{field}.loguniform: bounds must be > 0, got {arg!r}")
+        if kind == "choice" and (not isinstance(arg, list) or not arg):
+            raise ScenarioError(f"{where}: draw.{field}.choice: must be a non-empty list, got {arg!r}")
+    return spec
+
+
+def _draw_value(rng: np.random.Generator, kind: str, arg):
+    if kind == "value":
+        return arg
+    if kind == "uniform":
+        return float(rng.uniform(arg[0], arg[1]))
+    if kind == "loguniform":
+        return float(math.exp(rng.uniform(math.log(arg[0]), math.log(arg[1]))))
+    if kind == "normal":
+        return float(rng.normal(arg[0], arg[1]))
+    if kind == "integers":
+        return int(rng.integers(int(arg[0]), int(arg[1]) + 1))
+    return arg[int(rng.integers(len(arg)))]
+
+
+def draw(spec: dict) -> list[tuple[str, dict, Scenario]]:
+    """The N drawn sequences: (sequence name, drawn values, validated scenario)."""
+    out = []
+    for k in range(spec["sequences"]):
+        rng = np.random.default_rng([spec["seed"], k])
+        scene = spec["scenes"][int(rng.integers(len(spec["scenes"])))]
+        values = {f: _draw_value(rng, *next(iter(d.items()))) for f, d in sorted(spec["draw"].items())}
+        name = f"seq_{k:04d}"
+        base = catalog.load(scene)
+        over = {**values, "run.frames": spec["frames"], "run.seed": spec["seed"] * 1000 + k, "name": name}
+        try:
+            scn = with_overrides(base, **over)
+        except ScenarioError as exc:
+            raise ScenarioError(f"dataset {spec['name']}, sequence {k} (scene {scene}, drawn {values}): {exc}") from None
+        out.append((name, {"scene": scene, **values}, scn))
+    return out
+
+
+def make_dataset(spec_path, out, *, workers: int | None = None, scheduler: str | None = None,
+                 resume: bool = False, force: bool = False, progress: bool = True) -> dict:
+    """Simulate every sequence of the spec into ``out/<seq_k>`` and write the dataset card
+    (``out/dataset.json`` and ``out/dataset.md``). Returns the card.
+
+    Finished sequences are kept on ``resume``; a partial one is resumed. Without
+    ``resume`` or ``force`` an existing ``out`` is an error.
+    """
+    from . import execution
+    from .simulate import simulate
+    from .store import StoreError, read_meta
+    from .summary import summary
+
+    spec = load_spec(spec_path)
+    drawn = draw(spec)  # validates every scenario before anything is written
+    out = Path(out)
+    if out.exists() and any(out.iterdir()) and not (resume or force):
+        raise StoreError(f"{out}: already exists; pass --resume to continue it or --force to overwrite it")
+    if force and out.exists():
+        import shutil
+
+        shutil.rmtree(out)
+    out.mkdir(parents=True, exist_ok=True)
+    entries = []
+    with execution.dask_client(workers=workers, scheduler=scheduler) as client:
+        for name, values, scn in drawn:
+            path = out / name
+            done = False
+            if path.exists():
+                try:
+                    done = read_meta(path).get("status") == "complete"
+                except StoreError:
+                    done = False
+            if not done:
+                simulate(scn, path, resume=path.exists(), progress=progress, client=client)
+            info = summary(path)
+            fr = info["frames"]
+            sig = np.array([f["signal_photons_total"] for f in fr])
+            rng_m = np.array([f["true_range_m"] for f in fr])
+            entries.append({"name": name, "drawn": values, "seed": scn.run.seed, "frames": len(fr),
+                            "range_m": [float(rng_m.min()), float(rng_m.max())],
+                            "visible_fraction": float(np.mean([f["visible"] for f in fr])),
+                            "signal_pe_per_pulse": {"mean": float(sig.mean()), "min": float(sig.min()), "max": float(sig.max())},
+                            "background_pe_per_gate_per_pixel": float(np.mean([f["background_pe_total"] for f in fr]) / scn.sensor.pixels**2),
+                            "problems": len(info["problems"])})
+    card = {"name": spec["name"], "description": spec.get("description", ""), "spec": spec,
+            "sequences": entries}
+    tmp = out / "dataset.json.tmp"
+    tmp.write_text(json.dumps(card, indent=1, default=str))
+    tmp.replace(out / "dataset.json")
+    (out / "dataset.md").write_text(render_card(card))
+    return card
+
+
+def render_card(card: dict) -> str:
+    """Markdown dataset card: what was drawn, ranges, photon statistics."""
+    lines = [f"# Dataset {card['name']}", "", card.get("description", ""), "",
+             f"{len(card['sequences'])} sequences of {card['spec']['frames']} frames, spec seed {card['spec']['seed']}.", "",
+             "## Distributions", ""]
+    for f, d in sorted(card["spec"]["draw"].items()):
+        lines.append(f"- `{f}`: {d}")
+    lines += ["", "## Sequences", "",
+              "| sequence | scene | drawn | range [m] | visible | signal PE/pulse (mean) | background PE/gate/px |",
+              "|---|---|---|---|---|---|---|"]
+    for e in card["sequences"]:
+        drawn = ", ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in e["drawn"].items() if k != "scene")
+        lines.append(f"| {e['name']} | {e['drawn']['scene']} | {drawn} | {e['range_m'][0]:.0f}-{e['range_m'][1]:.0f} | "
+                     f"{100 * e['visible_fraction']:.0f} % | {e['signal_pe_per_pulse']['mean']:.3g} | "
+                     f"{e['background_pe_per_gate_per_pixel']:.3g} |")
+    return "\n".join(lines) + "\n"
