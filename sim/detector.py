@@ -1,0 +1,705 @@
+"""Gm-APD array detector: first-photon law, defects, timing jitter, crosstalk (MODEL.md §5).
+
+Input per frame (from the renderer), for a detector of ``H x W`` pixels and ``K`` TDC bins:
+
+* ``signal_photons`` (H, W, K): signal photons per pulse per TDC bin reaching each pixel,
+  *before* PDE and fill factor, already convolved with the pulse shape;
+* ``background_rate_hz`` (H, W): background photons per second reaching each pixel,
+  *before* PDE and fill factor (spread uniformly over the gate).
+
+Model, one pixel and one pulse (bin k = 0..K-1 of width dt from the gate start):
+
+* mean primary events ``N_k = pde * fill * (S_k + B dt) + DCR_pix dt``;
+* first detection in bin k: ``P_k = exp(-sum_{j<k} N_j) (1 - exp(-N_k))``, none:
+  ``P_none = exp(-sum_k N_k)``; M pulses per frame, re-armed every pulse, so the frame
+  histogram of a pixel is ``Multinomial(M; P_1..P_K, P_none)``.
+* defects: hot pixels (DCR = ``hot_pixel_rate_hz``) and dead pixels (never fire, and are
+  not fired by crosstalk) are drawn once from the detector seed, fixed for a sequence.
+* timing jitter (Gaussian, sigma = ``timing_jitter_ps``) moves the *detection*, not the
+  photons: the first-detection law is convolved with the jitter kernel, never N_k.
+  Discretisation: a bin offset D with the discrete Gaussian law
+  ``P(D=d) = exp(-s^2) I_d(s^2)``, ``s = sigma / dt`` (:func:`jitter_kernel`), whose
+  variance is exactly s^2, so binned times spread as sqrt(sigma_pulse^2 + sigma_jitter^2).
+  (Taking the time uniform within its bin before adding a Gaussian would add a spurious
+  1/6 bin^2 of variance for a smooth pulse: 21 % too much jitter at 300 ps / 500 ps.)
+* **gate edges**: a detection jittered outside ``[0, K)`` is *lost* (the TDC records only
+  inside the gate); it counts as "no detection" in both modes. The avalanche still
+  happened, so in events mode it still fires crosstalk.
+* **crosstalk** (probability ``p = crosstalk_probability`` per 4-neighbour per firing):
+  a firing pixel fires each armed 4-neighbour in the *same* TDC bin as its own avalanche
+  (optical crosstalk is sub-ns, shorter than a bin), before jitter; each fired pixel then
+  gets its own independent jitter. Crosstalk-fired pixels fire their neighbours in turn
+  (cascades). A pixel fires at most once per pulse: one that fired earlier in the pulse,
+  or in the same bin, is not re-armed. Dead pixels neither fire nor are fired.
+
+Two sampling modes, exact and equal in distribution when ``p = 0``:
+
+* **events**: raw per-pulse output (:class:`Events`: pulse, row, col, tdc_bin of every
+  recorded detection). Crosstalk is exact: one coin per directed neighbour edge and pulse
+  (drawn sparsely by geometric skipping), and the firing time of every pixel is the
+  fixed point ``T_v = min(X_v, min_{u -> v coin} T_u)`` (X = own first primary), i.e. the
+  earliest own-primary time over the pixels that reach v through successful coins.
+* **histogram**: per-pixel counts drawn without per-pulse work: detections per pixel
+  ``Binomial(M, 1 - P_none)``, then each detection's bin by inverse CDF. Background-only
+  pixels (N_k = n constant) use the closed-form truncated geometric
+  ``k = floor(ln(1 - U (1 - e^{-nK})) / -n)``; signal-bearing pixels (any S_k > 0) get
+  a K-length CDF and a vectorised bisection; jitter is one offset per detection. Cost
+  grows with detections and signal-bearing pixels, not with M K.
+  Crosstalk, *tree (Bethe) approximation*: the coins are drawn as in events mode, but a
+  coin u -> v in a pulse brings v an independent draw of u's firing time excluding v,
+  ``T_u = min(X_u, T_w over coins w -> u, w != v)``, X_w an independent draw of w's own
+  first-detection law, recursively (a subcritical branching process, 3 p < 1; cascades
+  included). Pulses of v that receive no candidate are drawn as above. This is exact
+  when the coin paths form no loop: it neglects the 4-cycles of the grid (four coins,
+  O(p^4)) and the pixel-to-pixel correlation within a pulse (the per-pixel histogram law
+  is all that histogram mode represents). Measured against events mode (9 x 9 pixels,
+  0.75 background events per gate, one 3-pe pixel, 1e5 pulses): indistinguishable for
+  every p <= 0.24 allowed (rms z-score 0.9-1.0 over the 81 detection probabilities, mean
+  difference <= 3e-4), where a first-order approximation without cascades is low by up
+  to 0.045 at p = 0.2 (tests).
+
+Random streams: the defect map comes from ``SeedSequence(seed, spawn_key=(DEFECT_STREAM,))``;
+every sampling call takes a ``numpy.random.Generator`` from the caller (the sequence layer
+derives one per frame from (seed, frame index)). Same inputs and generator state give
+identical bytes.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.special import ive
+
+from .scenario import DetectorConfig
+
+DEFECT_STREAM = 0x44454645  # "DEFE": spawn key of the defect-map stream (> any frame index)
+_PULSE_CHUNK_ELEMS = 1 << 21  # events mode: pulses x pixels processed at once
+
+
+# --------------------------------------------------------------------------------------
+# outputs
+# --------------------------------------------------------------------------------------
+@dataclass(frozen=True, eq=False)
+class Events:
+    """Raw per-pulse detections of one frame, sorted by (pulse, row, col).
+
+    Attributes
+    ----------
+    pulse : (E,) uint32
+        Pulse index 0..M-1 of each detection.
+    row, col : (E,) uint16
+        Pixel of each detection.
+    tdc_bin : (E,) uint32
+        TDC code 0..K-1 (after jitter; detections jittered outside the gate are absent).
+    shape : (int, int)
+        (H, W) of the array.
+    n_bins : int
+        K, TDC bins in the gate.
+    pulses : int
+        M, pulses in the frame.
+    """
+
+    pulse: np.ndarray
+    row: np.ndarray
+    col: np.ndarray
+    tdc_bin: np.ndarray
+    shape: tuple[int, int]
+    n_bins: int
+    pulses: int
+
+    def __len__(self) -> int:
+        return int(self.pulse.size)
+
+    def to_histogram(self) -> np.ndarray:
+        """The frame histogram (H, W, K): see :func:`events_to_histogram`."""
+        return events_to_histogram(self)
+
+
+def histogram_dtype(pulses: int) -> np.dtype:
+    """Count dtype of a frame histogram: uint16 if M <= 65535, else uint32."""
+    return np.dtype(np.uint16) if pulses <= np.iinfo(np.uint16).max else np.dtype(np.uint32)
+
+
+def events_to_histogram(events: Events) -> np.ndarray:
+    """Accumulate raw events into the frame histogram.
+
+    Parameters
+    ----------
+    events : Events
+
+    Returns
+    -------
+    (H, W, K) uint16 (uint32 if M > 65535)
+        First detections per pixel and TDC bin, summed over the M pulses.
+    """
+    h, w = events.shape
+    k = events.n_bins
+    flat = (events.row.astype(np.int64) * w + events.col) * k + events.tdc_bin
+    counts = np.bincount(flat, minlength=h * w * k)
+    return counts.astype(histogram_dtype(events.pulses)).reshape(h, w, k)
+
+
+@dataclass(frozen=True)
+class DetectorOutput:
+    """One frame out of the detector: the histogram, and the raw events in events mode."""
+
+    histogram: np.ndarray
+    events: Events | None
+
+
+# --------------------------------------------------------------------------------------
+# helpers
+# --------------------------------------------------------------------------------------
+def jitter_kernel(sigma_bins: float) -> tuple[np.ndarray, np.ndarray]:
+    """Distribution of the TDC-bin offset caused by Gaussian timing jitter.
+
+    The discrete Gaussian ``P(D=d) = exp(-s^2) I_d(s^2)`` (I: modified Bessel function;
+    the law of the difference of two Poisson(s^2 / 2) variables), ``s = sigma / dt``. Its
+    variance is exactly s^2 for every s, so that binned detection times spread as
+    ``sqrt(sigma_pulse^2 + sigma_jitter^2)`` for a pulse that is smooth on the bin scale
+    (the band-limited limit); a sub-bin jitter still moves a fraction ~ s^2 / 2 of the
+    detections to each neighbouring bin.
+
+    Parameters
+    ----------
+    sigma_bins : float
+        Jitter sigma in units of the TDC bin (>= 0).
+
+    Returns
+    -------
+    offsets : (2L+1,) int64
+        d = -L..L with L = ceil(6 s) + 2 (``[0]`` for s = 0).
+    weights : (2L+1,) float64
+        P(D = d), symmetric, normalised after truncation (dropped mass < 1e-9).
+    """
+    if not (math.isfinite(sigma_bins) and sigma_bins >= 0):
+        raise ValueError(f"sigma_bins: must be finite and >= 0, got {sigma_bins!r}")
+    if sigma_bins == 0:
+        return np.zeros(1, np.int64), np.ones(1)
+    half = int(math.ceil(6 * sigma_bins)) + 2
+    d = np.arange(-half, half + 1)
+    w = ive(np.abs(d), sigma_bins * sigma_bins)  # exp(-s^2) I_|d|(s^2)
+    return d.astype(np.int64), w / w.sum()
+
+
+class _DiscreteSampler:
+    """Exact inverse-CDF sampling of a small discrete law, with a guide table.
+
+    ``sampler.draw(rng, n)`` returns ``values[i]`` with probability ``weights[i]``: the
+    table answers directly for cells of width 2^-bits that contain no CDF step; the few
+    others fall back to a binary search.
+    """
+
+    def __init__(self, weights: np.ndarray, values: np.ndarray, table_bits: int = 12):
+        cdf = np.cumsum(weights, dtype=np.float64)
+        cdf /= cdf[-1]
+        cdf[-1] = 1.0
+        self.cdf = cdf
+        self.values = np.asarray(values)
+        g = 1 << table_bits
+        edges = np.arange(g + 1, dtype=np.float64) / g
+        lo = np.searchsorted(cdf, edges[:-1], side="right")  # #{cdf <= j/G}
+        hi = np.searchsorted(cdf, edges[1:], side="left")  # #{cdf < (j+1)/G}
+        self.table = self.values[np.minimum(lo, cdf.size - 1)]
+        self.ambiguous = hi != lo
+        self.g = g
+
+    def draw(self, rng: np.random.Generator, n: int) -> np.ndarray:
+        """n independent draws. The cell is drawn as an integer; only in cells holding a
+        CDF step is the position within the cell drawn (uniform), so the law is exact."""
+        cell = rng.integers(0, self.g, size=n)
+        out = self.table[cell]
+        amb = np.flatnonzero(self.ambiguous[cell])
+        if amb.size:
+            u = (cell[amb] + rng.random(amb.size)) / self.g
+            i = np.searchsorted(self.cdf, u, side="right")
+            out[amb] = self.values[np.minimum(i, self.cdf.size - 1)]
+        return out
+
+
+@dataclass
+class _Law:
+    """Crosstalk-free, jitter-free first-detection law of every pixel of one frame."""
+
+    n_const: np.ndarray  # (P,) constant per-bin rate of background-only pixels
+    p_fire: np.ndarray  # (P,) 1 - P_none
+    sig_row: np.ndarray  # (P,) row in cdf, -1 for background-only pixels
+    sig_pix: np.ndarray  # (n_sig,) pixel index of each cdf row
+    cdf: np.ndarray  # (n_sig, K) inclusive CDF F_k = 1 - exp(-sum_{j<=k} N_j)
+    neg_inv_n: np.ndarray  # (P,) -1 / n_const on background-only pixels with n > 0, else -1
+    pf_bg: np.ndarray  # (P,) p_fire on background-only pixels, else 0
+
+
+def _validate_rng(rng) -> np.random.Generator:
+    if not isinstance(rng, np.random.Generator):
+        raise TypeError(f"rng: expected a numpy.random.Generator, got {type(rng).__name__}")
+    return rng
+
+
+# --------------------------------------------------------------------------------------
+# the detector
+# --------------------------------------------------------------------------------------
+class Detector:
+    """A Gm-APD array: configuration, fixed defect map, and the two frame samplers.
+
+    Parameters
+    ----------
+    config : DetectorConfig
+        Validated detector section of the scenario.
+    pixels : int or (int, int)
+        Array size: ``pixels x pixels``, or (H, W).
+    seed : int or numpy.random.SeedSequence
+        Seed of the defect map (drawn once, here; the same for every frame).
+
+    Attributes
+    ----------
+    shape : (int, int)
+        (H, W).
+    n_bins : int
+        K, TDC bins per gate.
+    bin_width_s, gate_s, gate_start_s : float
+        TDC bin dt [s], gate duration K dt [s], gate start time t0 [s].
+    pulses : int
+        M, pulses per frame.
+    efficiency : float
+        pde * fill_factor.
+    hot, dead : (H, W) bool
+        Defect map (a dead pixel is never hot).
+    dcr_hz : (H, W) float64
+        Dark count rate of each pixel [Hz] (``hot_pixel_rate_hz`` on hot pixels, 0 on dead).
+    jitter_offsets : (2L+1,) int64
+    jitter_weights : (2L+1,) float64
+        Bin-offset law of the timing jitter (:func:`jitter_kernel`).
+    """
+
+    def __init__(self, config: DetectorConfig, pixels: int | tuple[int, int], *, seed: int | np.random.SeedSequence):
+        if not isinstance(config, DetectorConfig):
+            raise TypeError(f"config: expected a sim.scenario.DetectorConfig, got {type(config).__name__}")
+        if isinstance(pixels, (int, np.integer)):
+            shape = (int(pixels), int(pixels))
+        else:
+            shape = tuple(int(p) for p in pixels)
+        if len(shape) != 2 or min(shape) < 1:
+            raise ValueError(f"pixels: expected a positive int or (H, W), got {pixels!r}")
+        self.config = config
+        self.shape: tuple[int, int] = shape
+        self.n_pixels = shape[0] * shape[1]
+        self.n_bins = config.n_bins
+        self.bin_width_s = config.tdc_bin_s
+        self.gate_s = self.n_bins * self.bin_width_s
+        self.gate_start_s = config.gate_start_s
+        self.pulses = config.pulses_per_frame
+        self.efficiency = config.pde * config.fill_factor
+        self.crosstalk = config.crosstalk_probability
+
+        if isinstance(seed, np.random.SeedSequence):
+            ss = np.random.SeedSequence(seed.entropy, spawn_key=(*seed.spawn_key, DEFECT_STREAM))
+        elif isinstance(seed, (int, np.integer)) and not isinstance(seed, bool) and seed >= 0:
+            ss = np.random.SeedSequence(int(seed), spawn_key=(DEFECT_STREAM,))
+        else:
+            raise ValueError(f"seed: expected a non-negative int or SeedSequence, got {seed!r}")
+        drng = np.random.default_rng(ss)
+        self.dead = drng.random(shape) < config.dead_pixel_fraction
+        self.hot = (drng.random(shape) < config.hot_pixel_fraction) & ~self.dead
+        dcr = np.where(self.hot, config.hot_pixel_rate_hz, config.dark_count_rate_hz).astype(np.float64)
+        dcr[self.dead] = 0.0
+        self.dcr_hz = dcr
+        for a in (self.dead, self.hot, self.dcr_hz):
+            a.flags.writeable = False
+
+        self.jitter_offsets, self.jitter_weights = jitter_kernel(config.timing_jitter_ps / config.tdc_bin_ps)
+        self._jitter_sampler = (_DiscreteSampler(self.jitter_weights, self.jitter_offsets)
+                                if self.jitter_offsets.size > 1 else None)
+        self._jitter_half = int(self.jitter_offsets[-1])
+        # crosstalk target of (source pixel, direction up/down/left/right), -1 if none or dead
+        h, w = self.shape
+        r, c = np.divmod(np.arange(self.n_pixels), w)
+        nbr = np.full((self.n_pixels, 4), -1, np.int64)
+        for d, (dr, dc) in enumerate(((-1, 0), (1, 0), (0, -1), (0, 1))):
+            ok = (r + dr >= 0) & (r + dr < h) & (c + dc >= 0) & (c + dc < w)
+            nbr[ok, d] = (r[ok] + dr) * w + c[ok] + dc
+        nbr[self.dead.ravel()] = -1  # a dead pixel fires nobody (it never fires anyway)
+        nbr[np.isin(nbr, np.flatnonzero(self.dead.ravel()))] = -1  # ... and is fired by nobody
+        self._nbr = nbr.ravel()
+        self._hist_dtype = histogram_dtype(self.pulses)
+
+    def __repr__(self) -> str:
+        return (f"Detector(shape={self.shape}, n_bins={self.n_bins}, pulses={self.pulses}, "
+                f"hot={int(self.hot.sum())}, dead={int(self.dead.sum())})")
+
+    # ---------------------------------------------------------------- input checks
+    def _check_inputs(self, signal_photons, background_rate_hz):
+        h, w = self.shape
+        k = self.n_bins
+        s = np.asarray(signal_photons)
+        b = np.asarray(background_rate_hz)
+        if s.shape != (h, w, k):
+            raise ValueError(f"signal_photons: expected shape {(h, w, k)} (H, W, K), got {s.shape}")
+        if b.shape != (h, w):
+            raise ValueError(f"background_rate_hz: expected shape {(h, w)} (H, W), got {b.shape}")
+        for name, a in (("signal_photons", s), ("background_rate_hz", b)):
+            if not (np.issubdtype(a.dtype, np.floating) or np.issubdtype(a.dtype, np.integer)) or a.dtype == bool:
+                raise ValueError(f"{name}: expected a real array, got dtype {a.dtype}")
+        bmin = b.min()
+        if not np.isfinite(b).all() or bmin < 0:
+            raise ValueError(f"background_rate_hz: must be finite and >= 0, got min {bmin!r}")
+        smin = s.min()
+        if not smin >= 0:  # also catches NaN
+            raise ValueError(f"signal_photons: must be >= 0 and not NaN, got min {smin!r}")
+        s_max = s.reshape(h * w, k).max(axis=1)
+        if not np.isfinite(s_max).all():
+            raise ValueError("signal_photons: must be finite, got inf")
+        return s, b, s_max
+
+    # ---------------------------------------------------------------- the law
+    def _law(self, signal_photons, background_rate_hz) -> _Law:
+        s, b, s_max = self._check_inputs(signal_photons, background_rate_hz)
+        k = self.n_bins
+        dead = self.dead.ravel()
+        # N_k = pde fill (S_k + B dt) + DCR dt ; the constant part:
+        n_const = (self.efficiency * b.ravel().astype(np.float64) + self.dcr_hz.ravel()) * self.bin_width_s
+        n_const[dead] = 0.0
+        p_fire = -np.expm1(-n_const * k)
+        sig_pix = np.flatnonzero((s_max > 0) & ~dead)
+        sig_row = np.full(self.n_pixels, -1, np.int64)
+        sig_row[sig_pix] = np.arange(sig_pix.size)
+        if sig_pix.size:
+            n_k = self.efficiency * s.reshape(self.n_pixels, k)[sig_pix].astype(np.float64)
+            n_k += n_const[sig_pix, None]
+            cdf = -np.expm1(-np.cumsum(n_k, axis=1))
+            p_fire[sig_pix] = cdf[:, -1]
+        else:
+            cdf = np.zeros((0, k))
+        bg = (sig_row < 0) & (n_const > 0)
+        with np.errstate(divide="ignore"):
+            neg_inv_n = np.where(bg, -1.0 / n_const, -1.0)
+        pf_bg = np.where(bg, p_fire, 0.0)
+        return _Law(n_const, p_fire, sig_row, sig_pix, cdf, neg_inv_n, pf_bg)
+
+    def mean_events(self, signal_photons, background_rate_hz) -> np.ndarray:
+        """Mean primary events per bin ``N_k = pde fill (S_k + B dt) + DCR dt``.
+
+        Parameters
+        ----------
+        signal_photons : (H, W, K) array
+            Signal photons per pulse per bin before PDE and fill factor.
+        background_rate_hz : (H, W) array
+            Background photons per second before PDE and fill factor.
+
+        Returns
+        -------
+        (H, W, K) float64
+            N_k per pulse; 0 on dead pixels.
+        """
+        s, b, _ = self._check_inputs(signal_photons, background_rate_hz)
+        n = self.efficiency * s.astype(np.float64)
+        n += ((self.efficiency * b + self.dcr_hz) * self.bin_width_s)[..., None]
+        n[self.dead] = 0.0
+        return n
+
+    def first_detection_law(self, signal_photons, background_rate_hz) -> tuple[np.ndarray, np.ndarray]:
+        """Exact per-pulse law of the recorded TDC code, with jitter, without crosstalk.
+
+        ``P_k = exp(-sum_{j<k} N_j)(1 - exp(-N_k))`` convolved with the jitter kernel;
+        mass jittered outside the gate goes to "none".
+
+        Returns
+        -------
+        prob : (H, W, K) float64
+            Probability per pulse that the pixel records a detection in bin k.
+        prob_none : (H, W) float64
+            Probability of no recorded detection.
+        """
+        n = self.mean_events(signal_photons, background_rate_hz)
+        lam = np.cumsum(n, axis=-1)
+        p = np.exp(-(lam - n)) * -np.expm1(-n)  # exp(-sum_{j<k} N_j) (1 - exp(-N_k))
+        if self.jitter_offsets.size > 1:
+            k = self.n_bins
+            pj = np.zeros_like(p)
+            for d, wd in zip(self.jitter_offsets, self.jitter_weights):
+                if d >= 0:
+                    if d < k:
+                        pj[..., d:] += wd * p[..., : k - d]
+                elif -d < k:
+                    pj[..., : k + d] += wd * p[..., -d:]
+            p = pj
+        return p, np.clip(1.0 - p.sum(axis=-1), 0.0, 1.0)
+
+    def expected_signal_pe(self, signal_photons) -> np.ndarray:
+        """Expected signal photoelectrons per pulse, ``pde fill sum_k S_k`` (truth).
+
+        Parameters
+        ----------
+        signal_photons : (H, W, K) array
+
+        Returns
+        -------
+        (H, W) float32
+            0 on dead pixels.
+        """
+        s = np.asarray(signal_photons)
+        if s.shape != (*self.shape, self.n_bins):
+            raise ValueError(f"signal_photons: expected shape {(*self.shape, self.n_bins)}, got {s.shape}")
+        e = self.efficiency * s.sum(axis=-1, dtype=np.float64)
+        e[self.dead] = 0.0
+        return e.astype(np.float32)
+
+    def expected_background_pe(self, background_rate_hz) -> np.ndarray:
+        """Expected background + dark primary events per gate, ``(pde fill B + DCR) K dt`` (truth).
+
+        Parameters
+        ----------
+        background_rate_hz : (H, W) array
+            Background photons per second before PDE and fill factor.
+
+        Returns
+        -------
+        (H, W) float32
+            Includes hot-pixel DCR; 0 on dead pixels.
+        """
+        b = np.asarray(background_rate_hz, dtype=np.float64)
+        if b.shape != self.shape:
+            raise ValueError(f"background_rate_hz: expected shape {self.shape}, got {b.shape}")
+        e = (self.efficiency * b + self.dcr_hz) * self.gate_s
+        e[self.dead] = 0.0
+        return e.astype(np.float32)
+
+    # ---------------------------------------------------------------- sampling primitives
+    def _sample_bins(self, law: _Law, pix: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Pre-jitter first-detection bin of one detection of each pixel ``pix`` (given it
+        fired), from uniforms ``u``; any pixel order."""
+        # background-only: F(k) = 1 - exp(-n (k+1)), so k = floor(ln(1 - U F(K-1)) / -n)
+        x = np.log1p(-u * law.pf_bg[pix])
+        x *= law.neg_inv_n[pix]
+        bins = x.astype(np.int64)  # x >= 0: truncation is floor
+        np.minimum(bins, self.n_bins - 1, out=bins)
+        if law.sig_pix.size:
+            rows = law.sig_row[pix]
+            sel = np.flatnonzero(rows >= 0)
+            if sel.size:
+                bins[sel] = self._bisect(law, rows[sel], u[sel])
+        return bins
+
+    def _bisect(self, law: _Law, rows: np.ndarray, u: np.ndarray) -> np.ndarray:
+        """Smallest k with cdf[row, k] > u * p_fire[row] (vectorised bisection)."""
+        k = self.n_bins
+        flat = law.cdf.ravel()
+        base = rows * k
+        v = u * law.cdf[rows, -1]
+        lo = np.zeros(rows.size, np.int64)
+        hi = np.full(rows.size, k - 1, np.int64)
+        for _ in range(max(1, int(math.ceil(math.log2(k))) + 1)):
+            mid = (lo + hi) >> 1
+            go = flat[base + mid] > v
+            hi = np.where(go, mid, hi)
+            lo = np.where(go, lo, mid + 1)
+        return hi
+
+    def _jitter(self, bins: np.ndarray, rng) -> np.ndarray:
+        """Add a jitter offset to every bin; lost detections (outside the gate) become K."""
+        k = self.n_bins
+        if self._jitter_sampler is None:
+            return bins
+        b = bins + self._jitter_sampler.draw(rng, bins.size)
+        b[b.astype(np.uint64) >= k] = k
+        return b
+
+    @staticmethod
+    def _bernoulli_positions(n_slots: int, p: float, rng) -> np.ndarray:
+        """Sorted positions of the successes of n_slots Bernoulli(p) trials, drawn by
+        geometric skipping (cost ~ n_slots p)."""
+        pos = []
+        last = -1  # position of the last success drawn so far
+        while last < n_slots:
+            rest = (n_slots - last - 1) * p  # expected successes still to come
+            size = int(rest + 6 * math.sqrt(rest) + 64)
+            g = np.cumsum(rng.geometric(p, size=size), dtype=np.int64) + last
+            pos.append(g)
+            last = int(g[-1])
+        idx = np.concatenate(pos)
+        return idx[idx < n_slots]
+
+    def _coin_edges(self, n_pulses: int, rng) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Successful crosstalk coins over (pulse, source, direction), sparse.
+
+        Returns (pulse, source pixel, target pixel) of every success whose target exists
+        and is not dead (a coin is a Bernoulli(p) per pulse and directed edge; the
+        successes are found by geometric skipping, so the cost is ~ 4 M H W p).
+        """
+        idx = self._bernoulli_positions(n_pulses * self.n_pixels * 4, self.crosstalk, rng)
+        per_pulse = self.n_pixels * 4
+        m = idx // per_pulse
+        rem = idx - m * per_pulse  # = 4 source + direction
+        dst = self._nbr[rem]
+        ok = np.flatnonzero(dst >= 0)
+        return m[ok], rem[ok] >> 2, dst[ok]
+
+    # ---------------------------------------------------------------- histogram mode
+    def sample_histogram(self, signal_photons, background_rate_hz, rng: np.random.Generator) -> np.ndarray:
+        """Draw one frame histogram directly (histogram mode).
+
+        Exact per pixel when ``crosstalk_probability = 0``; with crosstalk, the tree
+        approximation of the module docstring. Cost ~ detections + signal-bearing pixels
+        x K + 4 M H W p, not M K.
+
+        Parameters
+        ----------
+        signal_photons : (H, W, K) array
+            Signal photons per pulse per bin before PDE and fill factor.
+        background_rate_hz : (H, W) array
+            Background photons per second before PDE and fill factor.
+        rng : numpy.random.Generator
+            This frame's random stream.
+
+        Returns
+        -------
+        (H, W, K) uint16 (uint32 if M > 65535)
+            First detections per bin summed over the M pulses.
+        """
+        rng = _validate_rng(rng)
+        law = self._law(signal_photons, background_rate_hz)
+        m, npx, k = self.pulses, self.n_pixels, self.n_bins
+        xt_pix = xt_bins = None
+        w_xt = 0
+        if self.crosstalk > 0:
+            xt_pix, xt_bins = self._crosstalk_pairs(law, rng)
+            w_xt = np.bincount(xt_pix, minlength=npx)
+        counts = rng.binomial(m - w_xt, law.p_fire)
+        half = self._jitter_half
+        width = k + 2 * half  # local histogram with room for jitter outside the gate
+        out = np.empty((npx, k), self._hist_dtype)
+        chunk = max(1, (1 << 17) // width)  # pixel blocks: cache-sized work arrays
+        offsets = np.arange(chunk, dtype=np.float64) * width + half  # row of each pixel in the block
+        starts = np.concatenate([[0], np.cumsum(counts)])
+        # signal-bearing pixels, all at once: bisection in their CDF
+        c_sig = counts[law.sig_pix]
+        sig_starts = np.concatenate([[0], np.cumsum(c_sig)])
+        sig_bins = self._bisect(law, np.repeat(np.arange(law.sig_pix.size), c_sig), rng.random(int(sig_starts[-1])))
+        for p0 in range(0, npx, chunk):
+            p1 = min(npx, p0 + chunk)
+            c = counts[p0:p1]
+            n = int(starts[p1] - starts[p0])
+            pid = np.repeat(np.arange(p1 - p0), c)
+            # background-only pixels: truncated geometric by inverse CDF
+            x = np.log1p(-rng.random(n) * law.pf_bg[p0:p1][pid])
+            x *= law.neg_inv_n[p0:p1][pid]
+            np.minimum(x, k - 0.5, out=x)
+            j0, j1 = np.searchsorted(law.sig_pix, [p0, p1])
+            if sig_starts[j1] > sig_starts[j0]:
+                cs = c_sig[j0:j1]
+                first = np.repeat(starts[law.sig_pix[j0:j1]] - starts[p0] - (sig_starts[j0:j1] - sig_starts[j0]), cs)
+                x[first + np.arange(int(cs.sum()))] = sig_bins[sig_starts[j0]:sig_starts[j1]]
+            if self._jitter_sampler is not None:
+                x += self._jitter_sampler.draw(rng, n)
+            x += offsets[pid]
+            local = np.bincount(x.astype(np.intp), minlength=(p1 - p0) * width)
+            out[p0:p1] = local.reshape(p1 - p0, width)[:, half:half + k]
+        if xt_pix is not None and xt_pix.size:
+            b = self._jitter(xt_bins, rng)
+            keep = b < k
+            uniq, cnt = np.unique(xt_pix[keep] * k + b[keep], return_counts=True)
+            flat = out.reshape(-1)
+            flat[uniq] += cnt.astype(out.dtype)
+        return out.reshape(*self.shape, k)
+
+    def _crosstalk_pairs(self, law: _Law, rng) -> tuple[np.ndarray, np.ndarray]:
+        """(pixel, pre-jitter bin) of each (pixel, pulse) that receives a crosstalk candidate.
+
+        Tree (Bethe) sampling: a successful coin u -> v in pulse m brings v the firing time
+        of u *excluding v*: ``T_u = min(X_u, T_w for w -> u coins, w != v)``, each X an
+        independent draw of that pixel's own law, recursively (a subcritical branching
+        process: 3 p < 1). Exact where the coin paths form no loop.
+        Sorted by pixel; each entry is one detection (the pixel surely fires in that pulse).
+        """
+        m_, npx, k = self.pulses, self.n_pixels, self.n_bins
+        m, src, dst = self._coin_edges(m_, rng)
+        levels = []  # per tree level: (firing time of the node's source, index of its parent node)
+        cur, excl, parent = src, dst, None
+        while cur.size:
+            t_node = np.full(cur.size, k, np.int64)
+            fire = np.flatnonzero(rng.random(cur.size) < law.p_fire[cur])  # own primary
+            t_node[fire] = self._sample_bins(law, cur[fire], rng.random(fire.size))
+            levels.append((t_node, parent))
+            pos = self._bernoulli_positions(cur.size * 4, self.crosstalk, rng)  # coins w -> cur
+            node = pos >> 2
+            w = self._nbr[cur[node] * 4 + (pos & 3)]
+            ok = np.flatnonzero((w >= 0) & (w != excl[node]))  # not back to the node's target
+            parent = node[ok]
+            cur, excl = w[ok], cur[parent]
+        for i in range(len(levels) - 1, 0, -1):  # bottom-up: T = min(own, children)
+            t_child, par = levels[i]
+            np.minimum.at(levels[i - 1][0], par, t_child)
+        t = levels[0][0] if levels else np.zeros(0, np.int64)
+        fired = np.flatnonzero(t < k)
+        m, dst, t = m[fired], dst[fired], t[fired]
+        key = (dst * m_ + m) * k + t
+        key.sort()
+        pair = key // k
+        first = np.ones(pair.size, bool)
+        first[1:] = pair[1:] != pair[:-1]
+        pair = pair[first]
+        tmin = key[first] - pair * k
+        v = pair // m_
+        own = np.flatnonzero(rng.random(v.size) < law.p_fire[v])  # v's own primary, same pulse
+        t_own = self._sample_bins(law, v[own], rng.random(own.size))
+        tmin[own] = np.minimum(tmin[own], t_own)
+        return v, tmin
+
+    # ---------------------------------------------------------------- events mode
+    def sample_events(self, signal_photons, background_rate_hz, rng: np.random.Generator) -> Events:
+        """Draw the raw per-pulse detections of one frame (events mode, exact crosstalk).
+
+        Parameters
+        ----------
+        signal_photons : (H, W, K) array
+            Signal photons per pulse per bin before PDE and fill factor.
+        background_rate_hz : (H, W) array
+            Background photons per second before PDE and fill factor.
+        rng : numpy.random.Generator
+            This frame's random stream.
+
+        Returns
+        -------
+        Events
+            Sorted by (pulse, row, col); one entry per recorded detection.
+        """
+        rng = _validate_rng(rng)
+        law = self._law(signal_photons, background_rate_hz)
+        m_, npx, k = self.pulses, self.n_pixels, self.n_bins
+        chunk = max(1, _PULSE_CHUNK_ELEMS // npx)
+        parts = []
+        for m0 in range(0, m_, chunk):
+            c = min(chunk, m_ - m0)
+            fired = np.flatnonzero(rng.random((c, npx)) < law.p_fire)  # own primary, per pulse
+            t = np.full(c * npx, k, np.int32)
+            t[fired] = self._sample_bins(law, fired % npx, rng.random(fired.size))
+            if self.crosstalk > 0:
+                pm, src, dst = self._coin_edges(c, rng)
+                src = pm * npx + src
+                dst = pm * npx + dst
+                while True:  # T_v = min(T_v, T_u) over successful coins u -> v, to the fixed point
+                    ts = t[src]
+                    upd = ts < t[dst]
+                    if not upd.any():
+                        break
+                    np.minimum.at(t, dst[upd], ts[upd])
+            idx = np.flatnonzero(t < k)
+            b = self._jitter(t[idx].astype(np.int64), rng)
+            keep = b < k
+            idx, b = idx[keep], b[keep]
+            pulse, pix = np.divmod(idx, npx)
+            parts.append((pulse + m0, pix, b))
+        pulse = np.concatenate([p[0] for p in parts]).astype(np.uint32)
+        pix = np.concatenate([p[1] for p in parts])
+        b = np.concatenate([p[2] for p in parts]).astype(np.uint32)
+        row, col = np.divmod(pix, self.shape[1])
+        return Events(pulse, row.astype(np.uint16), col.astype(np.uint16), b, self.shape, k, m_)
+
+    # ---------------------------------------------------------------- dispatch
+    def sample(self, signal_photons, background_rate_hz, rng: np.random.Generator) -> DetectorOutput:
+        """One frame in the configured ``mode``: histogram, plus the raw events in events mode."""
+        if self.config.mode == "events":
+            ev = self.sample_events(signal_photons, background_rate_hz, rng)
+            return DetectorOutput(ev.to_histogram(), ev)
+        return DetectorOutput(self.sample_histogram(signal_photons, background_rate_hz, rng), None)
