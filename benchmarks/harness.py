@@ -1,0 +1,732 @@
+"""One-pass evaluation of trackers on sequence stores, one result file per pair.
+
+Protocol (got-10k / OTB one-pass evaluation, OPE)
+-------------------------------------------------
+* Each tracker runs once over each sequence, frames in order, with no re-initialisation.
+* It is initialised on the *initialisation frame* ``f0``: the first frame where the
+  target is present (``visible`` in the store), frame 0 when it never is. A tracker
+  whose class sets ``needs_box = True`` gets the true box of ``f0`` (its four corners,
+  MODEL.md §1 coordinates); one that does not (``improved-meanshift``) gets no box and
+  must find the target itself. The oracle (below) is handed the truth of every frame.
+* Frames before ``f0`` are recorded as "no target" without calling the tracker. The
+  initialisation frame is recorded but **not scored** (GOT-10k skips it too: a tracker
+  given the true box would score it for free). Scores are over frames ``f0 + 1 .. N-1``.
+* ``update`` is timed per frame with ``time.perf_counter``; ``init`` is timed and stored
+  but does not count towards FPS.
+* A tracker that raises (in its constructor, ``init`` or ``update``), or returns a state
+  that is not a valid :class:`tracker.TrackState`, is *isolated*: its result file records
+  ``status = "crashed"`` with the frame, the exception and its traceback; other trackers
+  and sequences go on. Crashed results carry no scores.
+
+Result files (``results_dir`` = ``OUT/results``)::
+
+    results/<tracker>/<sequence>.json      per-frame record + summary (format below)
+    results/<tracker>/<sequence>.txt       OTB text export: x,y,w,h per frame (importer.py)
+    results/<tracker>/<sequence>_time.txt  seconds per frame (OTB/GOT-10k time file)
+
+A JSON result holds ``format = "gmapd-track-result"``, ``format_version``, ``tracker``,
+``params``, ``init`` (``"true-box"``, ``"none"``, ``"truth"`` or ``"imported"``),
+``sequence`` (``id``, ``path``, ``scenario``, ``seed``, ``n_frames``, ``fingerprint``),
+``status`` (``"ok"`` | ``"crashed"``), ``error`` (null or ``{type, message, frame,
+traceback}``), ``init_frame``, ``scored_from``, ``frames`` (per-frame lists
+``center_px`` [x, y] | null, ``corners_px`` 4 x [x, y] | null, ``size_m`` [W, H] | null,
+``lost``, ``score``, ``time_s``; null for frames never reached), ``init_time_s``,
+``summary`` (:func:`benchmarks.metrics.summarise` over the scored frames, NaN as null;
+``track_loss_frame`` indexes the full sequence), ``software`` and ``created_unix``.
+
+Files are written to a temporary name and renamed, so a killed run never leaves a
+result that looks finished. On a rerun a pair is skipped when its JSON exists with
+``status = "ok"`` for the same tracker parameters and the same store fingerprint;
+crashed pairs are run again (the tracker may have been fixed).
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import os
+import sys
+import time
+import traceback
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterable, Sequence as SequenceT
+
+import numpy as np
+
+from . import metrics
+
+FORMAT = "gmapd-track-result"
+FORMAT_VERSION = 1
+ORACLE = "oracle"
+"""Name of the harness-internal perfect tracker (truth replayed); not in ``tracker.names()``."""
+
+INIT_LABELS = {
+    "true-box": "true first box",
+    "none": "none (starts from nothing)",
+    "truth": "truth every frame (reference)",
+    "imported": "outside tracker (its own)",
+}
+
+
+# --------------------------------------------------------------------------- trackers
+
+class OracleTracker:
+    """The perfect tracker: replays the truth of every frame (a harness-internal reference).
+
+    It reads ``frame.truth``, which real trackers must never do, so it is not registered
+    in :mod:`tracker` and ``tracker.names()`` does not list it. On a frame where the target
+    is absent it reports no target (lost), as a perfect tracker should; its size estimate
+    is the body size. It scores CLE 0, precision 1, average overlap 1, state accuracy 1
+    and success AUC 20/21 (see :data:`benchmarks.metrics.RULES`).
+    """
+
+    name = ORACLE
+    needs_box = True
+
+    def init(self, frame, box=None):
+        return self.update(frame)
+
+    def update(self, frame):
+        from tracker.base import TrackState
+
+        t = frame.truth
+        if not t.visible:
+            return TrackState.lost_state()
+        return TrackState(np.array(t.center_px, float), np.array(t.corners_px, float),
+                          np.array(t.size_body_m, float), False, 1.0)
+
+
+@dataclass
+class TrackerSpec:
+    """How the harness builds one tracker.
+
+    Attributes
+    ----------
+    name : str
+        Name in the result files and tables (``/`` and whitespace not allowed).
+    factory : callable () -> tracker
+        Builds a fresh tracker object with ``init(frame, box=None)`` and ``update(frame)``
+        returning :class:`tracker.TrackState`; called once per sequence.
+    params : dict
+        Keyword parameters, recorded in the result (a change reruns the pair).
+    """
+
+    name: str
+    factory: Callable[[], Any]
+    params: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        if not self.name or any(c in self.name for c in "/\\\n\t ") or self.name.startswith("."):
+            raise ValueError(f"trackers: name {self.name!r} cannot be used as a file name")
+
+
+def resolve_trackers(trackers) -> list[TrackerSpec]:
+    """Tracker specs from names, ``(name, factory)`` pairs or :class:`TrackerSpec`.
+
+    ``None`` means every registered tracker (``tracker.names()``); ``"oracle"`` is the
+    harness-internal :class:`OracleTracker`; any other string goes to ``tracker.create``.
+    A comma-separated string is split.
+
+    Raises
+    ------
+    ValueError
+        An unknown tracker name (listing the known ones) or a duplicate.
+    """
+    if trackers is None:
+        import tracker
+
+        trackers = list(tracker.names())
+        if not trackers:
+            raise ValueError("trackers: no tracker is registered (tracker.names() is empty)")
+    elif isinstance(trackers, str):
+        trackers = [t.strip() for t in trackers.split(",") if t.strip()]
+    out: list[TrackerSpec] = []
+    for t in trackers:
+        if isinstance(t, TrackerSpec):
+            spec = t
+        elif isinstance(t, tuple) and len(t) == 2 and callable(t[1]):
+            spec = TrackerSpec(str(t[0]), t[1])
+        elif isinstance(t, str):
+            spec = _named_spec(t)
+        else:
+            raise ValueError(f"trackers: expected a name, (name, factory) or TrackerSpec, got {t!r}")
+        if any(s.name == spec.name for s in out):
+            raise ValueError(f"trackers: {spec.name!r} given twice")
+        out.append(spec)
+    if not out:
+        raise ValueError("trackers: empty list")
+    return out
+
+
+def _named_spec(name: str) -> TrackerSpec:
+    if name == ORACLE:
+        return TrackerSpec(ORACLE, OracleTracker)
+    import tracker
+
+    known = list(getattr(tracker, "names", lambda: [])())
+    if name not in known:
+        raise ValueError(f"trackers: unknown tracker {name!r}; available: "
+                         f"{', '.join(known + [ORACLE])}")
+    return TrackerSpec(name, lambda: tracker.create(name))
+
+
+# ------------------------------------------------------------------------ sequences
+
+@dataclass
+class SequenceData:
+    """A sequence loaded once for every tracker: frames, truth and identity.
+
+    ``frames`` are :class:`sim.frame.Frame` objects built from whole-array reads (the
+    histogram is read lazily, per frame, only if a tracker touches it).
+    """
+
+    id: str
+    path: Path
+    scenario: str
+    seed: int
+    fingerprint: str
+    frames: list
+    center_px: np.ndarray          # (N, 2)
+    corners_px: np.ndarray         # (N, 4, 2)
+    size_body_m: np.ndarray        # (N, 2)
+    size_deployed_m: np.ndarray    # (N, 2)
+    present: np.ndarray            # (N,) bool
+    shape: tuple[int, int]
+    attributes: dict = field(default_factory=dict)  # name -> (N,) labels, see leaderboard
+
+    @property
+    def n_frames(self) -> int:
+        return len(self.present)
+
+    def release_images(self) -> None:
+        """Drop the frames (images) and keep truth and attributes: enough to score."""
+        self.frames = []
+
+    @property
+    def init_frame(self) -> int:
+        """First frame with the target present (0 when it never is)."""
+        idx = np.flatnonzero(self.present)
+        return int(idx[0]) if idx.size else 0
+
+
+def _lazy_frame_class():
+    from sim.frame import Frame
+
+    class StoreFrame(Frame):
+        """A :class:`sim.frame.Frame` whose histogram is read from the store on access."""
+
+        def __init__(self, group, **kw):
+            object.__setattr__(self, "_group", group)
+            super().__init__(histogram=None, **kw)
+
+        @property
+        def histogram(self):
+            return np.asarray(self._group["histogram"][self.index])
+
+        @histogram.setter
+        def histogram(self, value):  # the dataclass __init__ assigns None; ignore it
+            pass
+
+    return StoreFrame
+
+
+def load_sequence(path, *, seq_id: str | None = None) -> SequenceData:
+    """Open a store and read what the harness needs (everything but the histograms).
+
+    Raises
+    ------
+    sim.store.StoreError
+        ``path`` is not a complete sequence store.
+    """
+    from sim.frame import Truth
+    from sim.sequence import open_sequence
+
+    seq = open_sequence(path)
+    g = seq._g
+    n = len(seq)
+    if n < 2:
+        raise ValueError(f"{path}: a sequence needs at least 2 frames to be scored, has {n}")
+    arr = {k: np.asarray(g[k][:]) for k in (
+        "intensity", "range_m", "signal_photons", "background_pe", "coverage", "range_map_m",
+        "center_px", "corners_px", "true_range_m", "size_body_m", "size_deployed_m",
+        "visible", "time_s")}
+    gate = (np.asarray(g["gate_start_m"][:]) if "gate_start_m" in seq._names
+            else np.full(n, seq.scenario.detector.gate_start_m))
+    gate = np.where(np.isfinite(gate), gate, seq.scenario.detector.gate_start_m)
+    StoreFrame = _lazy_frame_class()
+    frames = []
+    for i in range(n):
+        truth = Truth(center_px=arr["center_px"][i], corners_px=arr["corners_px"][i],
+                      range_m=float(arr["true_range_m"][i]), size_body_m=arr["size_body_m"][i],
+                      size_deployed_m=arr["size_deployed_m"][i], visible=bool(arr["visible"][i]),
+                      mask=arr["coverage"][i] > 0, coverage=arr["coverage"][i],
+                      range_map_m=arr["range_map_m"][i])
+        frames.append(StoreFrame(
+            g, index=i, time_s=float(arr["time_s"][i]), intensity=arr["intensity"][i],
+            range_m=arr["range_m"][i], signal_photons=arr["signal_photons"][i],
+            background_pe=arr["background_pe"][i], truth=truth, ifov_deg=seq.ifov_deg,
+            pulses=seq.scenario.detector.pulses_per_frame, gate_start_m=float(gate[i]),
+            bin_width_m=seq.bin_width_m))
+    from .leaderboard import frame_attributes
+
+    present = arr["visible"].astype(bool)
+    attrs = frame_attributes(
+        center_px=arr["center_px"], corners_px=arr["corners_px"],
+        true_range_m=arr["true_range_m"], coverage=arr["coverage"],
+        signal_photons=arr["signal_photons"], background_pe=arr["background_pe"],
+        present=present, time_s=arr["time_s"])
+    return SequenceData(
+        id=seq_id or Path(path).resolve().name, path=Path(path), scenario=seq.name,
+        seed=seq.seed, fingerprint=str(seq.meta.get("fingerprint", "")), frames=frames,
+        center_px=arr["center_px"].astype(float), corners_px=arr["corners_px"].astype(float),
+        size_body_m=arr["size_body_m"].astype(float),
+        size_deployed_m=arr["size_deployed_m"].astype(float),
+        present=present, shape=tuple(arr["intensity"].shape[1:3]), attributes=attrs)
+
+
+# ---------------------------------------------------------------------- running
+
+def _params_hash(params: dict) -> str:
+    return hashlib.sha256(json.dumps(params, sort_keys=True, default=str).encode()).hexdigest()[:12]
+
+
+def _check_state(state, shape) -> tuple:
+    """(center (2,) | None, corners (4, 2) | None, size (2,) | None, lost, score) or raise."""
+    for attr in ("center_px", "corners_px", "size_m", "lost", "score"):
+        if not hasattr(state, attr):
+            raise TypeError(f"tracker returned {type(state).__name__} without .{attr}")
+
+    def arr(v, shp, what):
+        if v is None:
+            return None
+        a = np.asarray(v, dtype=float)
+        if a.shape != shp:
+            raise ValueError(f"tracker returned {what} of shape {a.shape}, expected {shp}")
+        return a if np.isfinite(a).all() else None
+
+    lost = bool(state.lost)
+    center = arr(state.center_px, (2,), "center_px")
+    corners = arr(state.corners_px, (4, 2), "corners_px")
+    size = arr(state.size_m, (2,), "size_m")
+    score = float(state.score) if state.score is not None else float("nan")
+    if lost:
+        center = corners = size = None
+    return center, corners, size, lost, score
+
+
+def _empty_frames(n: int) -> dict:
+    return {"center_px": [None] * n, "corners_px": [None] * n, "size_m": [None] * n,
+            "lost": [True] * n, "score": [0.0] * n, "time_s": [None] * n}
+
+
+def track_sequence(spec: TrackerSpec, data: SequenceData) -> dict:
+    """Run one tracker over one loaded sequence (one pass) and return the result record.
+
+    Never raises because of the tracker: an exception (or an invalid state) ends the pass
+    and is recorded with ``status = "crashed"``.
+    """
+    n = data.n_frames
+    f0 = data.init_frame
+    fr = _empty_frames(n)
+    error = None
+    init_kind = "none"
+    init_time = None
+    frame_i = None
+    try:
+        frame_i = -1
+        trk = spec.factory()
+        needs_box = bool(getattr(trk, "needs_box", False))
+        if isinstance(trk, OracleTracker):
+            init_kind = "truth"
+        elif needs_box:
+            init_kind = "true-box"
+        if needs_box and not data.present[f0]:
+            pass  # never present: a tracker needing a box cannot start; all "no target"
+        else:
+            frame_i = f0
+            box = data.corners_px[f0].copy() if needs_box else None
+            t0 = time.perf_counter()
+            state = trk.init(data.frames[f0], box=box) if needs_box else trk.init(data.frames[f0])
+            init_time = time.perf_counter() - t0
+            _store(fr, f0, _check_state(state, data.shape), init_time)
+            for i in range(f0 + 1, n):
+                frame_i = i
+                t0 = time.perf_counter()
+                state = trk.update(data.frames[i])
+                dt = time.perf_counter() - t0
+                _store(fr, i, _check_state(state, data.shape), dt)
+    except Exception as exc:  # isolate the tracker: record and go on
+        error = {"type": type(exc).__name__, "message": str(exc), "frame": frame_i,
+                 "traceback": traceback.format_exc()}
+        for i in range(max(frame_i if frame_i is not None else 0, 0), n):
+            for k in fr:
+                fr[k][i] = None
+    rec = {
+        "format": FORMAT, "format_version": FORMAT_VERSION, "tracker": spec.name,
+        "params": spec.params, "params_hash": _params_hash(spec.params), "init": init_kind,
+        "sequence": {"id": data.id, "path": str(data.path), "scenario": data.scenario,
+                     "seed": data.seed, "n_frames": n, "fingerprint": data.fingerprint},
+        "status": "crashed" if error else "ok", "error": error,
+        "init_frame": f0, "scored_from": f0 + 1, "frames": fr, "init_time_s": init_time,
+        "software": _software(), "created_unix": time.time(),
+    }
+    rec["summary"] = None if error else score(rec, data)
+    return rec
+
+
+def _store(fr: dict, i: int, st: tuple, dt: float) -> None:
+    center, corners, size, lost, sc = st
+    fr["center_px"][i] = None if center is None else center.tolist()
+    fr["corners_px"][i] = None if corners is None else corners.tolist()
+    fr["size_m"][i] = None if size is None else size.tolist()
+    fr["lost"][i] = lost
+    fr["score"][i] = sc
+    fr["time_s"][i] = dt
+
+
+def _software() -> dict:
+    from importlib.metadata import PackageNotFoundError, version
+
+    out = {"python": sys.version.split()[0]}
+    for pkg in ("gmapd-bench", "numpy", "shapely"):
+        try:
+            out[pkg] = version(pkg)
+        except PackageNotFoundError:
+            out[pkg] = "absent"
+    return out
+
+
+# ------------------------------------------------------------------------ scoring
+
+def prediction_arrays(rec: dict) -> dict[str, np.ndarray]:
+    """Per-frame prediction arrays of a result record, NaN where nothing was reported.
+
+    Returns ``center_px`` (N, 2), ``corners_px`` (N, 4, 2), ``size_m`` (N, 2),
+    ``lost`` (N,) bool, ``score`` (N,), ``time_s`` (N,).
+    """
+    fr = rec["frames"]
+    n = len(fr["lost"])
+
+    def stack(key, shp):
+        out = np.full((n, *shp), np.nan)
+        for i, v in enumerate(fr[key]):
+            if v is not None:
+                out[i] = np.asarray(v, dtype=float)
+        return out
+
+    lost = np.array([True if v is None else bool(v) for v in fr["lost"]])
+    return {"center_px": stack("center_px", (2,)), "corners_px": stack("corners_px", (4, 2)),
+            "size_m": stack("size_m", (2,)), "lost": lost,
+            "score": np.array([np.nan if v is None else float(v) for v in fr["score"]]),
+            "time_s": np.array([np.nan if v is None else float(v) for v in fr["time_s"]])}
+
+
+def score(rec: dict, data: SequenceData) -> dict:
+    """:func:`benchmarks.metrics.summarise` of a result over its scored frames.
+
+    Scored frames are ``rec["scored_from"] .. N - 1``; ``track_loss_frame`` is returned
+    as an index into the whole sequence. When no frame was timed (an imported result
+    without a time file) ``fps`` is NaN.
+    """
+    p = prediction_arrays(rec)
+    s = slice(int(rec["scored_from"]), data.n_frames)
+    if len(p["lost"]) != data.n_frames:
+        raise ValueError(f"result for {data.id!r} has {len(p['lost'])} frames, "
+                         f"the sequence {data.n_frames}")
+    times = p["time_s"][s]
+    timed = np.isfinite(times).any() and np.nansum(times) > 0
+    out = metrics.summarise(
+        pred_center_px=p["center_px"][s], pred_corners_px=p["corners_px"][s],
+        pred_size_m=p["size_m"][s], lost=p["lost"][s], true_center_px=data.center_px[s],
+        true_corners_px=data.corners_px[s], size_body_m=data.size_body_m[s],
+        size_deployed_m=data.size_deployed_m[s], present=data.present[s],
+        frame_time_s=times if timed else np.ones(len(times)))
+    if not timed:
+        out["fps"] = float("nan")
+    if out["track_loss_frame"] is not None:
+        out["track_loss_frame"] = int(out["track_loss_frame"]) + s.start
+    return out
+
+
+# --------------------------------------------------------------------- result files
+
+def result_path(results_dir, tracker_name: str, seq_id: str) -> Path:
+    return Path(results_dir) / tracker_name / f"{seq_id}.json"
+
+
+def jsonable(obj):
+    """``obj`` with NaN/inf as None and numpy scalars/arrays as Python types (strict JSON)."""
+    if isinstance(obj, dict):
+        return {str(k): jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return jsonable(obj.tolist())
+    if isinstance(obj, (np.bool_,)):
+        return bool(obj)
+    if isinstance(obj, (np.integer,)):
+        return int(obj)
+    if isinstance(obj, (float, np.floating)):
+        f = float(obj)
+        return f if math.isfinite(f) else None
+    return obj
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def write_result(rec: dict, results_dir) -> Path:
+    """Write the JSON record and its OTB text and time exports; returns the JSON path."""
+    from .importer import format_boxes, result_boxes_xywh
+
+    path = result_path(results_dir, rec["tracker"], rec["sequence"]["id"])
+    xywh = result_boxes_xywh(rec, convention="otb")
+    _atomic_write(path.with_suffix(".txt"), format_boxes(xywh))
+    times = [("nan" if t is None else f"{t:.9f}") for t in rec["frames"]["time_s"]]
+    _atomic_write(path.with_name(f"{path.stem}_time.txt"), "\n".join(times) + "\n")
+    _atomic_write(path, json.dumps(jsonable(rec), allow_nan=False) + "\n")  # last: marks done
+    return path
+
+
+def read_result(path) -> dict:
+    """Read a JSON result file; ValueError naming the file when it is not one."""
+    path = Path(path)
+    try:
+        rec = json.loads(Path(path).read_text())
+    except FileNotFoundError:
+        raise
+    except (OSError, json.JSONDecodeError) as exc:
+        raise ValueError(f"{path}: not a readable result file: {exc}") from None
+    if not isinstance(rec, dict) or rec.get("format") != FORMAT:
+        raise ValueError(f"{path}: not a {FORMAT} file")
+    if rec.get("format_version", 0) > FORMAT_VERSION:
+        raise ValueError(f"{path}: result format {rec['format_version']} is newer than this software")
+    return rec
+
+
+def is_finished(path, spec: TrackerSpec, data: SequenceData) -> bool:
+    """A result that a rerun may skip: ok, same parameters, same store content."""
+    try:
+        rec = read_result(path)
+    except (FileNotFoundError, ValueError):
+        return False
+    return (rec.get("status") == "ok" and rec.get("params_hash") == _params_hash(spec.params)
+            and rec["sequence"].get("fingerprint") == data.fingerprint
+            and rec["sequence"].get("n_frames") == data.n_frames)
+
+
+@dataclass
+class RunLog:
+    """What :func:`evaluate` did: pairs (tracker, sequence id) run, skipped and crashed."""
+
+    ran: list[tuple[str, str]] = field(default_factory=list)
+    skipped: list[tuple[str, str]] = field(default_factory=list)
+    crashed: list[tuple[str, str]] = field(default_factory=list)
+    results: list[dict] = field(default_factory=list)
+
+
+def evaluate(sequences: Iterable[SequenceData], trackers, results_dir, *, force: bool = False,
+             progress: bool = False, log: RunLog | None = None) -> RunLog:
+    """Run every tracker on every sequence, writing one result file per pair.
+
+    Parameters
+    ----------
+    sequences : iterable of SequenceData (see :func:`load_sequence`)
+    trackers : anything :func:`resolve_trackers` accepts
+    results_dir : directory of the result files (``OUT/results``)
+    force : rerun pairs that are already finished
+    progress : one line per pair on stderr
+
+    Returns
+    -------
+    RunLog
+        Pairs run, skipped (finished earlier) and crashed, and every result record.
+    """
+    specs = resolve_trackers(trackers)
+    log = log or RunLog()
+    for data in sequences:
+        for spec in specs:
+            path = result_path(results_dir, spec.name, data.id)
+            pair = (spec.name, data.id)
+            if not force and is_finished(path, spec, data):
+                log.skipped.append(pair)
+                log.results.append(read_result(path))
+                if progress:
+                    print(f"bench: {spec.name} on {data.id}: finished earlier, skipped", file=sys.stderr)
+                continue
+            t0 = time.perf_counter()
+            rec = track_sequence(spec, data)
+            write_result(rec, results_dir)
+            log.ran.append(pair)
+            log.results.append(rec)
+            if rec["status"] == "crashed":
+                log.crashed.append(pair)
+            if progress:
+                what = (f"CRASHED at frame {rec['error']['frame']}: {rec['error']['type']}: "
+                        f"{rec['error']['message']}" if rec["status"] == "crashed"
+                        else f"AO {rec['summary']['average_overlap']:.3f}")
+                print(f"bench: {spec.name} on {data.id}: {what} "
+                      f"({time.perf_counter() - t0:.1f} s)", file=sys.stderr)
+    return log
+
+
+# ------------------------------------------------------------------ suites and run()
+
+def sequence_id(scene: str, seed: int) -> str:
+    """Store / result name of a suite entry: ``<scene>-s<seed>`` (``/`` becomes ``__``)."""
+    return f"{scene.replace('/', '__')}-s{seed}"
+
+
+def suite_stores(suite: str, data_dir, *, seeds: SequenceT[int] | None = None,
+                 frames: int | None = None, simulate: bool = True,
+                 progress: bool = True) -> list[tuple[str, Path]]:
+    """``(sequence id, store path)`` of every (scene, seed) of a suite, simulating any
+    store that is missing or partial into ``data_dir/<id>``.
+
+    Raises
+    ------
+    sim.ScenarioError
+        Unknown suite or scene.
+    sim.store.StoreError
+        A store exists at the path but was made from another scenario, seed or frame count.
+    """
+    from sim import catalog
+    from sim.scenario import with_overrides
+    from sim.simulate import store_record
+    from sim.store import StoreError, read_meta
+
+    entries = catalog.load_suite(suite)["entries"]
+    out = []
+    for e in entries:
+        scn = catalog.load(e["scene"])
+        n = frames if frames is not None else e["frames"]
+        for seed in (list(seeds) if seeds is not None else e["seeds"]):
+            over = {"run.seed": int(seed)}
+            if n is not None:
+                over["run.frames"] = int(n)
+            s = with_overrides(scn, **over)
+            sid = sequence_id(e["scene"], int(seed))
+            path = Path(data_dir) / sid
+            want = store_record(s)["fingerprint"]
+            ok = False
+            if path.exists():
+                try:
+                    meta = read_meta(path)
+                except StoreError:
+                    meta = None
+                if meta is not None and meta.get("fingerprint") != want:
+                    raise StoreError(f"{path}: holds a different sequence than suite {suite!r} "
+                                     f"asks for ({e['scene']}, seed {seed}, frames {s.run.frames}); "
+                                     f"delete it or choose another --data directory")
+                ok = meta is not None and meta.get("status") == "complete"
+            if not ok:
+                if not simulate:
+                    raise StoreError(f"{path}: sequence is missing; run without simulate=False")
+                from sim.simulate import simulate as run_sim
+
+                run_sim(s, path, resume=path.exists(), progress=progress)
+            out.append((sid, path))
+    return out
+
+
+@dataclass
+class BenchResult:
+    """What :func:`run` produced."""
+
+    out: Path
+    log: RunLog
+    board: dict
+    files: dict[str, Path]
+
+    @property
+    def ran(self):
+        return self.log.ran
+
+    @property
+    def skipped(self):
+        return self.log.skipped
+
+
+def run(suite: str | None = "default", trackers=None, out="gmapd-out", *,
+        seeds: SequenceT[int] | None = None, frames: int | None = None,
+        sequences: SequenceT | None = None, data=None, import_dir=None,
+        force: bool = False, plots: bool = True, report: bool = True,
+        progress: bool = True, console=None) -> BenchResult:
+    """Benchmark trackers on a suite and write the leaderboard, plots and report.
+
+    Parameters
+    ----------
+    suite : name of ``scenes/suites/<suite>.toml`` (``default``, ``paper``, ``long-range``);
+        ignored when ``sequences`` is given.
+    trackers : names (``tracker.names()`` plus ``"oracle"``), ``(name, factory)`` pairs or
+        :class:`TrackerSpec`; None = every registered tracker.
+    out : output directory: ``results/``, ``leaderboard.{md,csv,json}``,
+        ``attributes.csv``, ``plots/*.png``, ``report.html``.
+    seeds : override the suite's seeds for every entry.
+    frames : override the suite's frame counts.
+    sequences : store paths to benchmark instead of a suite (their directory name is the
+        sequence id).
+    data : where suite stores live / are simulated (default ``out/sequences``).
+    import_dir : results of outside trackers in OTB or GOT-10k layout, ranked with the
+        built-in ones (see :mod:`benchmarks.importer`).
+    force : rerun (tracker, sequence) pairs already finished.
+    plots, report : write the PNG figures and the HTML report.
+    progress : progress lines on stderr and the leaderboard printed on stdout.
+
+    Returns
+    -------
+    BenchResult
+    """
+    from . import leaderboard
+
+    out = Path(out)
+    results_dir = out / "results"
+    specs = resolve_trackers(trackers)  # fail on a bad name before simulating anything
+    if import_dir is not None and not Path(import_dir).is_dir():
+        raise FileNotFoundError(f"--import: {import_dir}: no such directory")
+    if sequences is not None:
+        stores = [(Path(p).resolve().name, Path(p)) for p in sequences]
+        if not stores:
+            raise ValueError("sequences: empty list")
+        ids = [s for s, _ in stores]
+        if len(set(ids)) != len(ids):
+            raise ValueError(f"sequences: two stores share a directory name: {ids}")
+        label = "custom"
+    else:
+        if suite is None:
+            raise ValueError("suite: give a suite name or a list of sequences")
+        stores = suite_stores(suite, Path(data) if data else out / "sequences", seeds=seeds,
+                              frames=frames, progress=progress)
+        label = suite
+    log = RunLog()
+    loaded: list[SequenceData] = []
+    for sid, path in stores:
+        d = load_sequence(path, seq_id=sid)
+        evaluate([d], specs, results_dir, force=force, progress=progress, log=log)
+        d.release_images()  # the leaderboard needs truth and attributes only
+        loaded.append(d)
+    if import_dir is not None:
+        from .importer import import_results
+
+        log.results.extend(import_results(import_dir, loaded,
+                                          taken={s.name for s in specs}))
+    board = leaderboard.build(log.results, loaded, suite=label)
+    files = leaderboard.write(board, out)
+    figures: dict[str, Path] = {}
+    if plots:
+        from . import plots as plots_mod
+
+        figures = plots_mod.write_all(board, log.results, loaded, out / "plots")
+        files.update(figures)
+    if report:
+        from .report import write_report
+
+        files["report"] = write_report(board, out / "report.html", plots=list(figures.values()))
+    if progress:
+        leaderboard.print_table(board, console=console)
+    return BenchResult(out=out, log=log, board=board, files=files)

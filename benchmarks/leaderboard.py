@@ -1,0 +1,546 @@
+"""Aggregate result records into a leaderboard: per scenario over seeds, overall, and
+broken down by per-frame attributes; write it as Markdown, CSV and JSON and print it.
+
+Aggregation
+-----------
+* Per sequence: :func:`benchmarks.metrics.summarise` over the scored frames (see
+  :mod:`benchmarks.harness` for the protocol).
+* Per scenario: the mean over its seeds with a 95 % percentile-bootstrap interval
+  (:func:`benchmarks.stats.bootstrap_mean_ci`, 10 000 resamples, seed 0); NaN values (a
+  metric undefined on a sequence, e.g. size error for a tracker without a size estimate)
+  are omitted and ``n`` counts the rest. One seed gives the degenerate interval.
+* Overall: the same over every sequence of the suite. Trackers are ranked by overall
+  success AUC, then state accuracy, then precision at 2 px; a tracker that crashed on (or, when imported,
+  lacks) any sequence is ranked after those that completed them all, its means being
+  over fewer sequences.
+
+Attributes (per frame, from the truth in the store; present scored frames only)
+-------------------------------------------------------------------------------
+``range``     true range: < 150 m, 150-700 m, >= 700 m.
+``speed``     apparent centre motion |c_t - c_(t-1)| [px/frame]: slow < 0.5, moderate
+              0.5-2, fast >= 2 (frame 0 and frames after a gap use the next frame).
+``attitude``  apparent attitude change of the true box from the previous frame, per
+              second of sequence time: "turning" when its long axis rotates at
+              >= 10 deg/s or its aspect ratio changes at >= 50 %/s (|d ln(aspect)/dt|
+              >= 0.5 /s; a yaw seen from the side changes the silhouette's width, not
+              its angle), else "steady". The rotation is left out when the box is
+              nearly square (aspect < 1.15: its axis is arbitrary).
+``edge``      near the FOV edge: the true centre within 8 px of the image border
+              (the border is at -0.5 and N - 0.5), else interior.
+``sbr``       signal-to-background ratio on the target pixels: sum of expected signal
+              photoelectrons per pulse over the pixels the target covers divided by the
+              expected background + dark events per gate over the same pixels: low < 1,
+              medium 1-10, high >= 10.
+Per attribute value the frames are pooled over all sequences: precision at 2 px,
+average overlap (mean IoU), success AUC and mean CLE over those frames.
+"""
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import time
+from pathlib import Path
+
+import numpy as np
+
+from . import metrics
+from .harness import INIT_LABELS, SequenceData, jsonable, prediction_arrays, score
+from .stats import bootstrap_mean_ci
+
+RANGE_BANDS_M = ((0.0, 150.0, "<150 m"), (150.0, 700.0, "150-700 m"), (700.0, math.inf, ">=700 m"))
+SPEED_BANDS_PX = ((0.0, 0.5, "slow <0.5 px/f"), (0.5, 2.0, "moderate 0.5-2 px/f"),
+                  (2.0, math.inf, "fast >=2 px/f"))
+ATTITUDE_RATE_DEG_S = 10.0
+ATTITUDE_ASPECT_RATE_PER_S = 0.5
+ATTITUDE_MIN_ASPECT = 1.15
+ATTITUDE_LABELS = ("steady", f"turning >={ATTITUDE_RATE_DEG_S:g} deg/s or >="
+                   f"{100 * ATTITUDE_ASPECT_RATE_PER_S:g} %/s aspect")
+EDGE_MARGIN_PX = 8.0
+SBR_BANDS = ((0.0, 1.0, "low <1"), (1.0, 10.0, "medium 1-10"), (10.0, math.inf, "high >=10"))
+ATTRIBUTES = {
+    "range": ("true range", RANGE_BANDS_M),
+    "speed": ("apparent speed", SPEED_BANDS_PX),
+    "attitude": ("attitude change", None),
+    "edge": ("near the FOV edge", None),
+    "sbr": ("signal-to-background", SBR_BANDS),
+}
+
+HEADLINE = (
+    ("precision_2px", "P@2px"), ("success_auc", "AUC"), ("average_overlap", "AO"),
+    ("cle_mean_px", "CLE px"), ("state_accuracy", "SA"),
+    ("size_under_25mm_body", "size<25mm"), ("fps", "FPS"),
+)
+AGGREGATED = (
+    "cle_mean_px", "cle_median_px", "precision_2px", "norm_precision_auc", "success_auc",
+    "average_overlap", "success_rate_50", "size_err_w_body_mm", "size_err_h_body_mm",
+    "size_under_25mm_body", "size_err_w_deployed_mm", "size_err_h_deployed_mm",
+    "size_under_25mm_deployed", "state_accuracy", "fps",
+)
+PROTOCOL = (
+    "One-pass evaluation (OPE). Each tracker is initialised on the first frame where the "
+    "target is present: trackers that need a box get the true box of that frame; "
+    "improved-meanshift (and any tracker without needs_box) gets no box and starts from "
+    "nothing; the oracle replays the truth (an upper-bound reference, not a tracker). "
+    "The initialisation frame is not scored. Means over seeds (per scenario) or over "
+    "sequences (overall) with 95 % percentile-bootstrap intervals."
+)
+
+
+# ------------------------------------------------------------------ frame attributes
+
+def _bands(values: np.ndarray, bands) -> np.ndarray:
+    out = np.full(values.shape, "", dtype=object)
+    for lo, hi, label in bands:
+        out[(values >= lo) & (values < hi)] = label
+    return out
+
+
+def _long_axis_angle_deg(corners: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Angle of the longer side (mod 180 deg) and aspect ratio of each (4, 2) box."""
+    s01 = corners[:, 1] - corners[:, 0]
+    s12 = corners[:, 2] - corners[:, 1]
+    l01, l12 = np.hypot(*s01.T), np.hypot(*s12.T)
+    side = np.where((l01 >= l12)[:, None], s01, s12)
+    ang = np.degrees(np.arctan2(side[:, 1], side[:, 0])) % 180.0
+    with np.errstate(invalid="ignore", divide="ignore"):
+        aspect = np.maximum(l01, l12) / np.minimum(l01, l12)
+    return ang, aspect
+
+
+def _backward_change(values: np.ndarray, ok: np.ndarray, diff) -> np.ndarray:
+    """Per-frame change from the previous frame (next frame where the previous is unusable)."""
+    n = len(values)
+    out = np.full(n, np.nan)
+    for i in range(n):
+        if not ok[i]:
+            continue
+        if i > 0 and ok[i - 1]:
+            out[i] = diff(values[i], values[i - 1])
+        elif i + 1 < n and ok[i + 1]:
+            out[i] = diff(values[i + 1], values[i])
+    return out
+
+
+def frame_attributes(*, center_px, corners_px, true_range_m, coverage, signal_photons,
+                     background_pe, present, time_s=None) -> dict[str, np.ndarray]:
+    """Attribute label of every frame (see the module docstring for the definitions).
+
+    Parameters
+    ----------
+    center_px : (N, 2) px; corners_px : (N, 4, 2) px; true_range_m : (N,) m
+    coverage, signal_photons, background_pe : (N, H, W)
+    present : (N,) bool
+    time_s : (N,) s, frame times (default: 1 s apart, i.e. rates per frame)
+
+    Returns
+    -------
+    dict
+        ``range``, ``speed``, ``attitude``, ``edge``, ``sbr``: (N,) object arrays of
+        labels, ``""`` where the attribute is undefined (absent frames always).
+        Also the underlying numbers: ``range_m``, ``speed_px`` [px/frame],
+        ``rotation_deg_s``, ``aspect_rate_per_s``, ``edge_dist_px`` and ``sbr_value``
+        (N,) float, NaN where undefined.
+    """
+    c = np.asarray(center_px, float)
+    k = np.asarray(corners_px, float)
+    present = np.asarray(present, bool)
+    cov = np.asarray(coverage)
+    h, w = cov.shape[1:3]
+    rng = np.where(present, np.asarray(true_range_m, float), np.nan)
+    ok_c = present & np.isfinite(c).all(axis=1)
+    speed = _backward_change(c, ok_c, lambda a, b: float(np.hypot(*(a - b))))
+    n = len(c)
+    t = np.arange(n, dtype=float) if time_s is None else np.asarray(time_s, float)
+    dt = _backward_change(t, np.isfinite(t), lambda a, b: a - b)
+    dt = np.where(dt > 0, dt, np.nan)
+    ang, aspect = _long_axis_angle_deg(np.where(np.isfinite(k), k, 0.0))
+    ok_box = present & np.isfinite(k).all(axis=(1, 2)) & np.isfinite(aspect)
+    ok_a = ok_box & (aspect >= ATTITUDE_MIN_ASPECT)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        rot = _backward_change(ang, ok_a, lambda a, b: abs((a - b + 90.0) % 180.0 - 90.0)) / dt
+        asp = _backward_change(np.log(np.where(ok_box, aspect, 1.0)), ok_box,
+                               lambda a, b: abs(a - b)) / dt
+    turning = (rot >= ATTITUDE_RATE_DEG_S) | (asp >= ATTITUDE_ASPECT_RATE_PER_S)
+    attitude = np.full(n, "", dtype=object)
+    attitude[np.isfinite(asp) | np.isfinite(rot)] = ATTITUDE_LABELS[0]
+    attitude[turning] = ATTITUDE_LABELS[1]
+    edge_d = np.min(np.stack([c[:, 0] + 0.5, w - 0.5 - c[:, 0], c[:, 1] + 0.5, h - 0.5 - c[:, 1]]), axis=0)
+    edge_d = np.where(ok_c, edge_d, np.nan)
+    mask = cov > 0
+    sig = np.where(mask, np.asarray(signal_photons, float), 0.0).sum(axis=(1, 2))
+    bg = np.where(mask, np.asarray(background_pe, float), 0.0).sum(axis=(1, 2))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        sbr = np.where(bg > 0, sig / bg, np.where(sig > 0, np.inf, np.nan))
+    sbr = np.where(present & mask.any(axis=(1, 2)), sbr, np.nan)
+    edge = np.full(len(c), "", dtype=object)
+    edge[ok_c & (edge_d < EDGE_MARGIN_PX)] = f"near edge <{EDGE_MARGIN_PX:g} px"
+    edge[ok_c & (edge_d >= EDGE_MARGIN_PX)] = "interior"
+    return {
+        "range": _bands(rng, RANGE_BANDS_M), "speed": _bands(speed, SPEED_BANDS_PX),
+        "attitude": attitude, "edge": edge, "sbr": _bands(sbr, SBR_BANDS),
+        "range_m": rng, "speed_px": speed, "rotation_deg_s": rot, "aspect_rate_per_s": asp,
+        "edge_dist_px": edge_d, "sbr_value": sbr,
+    }
+
+
+def attribute_values(name: str) -> list[str]:
+    """The labels of attribute ``name`` in display order."""
+    bands = ATTRIBUTES[name][1]
+    if name == "attitude":
+        return list(ATTITUDE_LABELS)
+    if bands is None:
+        return [f"near edge <{EDGE_MARGIN_PX:g} px", "interior"]
+    return [b[2] for b in bands]
+
+
+# ---------------------------------------------------------------- per-frame scores
+
+def frame_scores(rec: dict, data: SequenceData) -> dict[str, np.ndarray]:
+    """Per-frame CLE, IoU and flags of one ok result.
+
+    Returns ``cle`` (N,) px (NaN: no prediction or absent), ``iou`` (N,) (0 without a
+    box; NaN on absent frames), ``reported`` (N,) bool, ``scored`` (N,) bool (frames
+    after the initialisation frame) and ``present`` (N,) bool.
+    """
+    p = prediction_arrays(rec)
+    n = data.n_frames
+    reported = ~p["lost"] & np.isfinite(p["center_px"]).all(axis=1)
+    cle = np.full(n, np.nan)
+    iou = np.full(n, np.nan)
+    pr = data.present
+    cle[pr] = metrics.center_location_error(p["center_px"][pr], data.center_px[pr])
+    cle[~reported] = np.nan
+    iou[pr] = np.nan_to_num(metrics.rotated_iou(p["corners_px"][pr], data.corners_px[pr]), nan=0.0)
+    iou[pr & ~reported] = 0.0
+    scored = np.arange(n) >= int(rec["scored_from"])
+    return {"cle": cle, "iou": iou, "reported": reported, "scored": scored, "present": pr}
+
+
+def _pooled(cle: np.ndarray, iou: np.ndarray) -> dict:
+    if cle.size == 0:
+        return {"n_frames": 0, "precision_2px": None, "average_overlap": None,
+                "success_auc": None, "cle_mean_px": None}
+    has = np.isfinite(cle)
+    return {
+        "n_frames": int(cle.size),
+        "precision_2px": float(metrics.precision_curve(cle, thresholds_px=[metrics.PRECISION_BOUND_PX])[0]),
+        "average_overlap": float(np.mean(iou)),
+        "success_auc": float(np.mean(metrics.success_curve(iou))),
+        "cle_mean_px": float(np.mean(cle[has])) if has.any() else None,
+    }
+
+
+# ---------------------------------------------------------------------- aggregation
+
+def _ci(values) -> dict | None:
+    v = np.asarray([np.nan if x is None else x for x in values], dtype=float)
+    v = v[np.isfinite(v)]
+    if v.size == 0:
+        return None
+    m = bootstrap_mean_ci(v)
+    return {"mean": m.mean, "low": m.low, "high": m.high, "n": m.n}
+
+
+def build(results: list[dict], sequences: list[SequenceData], *, suite: str = "custom") -> dict:
+    """The leaderboard of ``results`` (harness or imported records) on ``sequences``.
+
+    Results for sequences not in ``sequences`` are ignored. Returns a JSON-ready dict:
+    ``suite, created_unix, protocol, rules, trackers, sequences, per_sequence,
+    per_scenario, overall, attributes, curves, crashed``.
+    """
+    by_id = {d.id: d for d in sequences}
+    names: list[str] = []
+    init_of: dict[str, str] = {}
+    recs: dict[tuple[str, str], dict] = {}
+    for r in results:
+        sid = r["sequence"]["id"]
+        if sid not in by_id:
+            continue
+        name = r["tracker"]
+        if name not in names:
+            names.append(name)
+        if r.get("init") and (name not in init_of or r["status"] == "ok"):
+            init_of[name] = r["init"]
+        recs[(name, sid)] = r
+    seq_rows = [{"id": d.id, "scenario": d.scenario, "seed": d.seed, "n_frames": d.n_frames,
+                 "n_present": int(d.present.sum()), "init_frame": d.init_frame,
+                 "path": str(d.path)} for d in sequences]
+    per_seq, crashed = [], []
+    frames_by_tracker: dict[str, list] = {n: [] for n in names}
+    for name in names:
+        for d in sequences:
+            r = recs.get((name, d.id))
+            row = {"tracker": name, "sequence": d.id, "scenario": d.scenario, "seed": d.seed}
+            if r is None:
+                row["status"] = "missing"
+            elif r["status"] != "ok":
+                row["status"] = "crashed"
+                err = r.get("error") or {}
+                row["error"] = f"{err.get('type', '?')}: {err.get('message', '')}"
+                crashed.append({"tracker": name, "sequence": d.id, "frame": err.get("frame"),
+                                "error": row["error"], "traceback": err.get("traceback", "")})
+            else:
+                row["status"] = "ok"
+                summ = r.get("summary") or score(r, d)
+                row.update(summ)
+                fs = frame_scores(r, d)
+                frames_by_tracker[name].append((d, fs))
+            per_seq.append(row)
+
+    scenarios = list(dict.fromkeys(d.scenario for d in sequences))
+    per_scn = []
+    for scn in scenarios:
+        for name in names:
+            rows = [r for r in per_seq if r["tracker"] == name and r["scenario"] == scn]
+            ok = [r for r in rows if r["status"] == "ok"]
+            entry = {"tracker": name, "scenario": scn, "n_seeds": len(rows), "n_ok": len(ok),
+                     "n_crashed": sum(r["status"] == "crashed" for r in rows),
+                     "n_missing": sum(r["status"] == "missing" for r in rows)}
+            for m in AGGREGATED:
+                entry[m] = _ci([r.get(m) for r in ok])
+            per_scn.append(entry)
+
+    overall = []
+    for name in names:
+        rows = [r for r in per_seq if r["tracker"] == name]
+        ok = [r for r in rows if r["status"] == "ok"]
+        n_cr = sum(r["status"] == "crashed" for r in rows)
+        n_mi = sum(r["status"] == "missing" for r in rows)
+        status = "ok"
+        if n_cr or n_mi:
+            parts = ([f"crashed {n_cr}/{len(rows)}"] if n_cr else []) + (
+                [f"missing {n_mi}/{len(rows)}"] if n_mi else [])
+            status = "crashed" if n_cr == len(rows) else ", ".join(parts)
+        entry = {"tracker": name, "init": init_of.get(name, "none"),
+                 "init_label": INIT_LABELS.get(init_of.get(name, "none"), init_of.get(name)),
+                 "status": status, "n_sequences": len(rows), "n_ok": len(ok),
+                 "n_crashed": n_cr, "n_missing": n_mi}
+        for m in AGGREGATED:
+            entry[m] = _ci([r.get(m) for r in ok])
+        overall.append(entry)
+
+    def key(e):
+        m = {k: (e[k]["mean"] if e[k] else -1.0)
+             for k in ("success_auc", "state_accuracy", "precision_2px")}
+        return (e["n_ok"] < e["n_sequences"], -m["success_auc"], -m["state_accuracy"],
+                -m["precision_2px"], e["tracker"])
+
+    overall.sort(key=key)
+    for i, e in enumerate(overall, 1):
+        e["rank"] = i
+
+    attributes = {}
+    for attr, (title, _) in ATTRIBUTES.items():
+        rows = []
+        for name in names:
+            row = {"tracker": name}
+            for val in attribute_values(attr):
+                cle, iou = [], []
+                for d, fs in frames_by_tracker[name]:
+                    sel = fs["scored"] & fs["present"] & (d.attributes[attr] == val)
+                    cle.append(fs["cle"][sel])
+                    iou.append(fs["iou"][sel])
+                row[val] = _pooled(np.concatenate(cle) if cle else np.zeros(0),
+                                   np.concatenate(iou) if iou else np.zeros(0))
+            rows.append(row)
+        attributes[attr] = {"title": title, "values": attribute_values(attr), "rows": rows}
+
+    curves = {"precision_thresholds_px": metrics.PRECISION_THRESHOLDS_PX.tolist(),
+              "success_thresholds": metrics.SUCCESS_THRESHOLDS.tolist(), "trackers": {}}
+    for name in names:
+        if not frames_by_tracker[name]:
+            continue
+        sel = [(fs["cle"][fs["scored"] & fs["present"]], fs["iou"][fs["scored"] & fs["present"]])
+               for _, fs in frames_by_tracker[name]]
+        cle = np.concatenate([a for a, _ in sel])
+        iou = np.concatenate([b for _, b in sel])
+        curves["trackers"][name] = {
+            "precision": metrics.precision_curve(cle).tolist(),
+            "success": metrics.success_curve(iou).tolist(), "n_frames": int(cle.size)}
+
+    return jsonable({
+        "suite": suite, "created_unix": time.time(), "protocol": PROTOCOL,
+        "rules": metrics.RULES, "absent_frame_rule": metrics.ABSENT_FRAME_RULE,
+        "trackers": names, "sequences": seq_rows, "per_sequence": per_seq,
+        "per_scenario": per_scn, "overall": overall, "attributes": attributes,
+        "curves": curves, "crashed": crashed,
+    })
+
+
+# --------------------------------------------------------------------------- output
+
+def fmt_ci(c: dict | None, digits: int = 3) -> str:
+    """``mean [low, high]``; just the mean for one value; ``-`` for none."""
+    if not c or c.get("mean") is None:
+        return "-"
+    m = f"{c['mean']:.{digits}f}"
+    if c.get("n", 1) <= 1 or c.get("low") is None:
+        return m
+    return f"{m} [{c['low']:.{digits}f}, {c['high']:.{digits}f}]"
+
+
+def _digits(metric: str) -> int:
+    return 1 if metric == "fps" else (2 if metric.endswith("_px") or metric.endswith("_mm") else 3)
+
+
+def _cell(e: dict, metric: str) -> str:
+    if metric.startswith("size_under_") and not e.get(f"size_err_w_{metric.rsplit('_', 1)[-1]}_mm"):
+        return "-"  # no size estimate at all (the fraction would read 0)
+    return fmt_ci(e[metric], _digits(metric))
+
+
+def overall_rows(board: dict) -> tuple[list[str], list[list[str]]]:
+    """Header and string cells of the overall table (shared by md, rich and HTML)."""
+    head = ["rank", "tracker", "init", "status", "seqs"] + [lab for _, lab in HEADLINE]
+    rows = []
+    for e in board["overall"]:
+        ok = e["status"] != "crashed"
+        rows.append([str(e["rank"]), e["tracker"], e["init_label"], e["status"],
+                     f"{e['n_ok']}/{e['n_sequences']}"]
+                    + [_cell(e, m) if ok else "crashed" for m, _ in HEADLINE])
+    return head, rows
+
+
+def scenario_rows(board: dict) -> tuple[list[str], list[list[str]]]:
+    head = ["scenario", "tracker", "seeds"] + [lab for _, lab in HEADLINE]
+    rank = {e["tracker"]: e["rank"] for e in board["overall"]}
+    rows = []
+    for e in sorted(board["per_scenario"], key=lambda e: (e["scenario"], rank.get(e["tracker"], 0))):
+        seeds = f"{e['n_ok']}/{e['n_seeds']}"
+        if e["n_crashed"]:
+            seeds += f" ({e['n_crashed']} crashed)"
+        cells = ["crashed" if e["n_ok"] == 0 and e["n_crashed"] else _cell(e, m)
+                 for m, _ in HEADLINE]
+        rows.append([e["scenario"], e["tracker"], seeds] + cells)
+    return head, rows
+
+
+def attribute_rows(board: dict, attr: str) -> tuple[list[str], list[list[str]]]:
+    a = board["attributes"][attr]
+    head = ["tracker"] + [f"{v} P@2 / AO (n)" for v in a["values"]]
+    rows = []
+    rank = {e["tracker"]: e["rank"] for e in board["overall"]}
+    for r in sorted(a["rows"], key=lambda r: rank.get(r["tracker"], 0)):
+        cells = [r["tracker"]]
+        for v in a["values"]:
+            c = r[v]
+            if not c["n_frames"]:
+                cells.append("-")
+            else:
+                cells.append(f"{c['precision_2px']:.3f} / {c['average_overlap']:.3f} ({c['n_frames']})")
+        rows.append(cells)
+    return head, rows
+
+
+def _md_table(head, rows) -> str:
+    esc = lambda s: str(s).replace("|", "\\|")  # noqa: E731
+    lines = ["| " + " | ".join(map(esc, head)) + " |", "|" + "---|" * len(head)]
+    lines += ["| " + " | ".join(map(esc, r)) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def to_markdown(board: dict) -> str:
+    out = [f"# Leaderboard: suite `{board['suite']}`", "", board["protocol"], "",
+           "## Overall (mean over sequences, 95 % bootstrap CI)", "", _md_table(*overall_rows(board)),
+           "", "## By scenario (mean over seeds, 95 % bootstrap CI)", "",
+           _md_table(*scenario_rows(board)), "",
+           "## By attribute (present scored frames pooled over sequences)", ""]
+    for attr, a in board["attributes"].items():
+        out += [f"### {a['title']}", "", _md_table(*attribute_rows(board, attr)), ""]
+    if board["crashed"]:
+        out += ["## Crashed runs", "", _md_table(
+            ["tracker", "sequence", "frame", "error"],
+            [[c["tracker"], c["sequence"], str(c["frame"]), c["error"]] for c in board["crashed"]]), ""]
+    out += ["## Metric rules", "", "```text", board["rules"].rstrip(), "```", ""]
+    return "\n".join(out)
+
+
+def to_csv(board: dict) -> str:
+    """One row per (tracker, scenario), scenario ``ALL`` for overall; mean, low, high."""
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    cols = []
+    for m in AGGREGATED:
+        cols += [m, f"{m}_low", f"{m}_high", f"{m}_n"]
+    w.writerow(["tracker", "scenario", "rank", "init", "status", "n_sequences", "n_ok", "n_crashed"] + cols)
+
+    def vals(e):
+        out = []
+        for m in AGGREGATED:
+            c = e[m]
+            out += ["" if not c else repr(c[k]) for k in ("mean", "low", "high", "n")]
+        return out
+
+    for e in board["overall"]:
+        w.writerow([e["tracker"], "ALL", e["rank"], e["init"], e["status"], e["n_sequences"],
+                    e["n_ok"], e["n_crashed"]] + vals(e))
+    rank = {e["tracker"]: e for e in board["overall"]}
+    for e in board["per_scenario"]:
+        o = rank[e["tracker"]]
+        w.writerow([e["tracker"], e["scenario"], o["rank"], o["init"],
+                    "ok" if e["n_ok"] == e["n_seeds"] else f"ok {e['n_ok']}/{e['n_seeds']}",
+                    e["n_seeds"], e["n_ok"], e["n_crashed"]] + vals(e))
+    return buf.getvalue()
+
+
+def attributes_csv(board: dict) -> str:
+    buf = io.StringIO()
+    w = csv.writer(buf)
+    w.writerow(["attribute", "value", "tracker", "n_frames", "precision_2px", "average_overlap",
+                "success_auc", "cle_mean_px"])
+    for attr, a in board["attributes"].items():
+        for r in a["rows"]:
+            for v in a["values"]:
+                c = r[v]
+                w.writerow([attr, v, r["tracker"], c["n_frames"]] + [
+                    "" if c[k] is None else repr(c[k])
+                    for k in ("precision_2px", "average_overlap", "success_auc", "cle_mean_px")])
+    return buf.getvalue()
+
+
+def write(board: dict, out) -> dict[str, Path]:
+    """Write ``leaderboard.md``, ``leaderboard.csv``, ``leaderboard.json`` and
+    ``attributes.csv`` into ``out``; returns their paths by kind."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    files = {"md": out / "leaderboard.md", "csv": out / "leaderboard.csv",
+             "json": out / "leaderboard.json", "attributes_csv": out / "attributes.csv"}
+    files["md"].write_text(to_markdown(board))
+    files["csv"].write_text(to_csv(board))
+    files["json"].write_text(json.dumps(board, indent=1, allow_nan=False))
+    files["attributes_csv"].write_text(attributes_csv(board))
+    return files
+
+
+def print_table(board: dict, console=None) -> None:
+    """Print the overall and per-scenario tables (rich; means, the 95 % intervals are in
+    leaderboard.md) followed by the protocol and the metric rules."""
+    from rich.console import Console
+    from rich.table import Table
+
+    if console is None:
+        console = Console()
+        if not console.is_terminal:
+            console = Console(width=200)
+
+    def mean_only(cell: str) -> str:
+        return cell.split(" [")[0]
+
+    n_fixed = {0: 5, 1: 3}
+    for k, (title, (head, rows)) in enumerate((
+            (f"Leaderboard - suite {board['suite']} (mean over sequences; 95 % CIs in leaderboard.md)",
+             overall_rows(board)),
+            ("By scenario (mean over seeds)", scenario_rows(board)))):
+        t = Table(title=title)
+        for h in head:
+            t.add_column(h, overflow="fold")
+        for r in rows:
+            t.add_row(*(r[:n_fixed[k]] + [mean_only(c) for c in r[n_fixed[k]:]]))
+        console.print(t)
+    console.print(board["protocol"], markup=False, highlight=False)
+    console.print(board["rules"], markup=False, highlight=False, soft_wrap=True)
+    for c in board["crashed"]:
+        console.print(f"crashed: {c['tracker']} on {c['sequence']} at frame {c['frame']}: "
+                      f"{c['error']}", markup=False, highlight=False, soft_wrap=True)

@@ -1,0 +1,174 @@
+"""Outside trackers: box conventions, export in the OTB / GOT-10k layout, and imported
+results that reproduce a built-in tracker's scores."""
+import json
+
+import cv2
+import numpy as np
+import pytest
+
+import benchmarks
+from benchmarks import harness, importer
+
+
+@pytest.mark.parametrize("conv, x, centre", [
+    ("otb", 1.0, 0.0),      # 1-based: the box over pixel column 0 alone has x = 1
+    ("got10k", 0.0, 0.0),   # 0-based: x = 0
+    ("otb", 11.0, 12.0),    # columns 10..14 (w = 5): centre 12
+    ("got10k", 10.0, 12.0),
+])
+def test_box_conventions(conv, x, centre):
+    w = 1.0 if centre == 0.0 else 5.0
+    b = np.array([[x, x, w, w]])
+    assert importer.xywh_to_centers(b, conv)[0] == pytest.approx([centre, centre])
+    k = importer.xywh_to_corners(b, conv)[0]
+    assert k.min(axis=0) == pytest.approx([centre - w / 2] * 2)  # pixel edges at half-integers
+    assert importer.corners_to_xywh(k[None], conv)[0] == pytest.approx(b[0])
+
+
+def test_no_target_and_centre_only_lines(tmp_path):
+    p = tmp_path / "r.txt"
+    p.write_text("1,2,3,4\nNaN,NaN,NaN,NaN\n0,0,0,0\n5.5\t6.5\t0\t0\n 7 8 2 2 \n\n")
+    b = importer.read_boxes(p)
+    assert b.shape == (5, 4)
+    c = importer.xywh_to_centers(b, "got10k")
+    assert np.isnan(c[1]).all() and np.isnan(c[2]).all()
+    assert c[3] == pytest.approx([5.0, 6.0])  # centre without a box
+    assert np.isnan(importer.xywh_to_corners(b, "got10k")[3]).all()
+    p.write_text("1,2,3\n")
+    with pytest.raises(ValueError, match=r"r.txt:1: expected 4 values"):
+        importer.read_boxes(p)
+    p.write_text("1,2,3,x\n")
+    with pytest.raises(ValueError, match=r"r.txt:1: not a number"):
+        importer.read_boxes(p)
+
+
+def _built_in_and_imported(drawn, tk, tmp_path, **store_kw):
+    store = drawn("drawn-s0", n_frames=24, absent=(9, 10), **store_kw)
+    data = harness.load_sequence(store)
+    log = harness.evaluate([data], [("centroid", tk.CentroidBox), "oracle"], tmp_path / "results")
+    return data, log
+
+
+def test_imported_otb_result_reproduces_built_in_scores(drawn, tk, tmp_path):
+    data, log = _built_in_and_imported(drawn, tk, tmp_path)
+    built = {r["tracker"]: r for r in log.results}
+    # the harness already exported every result as OTB text: results/<tracker>/<seq>.txt
+    imported = {r["tracker"]: r for r in importer.import_results(
+        tmp_path / "results", [data], taken={"centroid", "oracle"})}
+    assert set(imported) == {"centroid-imported", "oracle-imported"}
+    a, b = built["centroid"]["summary"], imported["centroid-imported"]["summary"]
+    assert imported["centroid-imported"]["init"] == "imported"
+    assert a["average_overlap"] > 0.5  # a real, imperfect tracker
+    for k, v in a.items():
+        if isinstance(v, float) and np.isnan(v):
+            assert np.isnan(b[k]), k
+        elif k == "fps":
+            assert b[k] == pytest.approx(v, rel=1e-5)  # times exported with 1 ns resolution
+        else:
+            assert b[k] == pytest.approx(v, abs=1e-5), k
+    # the oracle's box is rotated: OTB keeps its centre (CLE), its IoU becomes the bounding box's
+    o, oi = built["oracle"]["summary"], imported["oracle-imported"]["summary"]
+    assert oi["cle_mean_px"] == pytest.approx(0.0, abs=1e-5) and oi["precision_2px"] == 1.0
+    assert oi["state_accuracy"] < o["state_accuracy"] and oi["average_overlap"] < 1.0
+
+
+def test_imported_got10k_layout_reproduces_built_in_scores(drawn, tk, tmp_path):
+    data, log = _built_in_and_imported(drawn, tk, tmp_path)
+    rec = [r for r in log.results if r["tracker"] == "centroid"][0]
+    d = tmp_path / "got" / "outsider" / "drawn-s0"
+    d.mkdir(parents=True)
+    (d / "drawn-s0_001.txt").write_text(importer.format_boxes(importer.result_boxes_xywh(rec, convention="got10k")))
+    (d / "drawn-s0_time.txt").write_text("\n".join("0.01" for _ in range(data.n_frames)))
+    (imp,) = importer.import_results(tmp_path / "got", [data])
+    assert imp["tracker"] == "outsider" and imp["params"]["convention"] == "got10k"
+    for k in ("cle_mean_px", "precision_2px", "average_overlap", "success_auc", "state_accuracy"):
+        assert imp["summary"][k] == pytest.approx(rec["summary"][k], abs=1e-5), k
+    assert imp["summary"]["fps"] == pytest.approx(100.0)
+
+
+def test_import_errors(drawn, tk, tmp_path):
+    data, log = _built_in_and_imported(drawn, tk, tmp_path)
+    with pytest.raises(FileNotFoundError, match="no such directory"):
+        importer.import_results(tmp_path / "nowhere", [data])
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(ValueError, match="no result file"):
+        importer.import_results(tmp_path / "empty", [data])
+    bad = tmp_path / "bad" / "short"
+    bad.mkdir(parents=True)
+    (bad / "drawn-s0.txt").write_text("1,1,2,2\n" * 5)
+    with pytest.raises(ValueError, match="has 5 boxes, sequence 'drawn-s0' has 24 frames"):
+        importer.import_results(tmp_path / "bad", [data])
+
+
+def test_bench_import_ranks_outside_tracker(drawn, tk, tmp_path):
+    store = drawn("drawn-s0", n_frames=12)
+    data = harness.load_sequence(store)
+    log = harness.evaluate([data], [("centroid", tk.CentroidBox)], tmp_path / "outside")
+    res = benchmarks.run(sequences=[store], trackers=["oracle"], out=tmp_path / "out",
+                         import_dir=tmp_path / "outside", plots=False, progress=False)
+    rows = {e["tracker"]: e for e in res.board["overall"]}
+    assert set(rows) == {"oracle", "centroid"}
+    assert rows["centroid"]["init_label"].startswith("outside tracker")
+    assert rows["centroid"]["average_overlap"]["mean"] == pytest.approx(
+        log.results[0]["summary"]["average_overlap"], abs=1e-5)
+    assert "centroid" in (tmp_path / "out" / "report.html").read_text()
+
+
+@pytest.mark.parametrize("fmt", ["otb", "got10k"])
+def test_export_sequence_layout(drawn, tmp_path, fmt, cli):
+    store = drawn("drawn-s0", n_frames=6, absent=(0,), path_fn=lambda i: ((20.0 + i, 30.0), 0.0))
+    data = harness.load_sequence(store)
+    out = tmp_path / f"exp-{fmt}"
+    r = cli("export", store, "--format", fmt, "--out", out)
+    assert r.returncode == 0, r.stderr
+    meta = json.loads((out / "meta.json").read_text())
+    assert meta["init_frame"] == 1 and meta["sequence"] == "drawn-s0"
+    pngs = sorted((out / "img").glob("*.png")) if fmt == "otb" else sorted(out.glob("*.png"))
+    assert [p.name for p in pngs][:2] == (["0001.png", "0002.png"] if fmt == "otb" else
+                                           ["00000001.png", "00000002.png"])
+    assert len(pngs) == 6
+    im = cv2.imread(str(pngs[3]), cv2.IMREAD_UNCHANGED)
+    assert im.dtype == np.uint8 and im.shape == (64, 64)
+    want = np.rint(data.frames[3].intensity * meta["intensity_scale"]).astype(np.uint8)
+    np.testing.assert_array_equal(im, want)
+    gt = importer.read_boxes(out / ("groundtruth_rect.txt" if fmt == "otb" else "groundtruth.txt"))
+    assert np.isnan(gt[0]).all()
+    # axis-aligned truth: the exported box maps back to the true centre and corners
+    assert importer.xywh_to_centers(gt[1:], fmt) == pytest.approx(data.center_px[1:])
+    iou = benchmarks.metrics.rotated_iou(importer.xywh_to_corners(gt[1:], fmt), data.corners_px[1:])
+    assert iou == pytest.approx(1.0)
+    assert (out / "absence.label").read_text().split() == ["1", "0", "0", "0", "0", "0"]
+    r = cli("export", store, "--format", fmt, "--out", out)
+    assert r.returncode == 2 and "not empty" in r.stderr
+    r = cli("export", store, "--format", "vot", "--out", tmp_path / "v")
+    assert r.returncode == 2 and r.stderr.startswith("error: --format")
+
+
+def test_built_in_trackers_round_trip_through_otb(drawn, tmp_path):
+    """Every registered tracker: its OTB export, imported, gives back its centre scores;
+    those with axis-aligned boxes centred on their centre (kalman, meanshift) give back
+    every box score too."""
+    import tracker
+
+    store = drawn("drawn-s0", n_frames=30, absent=(14, 15))
+    data = harness.load_sequence(store)
+    log = harness.evaluate([data], tracker.names(), tmp_path / "results")
+    assert not log.crashed
+    imported = {r["tracker"]: r for r in importer.import_results(tmp_path / "results", [data])}
+    exact = 0
+    for rec in log.results:
+        a, b = rec["summary"], imported[rec["tracker"]]["summary"]
+        p = harness.prediction_arrays(rec)
+        has = np.isfinite(p["corners_px"]).all(axis=(1, 2))
+        k = p["corners_px"][has]
+        centred = np.allclose(k.mean(axis=1), p["center_px"][has], atol=1e-9)
+        aligned = np.allclose(k[:, 0, 1], k[:, 1, 1]) and np.allclose(k[:, 1, 0], k[:, 2, 0])
+        keys = ["precision_2px", "n_reported"] + (["cle_mean_px", "cle_median_px"] if centred else [])
+        if centred and aligned:
+            exact += 1
+            keys += ["average_overlap", "success_auc", "success_rate_50", "state_accuracy",
+                     "norm_precision_auc", "track_loss_frame"]
+        for key in keys:
+            assert b[key] == pytest.approx(a[key], abs=1e-5), (rec["tracker"], key)
+        assert b["fps"] == pytest.approx(a["fps"], rel=1e-5)
+    assert exact >= 1 or not tracker.names()
