@@ -134,7 +134,7 @@ def test_haze_scene_file():
 
 
 def test_gaussian_beam_profile():
-    r = renderer("plate_100m", **{"laser.profile": "gaussian", "render.spp": 4})
+    r = renderer("plate_100m", **{"laser.profile": "gaussian", "laser.divergence_deg": 1.8, "render.spp": 4})
     res = r.render(seed=4)
     full = res.truth.coverage >= 1.0
     expect = closed_form(r, res, normal=plate_normal(0), reflectance=0.3)
