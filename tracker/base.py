@@ -1,0 +1,271 @@
+"""The common tracker interface: frames in, :class:`TrackState` out, and the registry.
+
+A tracker is a class with ``init(frame, box=None) -> TrackState`` and
+``update(frame) -> TrackState`` (got-10k style). It registers itself in the module that
+defines it with ``@register("name")``; :func:`create` builds one by name with keyword
+parameters, :func:`names` lists them.
+
+Frames
+------
+A frame is the contract's :class:`sim.frame.Frame`, any object with the attributes
+``intensity`` (and optionally ``range_m``, ``ifov_deg``, ``pulses``), or a plain
+intensity array; :func:`as_frame` turns each into a :class:`FrameView`. Trackers read
+nothing else; in particular never ``frame.truth``.
+
+Boxes
+-----
+``box`` (for trackers that need a first box) is either
+
+* corners, array-like (4, 2): the four corners (x, y) of a possibly rotated rectangle,
+  in order around it (either winding); or
+* ``(x, y, w, h)``, array-like (4,): an axis-aligned rectangle whose top-left corner is
+  (x, y) and whose sides are w, h [px], in the same continuous coordinates as the
+  corners. Pixel centres are at integers (MODEL.md §1), so a box that exactly covers
+  pixel columns i0..i1 has ``x = i0 - 0.5`` and ``w = i1 - i0 + 1``; its centre is
+  ``(x + w / 2, y + h / 2)``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+__all__ = [
+    "TrackState", "FrameView", "as_frame", "Tracker", "register", "create", "names",
+    "box_corners", "box_geometry", "box_pixels", "inside_image", "check_param", "DEFAULT_IFOV_DEG",
+]
+
+DEFAULT_IFOV_DEG = 1.8 / 64
+"""The paper's pixel field of view: 1.8 deg over 64 pixels (MODEL.md §1)."""
+
+
+@dataclass
+class TrackState:
+    """What a tracker reports for one frame.
+
+    Attributes
+    ----------
+    center_px : (2,) float64 or None
+        Target centre (x, y) [px]; None when the tracker reports no target.
+    corners_px : (4, 2) float64 or None
+        Corners (x, y) of the tracker's (possibly rotated) box [px], in order around it.
+    size_m : (2,) float64 or None
+        Estimated (W, H) of the target [m] (paper Eq. 28); None when not estimated.
+    lost : bool
+        True when the tracker reports no target in this frame. By convention a lost
+        state has ``center_px``, ``corners_px`` and ``size_m`` all None.
+    score : float
+        Tracker-specific confidence in [0, 1] (documented per tracker); 0 when lost.
+    """
+
+    center_px: np.ndarray | None
+    corners_px: np.ndarray | None
+    size_m: np.ndarray | None
+    lost: bool
+    score: float
+
+    @classmethod
+    def lost_state(cls) -> "TrackState":
+        """The state of a tracker that reports no target."""
+        return cls(None, None, None, True, 0.0)
+
+
+@dataclass
+class FrameView:
+    """The part of a frame that trackers read.
+
+    Attributes
+    ----------
+    intensity : (H, W) float32
+        Detections per pixel (non-finite values replaced by 0).
+    range_m : (H, W) float32 or None
+        Range [m], NaN where no return; None when the frame has no range image.
+    ifov_deg : float
+        Field of view of one pixel [deg].
+    pulses : int or None
+        M, pulses accumulated in the frame, when known.
+    """
+
+    intensity: np.ndarray
+    range_m: np.ndarray | None = None
+    ifov_deg: float = DEFAULT_IFOV_DEG
+    pulses: int | None = None
+
+
+def as_frame(frame, range_m=None, ifov_deg: float | None = None, pulses: int | None = None) -> FrameView:
+    """A :class:`FrameView` from a contract Frame, a frame-like object or plain arrays.
+
+    Parameters
+    ----------
+    frame : Frame, object with ``intensity``, or array-like (H, W)
+        The frame, or its intensity image.
+    range_m : array-like (H, W), optional
+        Range image [m] (NaN where no return); overrides ``frame.range_m``.
+    ifov_deg : float, optional
+        Pixel field of view [deg]; default ``frame.ifov_deg`` or 1.8/64.
+    pulses : int, optional
+        Pulses per frame; default ``frame.pulses`` when present.
+
+    Raises
+    ------
+    ValueError
+        If the intensity is not 2-D or is empty, or the range image's shape differs.
+    """
+    if hasattr(frame, "intensity"):
+        intensity = frame.intensity
+        if range_m is None:
+            range_m = getattr(frame, "range_m", None)
+        if ifov_deg is None:
+            ifov_deg = getattr(frame, "ifov_deg", None)
+        if pulses is None:
+            pulses = getattr(frame, "pulses", None)
+    else:
+        intensity = frame
+    intensity = np.asarray(intensity, dtype=np.float32)
+    if intensity.ndim != 2 or intensity.size == 0:
+        raise ValueError(f"frame intensity must be a non-empty 2-D array, got shape {intensity.shape}")
+    if not np.isfinite(intensity).all():
+        intensity = np.nan_to_num(intensity, nan=0.0, posinf=0.0, neginf=0.0)
+    if range_m is not None:
+        range_m = np.asarray(range_m, dtype=np.float32)
+        if range_m.shape != intensity.shape:
+            raise ValueError(
+                f"range_m shape {range_m.shape} differs from intensity shape {intensity.shape}")
+    ifov = DEFAULT_IFOV_DEG if ifov_deg is None else float(ifov_deg)
+    if not (np.isfinite(ifov) and ifov > 0):
+        raise ValueError(f"ifov_deg must be a positive number, got {ifov_deg!r}")
+    intensity = np.ascontiguousarray(intensity)
+    if (isinstance(frame, FrameView) and intensity is frame.intensity and range_m is frame.range_m
+            and ifov == frame.ifov_deg and pulses == frame.pulses):
+        return frame  # already clean: no new object
+    return FrameView(intensity, range_m, ifov, pulses)
+
+
+def box_corners(box) -> np.ndarray:
+    """Corners (4, 2) float64 of a box given as corners (4, 2) or ``(x, y, w, h)``.
+
+    ``(x, y, w, h)`` gives ``(x, y), (x + w, y), (x + w, y + h), (x, y + h)``.
+
+    Raises
+    ------
+    ValueError
+        If ``box`` is neither shape, is not finite, or has a non-positive side.
+    """
+    b = np.asarray(box, dtype=np.float64)
+    if b.shape == (4,):
+        x, y, w, h = b
+        if not (np.isfinite(b).all() and w > 0 and h > 0):
+            raise ValueError(f"box (x, y, w, h) needs finite values and w, h > 0, got {b.tolist()}")
+        return np.array([[x, y], [x + w, y], [x + w, y + h], [x, y + h]])
+    if b.shape == (4, 2):
+        if not np.isfinite(b).all():
+            raise ValueError(f"box corners must be finite, got {b.tolist()}")
+        return b.copy()
+    raise ValueError(f"box must be corners of shape (4, 2) or (x, y, w, h), got shape {b.shape}")
+
+
+def box_geometry(box) -> tuple[np.ndarray, float, float, float]:
+    """Centre (x, y), side lengths w, h [px] and angle [rad] of a box (see :func:`box_corners`).
+
+    ``w`` is the length of the side from corner 0 to corner 1, ``h`` of the side from
+    corner 1 to corner 2, and the angle is that of the first side, ``atan2(dy, dx)``.
+    The centre is the mean of the corners.
+    """
+    c = box_corners(box)
+    d01 = c[1] - c[0]
+    d12 = c[2] - c[1]
+    w = float(np.hypot(*d01))
+    h = float(np.hypot(*d12))
+    if w <= 0 or h <= 0:
+        raise ValueError(f"box has a side of zero length: {c.tolist()}")
+    return c.mean(axis=0), w, h, float(np.arctan2(d01[1], d01[0]))
+
+
+def check_param(name: str, value, *, integer: bool = False, minimum: float = 0.0, strict: bool = True):
+    """``value`` as float (or int), or ValueError naming ``name`` and what was received."""
+    try:
+        ok = bool(np.isfinite(value))
+    except TypeError:
+        ok = False
+    ok = ok and (value > minimum if strict else value >= minimum)
+    if integer:
+        ok = ok and float(value) == int(value)
+    if not ok:
+        rel = ">" if strict else ">="
+        raise ValueError(f"{name} must be {'an integer' if integer else 'a number'} {rel} {minimum}, "
+                         f"got {value!r}")
+    return int(value) if integer else float(value)
+
+
+def inside_image(p, shape) -> bool:
+    """Whether point (x, y) lies on the image (pixel edges included)."""
+    H, W = shape
+    return bool(-0.5 <= p[0] <= W - 0.5 and -0.5 <= p[1] <= H - 0.5)
+
+
+def box_pixels(box, shape) -> tuple[slice, slice] | None:
+    """(rows, cols) slices of the pixels a box covers, or None when it misses the image."""
+    c = box_corners(box)
+    lo, hi = c.min(axis=0), c.max(axis=0)
+    H, W = shape
+    x0, y0 = max(int(np.floor(lo[0] + 0.5)), 0), max(int(np.floor(lo[1] + 0.5)), 0)
+    x1, y1 = min(int(np.ceil(hi[0] - 0.5)), W - 1), min(int(np.ceil(hi[1] - 0.5)), H - 1)
+    if x0 > x1 or y0 > y1:
+        return None
+    return slice(y0, y1 + 1), slice(x0, x1 + 1)
+
+
+class Tracker:
+    """Base class: subclasses implement :meth:`init` and :meth:`update`.
+
+    Class attributes: ``name`` (registry name, set by :func:`register`) and
+    ``needs_box`` (True when :meth:`init` requires a first box).
+    """
+
+    name: str = ""
+    needs_box: bool = False
+
+    def init(self, frame, box=None) -> TrackState:  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def update(self, frame) -> TrackState:  # pragma: no cover - interface
+        raise NotImplementedError
+
+
+_REGISTRY: dict[str, type[Tracker]] = {}
+
+
+def register(name: str) -> Callable[[type[Tracker]], type[Tracker]]:
+    """Class decorator: register a :class:`Tracker` subclass under ``name``."""
+
+    def deco(cls: type[Tracker]) -> type[Tracker]:
+        if name in _REGISTRY and _REGISTRY[name] is not cls:
+            raise ValueError(f"tracker name {name!r} is already registered by {_REGISTRY[name]!r}")
+        cls.name = name
+        _REGISTRY[name] = cls
+        return cls
+
+    return deco
+
+
+def names() -> list[str]:
+    """Names of the registered trackers, sorted."""
+    return sorted(_REGISTRY)
+
+
+def create(name: str, **params) -> Tracker:
+    """A new tracker ``name`` built with keyword ``params`` (see each tracker's docstring).
+
+    Raises
+    ------
+    ValueError
+        If ``name`` is not registered, or a parameter is unknown or out of range.
+    """
+    if name not in _REGISTRY:
+        raise ValueError(f"unknown tracker {name!r}; available: {', '.join(names())}")
+    cls = _REGISTRY[name]
+    try:
+        return cls(**params)
+    except TypeError as e:  # unknown keyword: say which tracker and what it accepts
+        raise ValueError(f"tracker {name!r}: {e}") from None
