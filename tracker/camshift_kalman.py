@@ -9,20 +9,22 @@ back-projection over that window, gated by Mahalanobis distance, and corrects th
 Choices (documented):
 
 * **Back-projection** = thresholded, normalised intensity
-  ``255 * clip((I - t) / (scale - t), 0, 1)``, ``t = b + k sigma`` the detection
-  threshold of :mod:`tracker.region` and ``scale`` the target's peak at acquisition. On
-  a one-channel image of a bright target on a dark sky a grey-histogram back-projection
-  is close to a monotone map of intensity; this one also sets the noise floor to 0, which
-  CamShift needs because it grows its window by 10 px on each side (OpenCV's TOLERANCE)
-  to measure the moments.
+  ``255 * clip((I - t) / (scale - t), 0, 1)`` on the frame's significant regions
+  (:mod:`tracker.region`) and 0 elsewhere, ``t = b + k sigma`` the detection threshold
+  and ``scale`` the target's peak at acquisition. On a one-channel image of a bright
+  target on a dark sky a grey-histogram back-projection is close to a monotone map of
+  intensity; keeping only significant regions sets the noise to 0, which CamShift needs:
+  it measures its moments on its window grown by 10 px on each side (OpenCV's
+  TOLERANCE), and the few noise pixels above ``t`` there would inflate the window frame
+  after frame (tests/tracker/test_robustness.py, one-pixel target).
 * **Measurement** = the back-projection's centroid over CamShift's returned window
   (subpixel, pixel-centre coordinates), not ``RotatedRect.center``, which OpenCV rounds to
   whole pixels and computes as ``x + w / 2`` of an integer window. The angle and sides
   of the box come from CamShift's RotatedRect (``size.height`` is its major axis,
   4 standard deviations of the back-projection along it); the reported corners start
   with the major side, like the other trackers' boxes.
-* **Miss**: the window holds no significant region (signal test of :mod:`tracker.region`),
-  CamShift finds no mass, or the measurement fails the gate; the filter then coasts.
+* **Miss**: no significant region touches CamShift's window, or the measurement fails
+  the gate; the filter then coasts.
   Lost after ``max_misses`` consecutive misses or when the prediction leaves the image;
   then the strongest region of a later frame starts a new track (re-acquisition).
 * ``size_m``: Eq. 28 with the box's (major, minor) sides and the range at the centre
@@ -69,6 +71,8 @@ class CamShiftKalman(_KalmanParams, Tracker):
         CamShift's mean-shift termination (OpenCV TermCriteria COUNT | EPS).
     margin_px : int [1]
         Pixels added around the acquired region for the first window.
+    max_regions : int [8]
+        Strongest significant regions kept in the back-projection per frame.
 
     ``init(frame, box=None)``: with a box the first track starts on the strongest region
     touching it, without one on the strongest region of the frame.
@@ -77,23 +81,31 @@ class CamShiftKalman(_KalmanParams, Tracker):
     def __init__(self, *, process_noise: float = 0.5, measurement_noise_px: float = 0.5,
                  init_velocity_std: float = 2.0, gate_chi2: float = 13.8, max_misses: int = 5,
                  k: float = 3.0, alpha: float = 1e-3, max_iter: int = 10, eps_px: float = 1.0,
-                 margin_px: int = 1):
+                 margin_px: int = 1, max_regions: int = 8):
         self._init_kalman(process_noise, measurement_noise_px, init_velocity_std, gate_chi2,
                           max_misses, k, alpha)
         self.max_iter = check_param("max_iter", max_iter, integer=True)
         self.eps_px = check_param("eps_px", eps_px)
         self.margin_px = check_param("margin_px", margin_px, integer=True, strict=False)
+        self.max_regions = check_param("max_regions", max_regions, integer=True)
         self.criteria = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, self.max_iter, self.eps_px)
         self.win_size = (3, 3)
         self.scale = 1.0
         self.last_range: float | None = None
         self.last_box = None
 
-    def backprojection(self, intensity: np.ndarray, bg: Background) -> np.ndarray:
-        """uint8 back-projection of ``intensity`` (module docstring)."""
+    def backprojection(self, intensity: np.ndarray, bg: Background,
+                       regions: list[Region]) -> np.ndarray:
+        """uint8 back-projection of ``intensity`` over the union of ``regions`` (module docstring)."""
         t = bg.threshold(self.k)
         span = max(self.scale - t, 1e-12)
-        return (np.clip((intensity - t) * (1.0 / span), 0.0, 1.0) * 255.0).astype(np.uint8)
+        # 255 * clip((I - t) / span, 0, 1): saturating conversion of max(., 0) to uint8
+        prob = cv2.convertScaleAbs(np.maximum(intensity - t, 0.0), alpha=255.0 / span)
+        keep = np.zeros(intensity.shape, bool)
+        for r in regions:
+            keep |= r.mask
+        prob[~keep] = 0
+        return prob
 
     def init(self, frame, box=None) -> TrackState:
         f = as_frame(frame)
@@ -103,20 +115,25 @@ class CamShiftKalman(_KalmanParams, Tracker):
             within = box_pixels(box, f.intensity.shape)
             if within is None:
                 return TrackState.lost_state()
-        return self._acquire(f, background(f.intensity), within)
+        bg = background(f.intensity)
+        return self._acquire(f, bg, self._regions(f, bg), within)
 
-    def _acquire(self, f: FrameView, bg: Background, within=None) -> TrackState:
+    def _regions(self, f: FrameView, bg: Background) -> list[Region]:
+        return find_regions(f.intensity, k=self.k, alpha=self.alpha, bg=bg,
+                            max_regions=self.max_regions)
+
+    def _acquire(self, f: FrameView, bg: Background, regions: list[Region], within=None) -> TrackState:
         self.kf = None
-        regs = find_regions(f.intensity, k=self.k, alpha=self.alpha, bg=bg, within=within,
-                            max_regions=1)
-        if not regs:
+        if within is not None:
+            regions = [r for r in regions if r.mask[within].any()]
+        if not regions:
             return TrackState.lost_state()
-        reg = regs[0]
+        reg = regions[0]
         self.scale = float(f.intensity[reg.mask].max())
         x0, y0, x1, y1 = reg.bbox
         m = self.margin_px
         self.win_size = (x1 - x0 + 1 + 2 * m, y1 - y0 + 1 + 2 * m)
-        prob = self.backprojection(f.intensity, bg)
+        prob = self.backprojection(f.intensity, bg, regions)
         rs, cs = reg.slices
         z = _centroid(np.where(reg.mask[rs, cs], prob[rs, cs], 0), cs.start, rs.start)
         if z is None:
@@ -124,20 +141,21 @@ class CamShiftKalman(_KalmanParams, Tracker):
         self.kf = self._new_filter(z)
         self.misses = 0
         # the box of the first frame: CamShift on the region's own window
-        return self._camshift_state(f, prob, bg, z, reg, score=1.0)
+        return self._camshift_state(f, prob, regions, z, reg, score=1.0)
 
     def update(self, frame) -> TrackState:
         f = as_frame(frame)
         bg = background(f.intensity)
+        regions = self._regions(f, bg)
         if self.kf is None:
-            return self._acquire(f, bg)
+            return self._acquire(f, bg, regions)
         self.kf.predict()
         pred = self.kf.position
         if not inside_image(pred, f.intensity.shape):
             self.kf = None
             return TrackState.lost_state()
-        prob = self.backprojection(f.intensity, bg)
-        meas = self._measure(f, prob, bg, pred)
+        prob = self.backprojection(f.intensity, bg, regions)
+        meas = self._measure(prob, regions, pred)
         if meas is not None:
             z, reg, rot = meas
             d2 = self.kf.mahalanobis2(z)
@@ -167,7 +185,7 @@ class CamShiftKalman(_KalmanParams, Tracker):
             return None
         return (x0, y0, x1 - x0, y1 - y0)
 
-    def _measure(self, f: FrameView, prob: np.ndarray, bg: Background, center):
+    def _measure(self, prob: np.ndarray, regions: list[Region], center):
         """CamShift from ``center``: (centroid z, region, RotatedRect) or None (a miss)."""
         win = self._window(center, prob.shape)
         if win is None:
@@ -180,18 +198,15 @@ class CamShiftKalman(_KalmanParams, Tracker):
         if w < 1 or h < 1:
             return None
         rs, cs = slice(y, y + h), slice(x, x + w)
-        regs = find_regions(f.intensity, k=self.k, alpha=self.alpha, bg=bg, within=(rs, cs),
-                            max_regions=1)
-        if not regs:
-            return None
-        z = _centroid(prob[rs, cs], x, y)
+        touching = [r for r in regions if r.mask[rs, cs].any()]  # strongest first
+        z = _centroid(prob[rs, cs], x, y) if touching else None
         if z is None:
             return None
         self.win_size = (max(w, 3), max(h, 3))
-        return z, regs[0], rot
+        return z, touching[0], rot
 
-    def _camshift_state(self, f, prob, bg, z, reg, *, score) -> TrackState:
-        meas = self._measure(f, prob, bg, z)
+    def _camshift_state(self, f, prob, regions, z, reg, *, score) -> TrackState:
+        meas = self._measure(prob, regions, z)
         if meas is None:  # keep the region's extent as the box
             x0, y0, x1, y1 = reg.bbox
             rot = ((z[0], z[1]), (float(x1 - x0 + 1), float(y1 - y0 + 1)), 0.0)

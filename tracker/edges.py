@@ -67,14 +67,13 @@ def target_edges(intensity: np.ndarray, region: Region, *, sigma: float = 0.7,
     patch = np.asarray(intensity[y0:y1 + 1, x0:x1 + 1], dtype=np.float32)
     mask = region.mask[y0:y1 + 1, x0:x1 + 1]
     b = region.background.level
-    peak = float(patch[mask].max()) if mask.any() else float(patch.max())
-    contrast = peak - b
+    contrast = region.peak - b
     if not contrast > 0:
         return np.empty((0, 2))
     if sigma > 0:
         patch = cv2.GaussianBlur(patch, (0, 0), sigma, borderType=cv2.BORDER_REPLICATE)
     norm = (patch - b) * (1.0 / contrast)
-    img8 = np.clip(norm * 255.0, 0, 255).astype(np.uint8)
+    img8 = cv2.convertScaleAbs(np.maximum(norm, 0.0), alpha=255.0)  # clip(255 norm, 0, 255)
     edges = cv2.Canny(img8, low * _STEP, high * _STEP, L2gradient=True)
     if dilate > 0:
         near = cv2.dilate(mask.view(np.uint8), _DILATE, iterations=int(dilate))
@@ -95,5 +94,6 @@ def target_edges(intensity: np.ndarray, region: Region, *, sigma: float = 0.7,
     step = sy * wp + sx
     gm, g0, gp = magp[flat - step], magp[flat], magp[flat + step]
     curv = gm - 2.0 * g0 + gp  # < 0 at a maximum
-    t = np.clip(np.divide(0.5 * (gm - gp), curv, out=np.zeros(curv.shape), where=curv < 0), -0.5, 0.5)
+    t = np.divide(0.5 * (gm - gp), curv, out=np.zeros(curv.shape), where=curv < 0)
+    t = np.minimum(np.maximum(t, -0.5), 0.5)
     return np.column_stack((xs + x0 + t * sx, ys + y0 + t * sy))

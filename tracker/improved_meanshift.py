@@ -29,8 +29,8 @@ tests/tracker/test_improved_meanshift.py):
   (brighter pixels go to the last bin).
 * **Loss**: the converged window holds no significant region (signal test of
   :mod:`tracker.region` over the window: this is what an empty or all-noise frame, or
-  a target that has left the field of view, fails), or the Bhattacharyya coefficient at
-  the new centre is below ``rho_min`` (0.5). On a loss the tracker searches the whole
+  a target that has left the field of view, fails), or the Bhattacharyya coefficient of
+  the converged Mean-Shift candidate is below ``rho_min`` (0.5). On a loss the tracker searches the whole
   frame again in the same frame (step 1) and, when that finds nothing, reports lost.
 * **Unresolved targets**: with fewer than ``min_edge_points`` (3) edge points the box
   is the region's axis-aligned pixel extent (a one-pixel target gives a 1 x 1 px box).
@@ -43,7 +43,8 @@ tests/tracker/test_improved_meanshift.py):
   automatic.
 
 ``score`` is the Bhattacharyya coefficient between the template and the candidate at the
-reported centre (1 in the acquisition frame).
+converged Mean-Shift position (at the start of its last step, within ``eps_px``; 1 in an
+acquisition frame).
 """
 from __future__ import annotations
 
@@ -142,12 +143,10 @@ class ImprovedMeanShift(Tracker):
             regs = find_regions(f.intensity, k=self.k, alpha=self.alpha, bg=bg, within=within,
                                 max_regions=1)
             c = weighted_centroid(f.intensity, regs[0]) if regs else None
-            if c is not None:
-                center = np.asarray(c)
-                rho = self.model.similarity(bins, center)
-                if rho >= self.rho_min:
-                    self.center = center
-                    return self._measure(f, regs[0], center, rho)
+            rho = res[2]
+            if c is not None and rho >= self.rho_min:
+                self.center = np.asarray(c)
+                return self._measure(f, regs[0], self.center, rho)
         return self._acquire(f, bg)  # lost: search the whole frame again
 
     # -- steps -------------------------------------------------------------------------

@@ -104,7 +104,9 @@ def grey_bins(intensity: np.ndarray, scale: float, n_bins: int) -> np.ndarray:
     """Bin index ``b(x) = floor(I * n_bins / scale)`` clipped to [0, n_bins - 1], int64."""
     b = np.minimum(np.asarray(intensity, dtype=np.float32), np.float32(scale))  # no overflow
     b *= np.float32(n_bins / scale)
-    return np.clip(b, 0, n_bins - 1).astype(np.intp)  # astype truncates: floor for b >= 0
+    np.maximum(b, 0, out=b)
+    np.minimum(b, n_bins - 1, out=b)
+    return b.astype(np.intp)  # astype truncates: floor for b >= 0
 
 
 def kernel_histogram(bins: np.ndarray, win: Window, n_bins: int) -> np.ndarray | None:
@@ -176,12 +178,14 @@ class HistogramModel:
 
 
 def histogram_mean_shift(bins: np.ndarray, model: HistogramModel, start, *, eps_px: float = 0.1,
-                         max_iter: int = 20) -> tuple[np.ndarray, int] | None:
+                         max_iter: int = 20) -> tuple[np.ndarray, int, float] | None:
     """Mean-Shift iterations of the histogram tracker (module docstring) from ``start``.
 
     ``bins`` is the frame's bin image (:func:`grey_bins` with the model's scale). Returns
-    the converged centre (x, y) and the number of steps, or None when the window leaves
-    the image or holds no pixel of the template's bins.
+    the converged centre (x, y), the number of steps and the Bhattacharyya coefficient
+    ``rho(p(y0), q)`` at the start ``y0`` of the last step (within ``eps_px`` of the
+    centre when converged), or None when the window leaves the image or holds no pixel
+    of the template's bins.
     """
     q, nb = model.q, model.n_bins
     hx, hy = model.bandwidth
@@ -211,7 +215,8 @@ def histogram_mean_shift(bins: np.ndarray, model: HistogramModel, start, *, eps_
         x, y = x1, y1
         if shift < eps_px:
             break
-    return np.array([x, y]), it
+    rho = float(sq @ np.sqrt(p)) / math.sqrt(s)  # sum_u sqrt(q_u p_u / s)
+    return np.array([x, y]), it, rho
 
 
 def mean_shift(weights: np.ndarray, center, bandwidth, *, eps_px: float = 0.1, max_iter: int = 20,
@@ -281,7 +286,8 @@ class MeanShift(Tracker):
     k : float [3.0], alpha : float [1e-3]
         Threshold and false-alarm probability of the signal test (:func:`tracker.region.find_regions`).
 
-    ``score`` is the Bhattacharyya coefficient at the converged centre.
+    ``score`` is the Bhattacharyya coefficient at the converged centre (at the start of the
+    last Mean-Shift step, within ``eps_px`` of it).
     """
 
     needs_box = True
@@ -322,17 +328,17 @@ class MeanShift(Tracker):
         bins = grey_bins(f.intensity, self.model.scale, self.n_bins)
         res = histogram_mean_shift(bins, self.model, self.center, eps_px=self.eps_px,
                                    max_iter=self.max_iter)
-        if res is not None:
-            self.center = res[0]
-        return self._state(f, self.center, bins)
+        if res is None:
+            return TrackState.lost_state()
+        self.center = res[0]
+        return self._state(f, self.center, res[2])
 
-    def _state(self, f: FrameView, center, bins=None) -> TrackState:
+    def _state(self, f: FrameView, center, rho=None) -> TrackState:
         if self.model is None:
             return TrackState.lost_state()
-        if bins is None:
-            bins = grey_bins(f.intensity, self.model.scale, self.n_bins)
+        if rho is None:
+            rho = self.model.similarity(grey_bins(f.intensity, self.model.scale, self.n_bins), center)
         bw = self.model.bandwidth
-        rho = self.model.similarity(bins, center)
         reg = signal_in_window(f.intensity, background(f.intensity), center, bw, k=self.k,
                                alpha=self.alpha)
         if reg is None or rho < self.rho_min:

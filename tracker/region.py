@@ -80,9 +80,12 @@ class Region:
         Summed intensity over the region.
     excess : float
         ``signal - n_pixels * background.level``.
-    pvalue : float
-        Look-elsewhere-corrected chance that background alone reaches the region's peak
-        pixel or peak 3 x 3 sum (<= alpha).
+    peak : float
+        Largest intensity in the region.
+    peak3 : float
+        Largest 3 x 3 sum centred on a region pixel.
+    trials : float
+        Look-elsewhere factor of the search that found it (pixels searched, N).
     background : Background
     """
 
@@ -91,7 +94,9 @@ class Region:
     n_pixels: int
     signal: float
     excess: float
-    pvalue: float
+    peak: float
+    peak3: float
+    trials: float
     background: Background
 
     @property
@@ -99,6 +104,15 @@ class Region:
         """``(rows, cols)`` slices of the bounding box."""
         x0, y0, x1, y1 = self.bbox
         return slice(y0, y1 + 1), slice(x0, x1 + 1)
+
+    @property
+    def pvalue(self) -> float:
+        """Look-elsewhere-corrected chance (``2 N`` times the smaller tail) that background
+        alone reaches the region's peak pixel or peak 3 x 3 sum; below ``alpha``."""
+        b, sig, cnt = self.background.level, self.background.noise, self.background.counts
+        p = min(_tail_p(np.array([self.peak]), b, sig, cnt)[0],
+                _tail_p(np.array([self.peak3]), 9 * b, 3 * sig, cnt)[0])
+        return float(min(2.0 * self.trials * p, 1.0))
 
 
 _MAX_COUNT_BINS = 1 << 16  # count images up to this value are clipped on their histogram
@@ -251,7 +265,7 @@ def find_regions(intensity: np.ndarray, *, k: float = 3.0, alpha: float = 1e-3,
     rows, cols = within
     r0, r1, _ = rows.indices(img.shape[0])
     c0, c1, _ = cols.indices(img.shape[1])
-    if r0 >= r1 or c0 >= c1 or not (img[r0:r1, c0:c1] > t).any():
+    if r0 >= r1 or c0 >= c1:
         return []
     trials = (r1 - r0) * (c1 - c0) if n_trials is None else n_trials
     a = alpha / (2.0 * trials)
@@ -262,7 +276,10 @@ def find_regions(intensity: np.ndarray, *, k: float = 3.0, alpha: float = 1e-3,
     C0, C1 = max(2 * c0 - c1, 0), min(2 * c1 - c0, W)
     sub = img[R0:R1, C0:C1]
     inner = (slice(r0 - R0, r1 - R0), slice(c0 - C0, c1 - C0))
-    regs = _regions(sub, sub > t, inner, bg, a, trials, max_regions)
+    above = sub > t
+    if not above[inner].any():
+        return []
+    regs = _regions(sub, above, inner, bg, a, trials, max_regions)
     cut = [(R0 > 0 and r.bbox[1] == 0) or (C0 > 0 and r.bbox[0] == 0)
            or (R1 < H and r.bbox[3] == R1 - R0 - 1) or (C1 < W and r.bbox[2] == C1 - C0 - 1)
            for r in regs]
@@ -274,7 +291,7 @@ def find_regions(intensity: np.ndarray, *, k: float = 3.0, alpha: float = 1e-3,
         mask[R0:R1, C0:C1] = r.mask
         x0, y0, x1, y1 = r.bbox
         out.append(Region(mask, (x0 + C0, y0 + R0, x1 + C0, y1 + R0), r.n_pixels, r.signal,
-                          r.excess, r.pvalue, r.background))
+                          r.excess, r.peak, r.peak3, r.trials, r.background))
     return out
 
 
@@ -312,11 +329,10 @@ def _regions(img: np.ndarray, above: np.ndarray, within, bg: Background, a: floa
         vals = img[mask]
         signal = float(vals.sum(dtype=np.float64))
         npx = int(vals.size)
-        p = min(_tail_p(np.array([vals.max()]), b, sig, cnt)[0],
-                _tail_p(np.array([sum3[mask].max()]), 9 * b, 3 * sig, cnt)[0])
         out.append(Region(mask=mask, bbox=(int(cols[0]), int(rows[0]), int(cols[-1]), int(rows[-1])),
                           n_pixels=npx, signal=signal, excess=signal - npx * b,
-                          pvalue=float(min(2.0 * trials * p, 1.0)), background=bg))
+                          peak=float(vals.max()), peak3=float(sum3[mask].max()), trials=float(trials),
+                          background=bg))
     return out
 
 

@@ -57,3 +57,22 @@ def test_strongest_region_wins_and_within_restricts(np_rng):
     near = find_regions(img, within=(slice(10, 20), slice(10, 20)))
     assert len(near) == 1 and near[0].mask[15, 15]
     assert find_regions(img, within=(slice(0, 5), slice(0, 5))) == []
+
+
+def test_within_never_cuts_a_region_at_the_search_margin():
+    img = np.zeros(SHAPE, np.float32)
+    img[30:33, 5:60] = 20.0  # a long bar; the window sees only its left end
+    regs = find_regions(img, within=(slice(28, 35), slice(3, 10)))
+    assert len(regs) == 1 and regs[0].bbox == (5, 30, 59, 32) and regs[0].n_pixels == 165
+    small = find_regions(img, within=(slice(28, 35), slice(3, 10)), bg=background(img))
+    assert small[0].mask.sum() == 165
+
+
+def test_region_attributes():
+    img = np.zeros(SHAPE, np.float32)
+    img[10:12, 20:23] = 4.0
+    (reg,) = find_regions(img)
+    assert reg.bbox == (20, 10, 22, 11) and reg.n_pixels == 6
+    assert reg.signal == 24.0 and reg.excess == 24.0 and reg.pvalue == 0.0
+    rs, cs = reg.slices
+    assert reg.mask[rs, cs].all() and reg.mask.sum() == 6

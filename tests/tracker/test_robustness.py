@@ -93,9 +93,11 @@ def test_one_pixel_target(name, np_rng):
             assert not s.lost
             assert s.center_px == pytest.approx((col, 33.0), abs=1.0)
     if name == "improved-meanshift":
+        # the pixel itself, or pulled by < 0.15 px by a noise pixel the threshold attached
         s, col = states[-1]
-        assert s.center_px == pytest.approx((col, 33.0), abs=0.01)
-        assert s.size_m == pytest.approx(2 * np.tan(np.deg2rad(1.8 / 64) / 2) * 800.0, rel=1e-6)
+        assert s.center_px == pytest.approx((col, 33.0), abs=0.15)
+        pixel_m = 2 * np.tan(np.deg2rad(1.8 / 64) / 2) * 800.0  # one pixel's footprint at 800 m
+        assert np.all((s.size_m >= pixel_m * (1 - 1e-9)) & (s.size_m <= 3 * pixel_m))
 
 
 def _leave_and_return(rng):
@@ -115,7 +117,9 @@ def test_target_leaves_the_field_of_view_and_returns(name, np_rng):
     assert len(absent) > 15
     assert states[absent[-1]].lost
     if name == "improved-meanshift":
-        assert all(states[i].lost for i in absent)
+        # every absent frame, but for at most one false alarm (alpha = 1e-3 per search,
+        # two searches per frame: window, then whole frame)
+        assert sum(not states[i].lost for i in absent) <= 1
     if name != "meanshift":  # the classical tracker never searches the frame
         # fully back in view (x <= 58) from here on: re-acquired and followed
         back = [i for i in range(absent[-1] + 1, len(seq)) if seq[i][0] <= 56]
