@@ -7,7 +7,9 @@ each has ``init(frame, box=None) -> TrackState`` and ``update(frame) -> TrackSta
 * ``improved-meanshift`` — the paper's method (:mod:`tracker.improved_meanshift`);
 * ``meanshift`` — classical Mean-Shift, first box given (:mod:`tracker.meanshift`);
 * ``kalman`` — constant-velocity Kalman filter on detections (:mod:`tracker.kalman`);
-* ``camshift-kalman`` — CamShift with a Kalman-predicted window (:mod:`tracker.camshift_kalman`).
+* ``camshift-kalman`` — CamShift with a Kalman-predicted window (:mod:`tracker.camshift_kalman`);
+* ``range-gated`` — ours: range gate on the TDC histogram, (x, y, range) filter, accumulation
+  over frames, Mean-Shift refinement, full-frame re-acquisition (:mod:`tracker.range_gated`).
 
 Building blocks: :mod:`tracker.region` (target region), :mod:`tracker.centers` (centre
 fitting methods), :mod:`tracker.edges` (Canny edge points), :mod:`tracker.rectangle`
@@ -16,7 +18,7 @@ test targets).
 """
 from .base import (DEFAULT_IFOV_DEG, FrameView, TrackState, Tracker, as_frame, box_corners,
                    create, names, register)
-from . import meanshift, improved_meanshift, kalman, camshift_kalman  # noqa: F401  (registration)
+from . import meanshift, improved_meanshift, kalman, camshift_kalman, range_gated  # noqa: F401  (registration)
 
 __all__ = ["create", "names", "register", "Tracker", "TrackState", "FrameView", "as_frame",
            "box_corners", "DEFAULT_IFOV_DEG"]

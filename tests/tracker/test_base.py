@@ -8,11 +8,11 @@ import tracker
 from tracker.base import as_frame, box_corners, box_geometry
 
 
-def test_names_lists_the_four_trackers():
-    assert tracker.names() == ["camshift-kalman", "improved-meanshift", "kalman", "meanshift"]
+def test_names_lists_the_five_trackers():
+    assert tracker.names() == ["camshift-kalman", "improved-meanshift", "kalman", "meanshift", "range-gated"]
 
 
-@pytest.mark.parametrize("name", ["camshift-kalman", "improved-meanshift", "kalman", "meanshift"])
+@pytest.mark.parametrize("name", ["camshift-kalman", "improved-meanshift", "kalman", "meanshift", "range-gated"])
 def test_create_builds_a_tracker_with_its_name(name):
     t = tracker.create(name)
     assert isinstance(t, tracker.Tracker) and t.name == name
