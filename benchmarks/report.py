@@ -22,6 +22,8 @@ pre { background: #f4f4f4; padding: 10px; font-size: 0.8em; white-space: pre-wra
 figure { display: inline-block; margin: 6px; vertical-align: top; }
 figure img { max-width: 640px; border: 1px solid #ddd; }
 figcaption { font-size: 0.8em; color: #555; }
+figure.paper { display: block; } figure.paper img { max-width: 100%; }
+table.claims td { max-width: 420px; }
 """
 
 
@@ -54,8 +56,9 @@ def _img(path: Path) -> str:
             f"<figcaption>{name}</figcaption></figure>")
 
 
-def render(board: dict, *, plots=()) -> str:
-    """The report as one HTML string."""
+def render(board: dict, *, plots=(), figures=(), claims=None) -> str:
+    """The report as one HTML string; ``figures`` ((path, caption) pairs or paths) and
+    ``claims`` (:func:`benchmarks.claims.evaluate`) add the paper sections."""
     when = _dt.datetime.fromtimestamp(board["created_unix"]).isoformat(timespec="seconds")
     parts = [
         "<!DOCTYPE html><html lang=\"en\"><head><meta charset=\"utf-8\">",
@@ -87,14 +90,46 @@ def render(board: dict, *, plots=()) -> str:
     if plots:
         parts.append("<h2>Figures</h2>")
         parts += [_img(p) for p in plots]
+    parts += _paper_sections(figures, claims)
     parts += ["<h2>Metric rules</h2>", f"<pre id=\"rules\">{html.escape(board['rules'])}</pre>",
               "</body></html>"]
     return "\n".join(parts)
 
 
-def write_report(board: dict, path, *, plots=()) -> Path:
+def write_report(board: dict, path, *, plots=(), figures=(), claims=None) -> Path:
     """Write :func:`render` to ``path`` (UTF-8) and return it."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(render(board, plots=plots), encoding="utf-8")
+    path.write_text(render(board, plots=plots, figures=figures, claims=claims), encoding="utf-8")
     return path
+
+
+# ------------------------------------------------------- paper figures and claims (optional)
+
+def _figure(path: Path, caption: str) -> str:
+    data = base64.b64encode(Path(path).read_bytes()).decode("ascii")
+    name = html.escape(Path(path).stem)
+    return (f'<figure class="paper"><img alt="{name}" src="data:image/png;base64,{data}">'
+            f"<figcaption>{html.escape(caption)}</figcaption></figure>")
+
+
+def _paper_sections(figures, claims) -> list[str]:
+    """The "Paper claims" table and the "Paper figures" (benchmarks.claims, benchmarks.figures)."""
+    parts: list[str] = []
+    if claims:
+        from .claims import holds_cell, measured_cell, why_cell
+
+        parts += ["<h2>Paper claims</h2>",
+                  "<p>Each quantitative claim of the paper: its value as printed, the value "
+                  "measured on the simulated sequences (mean over seeds, 95 % bootstrap "
+                  "interval) and whether it holds.</p>",
+                  _table(["claim", "source", "paper", "criterion", "measured", "holds", "why / note"],
+                         [[e["statement"], e["source"], e["paper"], e["criterion"], measured_cell(e),
+                           holds_cell(e), why_cell(e) or "-"]
+                          for e in claims["claims"]], "claims")]
+    if figures:
+        parts.append("<h2>Paper figures</h2>")
+        for f in figures:
+            path, caption = f if isinstance(f, tuple) else (f, Path(f).stem)
+            parts.append(_figure(path, caption))
+    return parts
