@@ -266,5 +266,52 @@ def dataset(spec: Path = typer.Argument(..., help="dataset spec TOML (see scenes
     print(f"wrote {len(card['sequences'])} sequences and {out / 'dataset.md'}")
 
 
+@app.command()
+def figures(out: Path = typer.Option(Path("gmapd-out"), "--out", help="output directory (figures/, claims.md, claims.json, report.html)"),
+            suite: str = typer.Option("paper", "--suite", help="suite under scenes/suites/ (paper, default, long-range)"),
+            frames: Optional[int] = typer.Option(None, "--frames", help="override every sequence's frame count (quick run)"),
+            seeds: Optional[str] = typer.Option(None, "--seeds", help="comma-separated seeds overriding the suite's"),
+            data: Optional[Path] = typer.Option(None, "--data", help="where suite sequences are stored/simulated (default OUT/sequences)"),
+            only: Optional[str] = typer.Option(None, "--only", help="comma-separated figure names (default: all; the report then holds only these)"),
+            quiet: bool = typer.Option(False, "--quiet", help="no progress lines")):
+    """Redraw the paper's figures from simulated sequences (made when missing, cached), measure
+    its claims (claims.md, claims.json) and write the HTML report with both."""
+    from benchmarks.figures import draw_all
+
+    if frames is not None and frames < 2:
+        raise InputError(f"--frames: must be >= 2, got {frames}")
+    names = [n.strip() for n in only.split(",") if n.strip()] if only else None
+    res = draw_all(out, suite=suite, cache_dir=data, frames=frames, seeds=_int_list(seeds, "--seeds"),
+                   only=names, progress=not quiet)
+    n_hold = sum(1 for c in res.claims["claims"] if c["holds"])
+    n_meas = sum(1 for c in res.claims["claims"] if c["holds"] is not None)
+    for name, why in res.skipped.items():
+        print(f"skipped {name}: {why}")
+    print(f"wrote {len(res.figures)} figures to {Path(out) / 'figures'}, {res.files['claims_md']} "
+          f"({n_hold} of {n_meas} measured claims hold)"
+          + (f", {res.files['report']}" if "report" in res.files else "")
+          + f" in {res.seconds:.0f} s")
+
+
+@app.command()
+def perf(out: Optional[Path] = typer.Option(None, "--out", help="write every benchmark row as JSON to this file"),
+         quick: bool = typer.Option(False, "--quick", help="fewer frames and repeats (a smoke run)"),
+         memory: Optional[str] = typer.Option(None, "--memory", help="N1,N2: recede-sequence frame counts for peak memory (default 100,400)"),
+         no_scale: bool = typer.Option(False, "--no-scale", help="skip 1 against 2 Dask workers")):
+    """Run every performance benchmark (benchmarks/perf) and print one table of the goals."""
+    from benchmarks.perf import suite
+
+    counts = _int_list(memory, "--memory")
+    if counts is not None and (len(counts) != 2 or min(counts) < 1):
+        raise InputError(f"--memory: expected two positive frame counts N1,N2, got {memory!r}")
+    res = suite.run_all(quick=quick, memory=tuple(counts) if counts else None, scale=not no_scale,
+                        progress=lambda line: print(line, file=sys.stderr))
+    rows = suite.summary_rows(res)
+    print(suite.format_table(rows, res["meta"][0]))
+    if out is not None:
+        suite.write_json(out, res, rows)
+        print(f"wrote {out}")
+
+
 if __name__ == "__main__":
     sys.exit(main())

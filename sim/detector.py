@@ -204,13 +204,25 @@ class _DiscreteSampler:
         self.table = self.values[np.minimum(lo, cdf.size - 1)]
         self.ambiguous = hi != lo
         self.g = g
+        # small integer values: one byte-wide table whose ambiguous cells hold a sentinel,
+        # so a draw is one narrow gather and one comparison
+        self._small = None
+        v = self.values
+        if np.issubdtype(v.dtype, np.integer) and v.size and -127 <= v.min() and v.max() <= 126:
+            small = self.table.astype(np.int8)
+            small[self.ambiguous] = 127
+            self._small = small
 
     def draw(self, rng: np.random.Generator, n: int) -> np.ndarray:
         """n independent draws. The cell is drawn as an integer; only in cells holding a
         CDF step is the position within the cell drawn (uniform), so the law is exact."""
         cell = rng.integers(0, self.g, size=n)
-        out = self.table[cell]
-        amb = np.flatnonzero(self.ambiguous[cell])
+        if self._small is not None:
+            out = self._small[cell]
+            amb = np.flatnonzero(out == 127)
+        else:
+            out = self.table[cell]
+            amb = np.flatnonzero(self.ambiguous[cell])
         if amb.size:
             u = (cell[amb] + rng.random(amb.size)) / self.g
             i = np.searchsorted(self.cdf, u, side="right")
@@ -580,10 +592,11 @@ class Detector:
             p1 = min(npx, p0 + chunk)
             c = counts[p0:p1]
             n = int(starts[p1] - starts[p0])
-            pid = np.repeat(np.arange(p1 - p0), c)
             # background-only pixels: truncated geometric by inverse CDF
-            x = np.log1p(-rng.random(n) * law.pf_bg[p0:p1][pid])
-            x *= law.neg_inv_n[p0:p1][pid]
+            x = rng.random(n)
+            x *= np.repeat(-law.pf_bg[p0:p1], c)
+            np.log1p(x, out=x)
+            x *= np.repeat(law.neg_inv_n[p0:p1], c)
             np.minimum(x, k - 0.5, out=x)
             j0, j1 = np.searchsorted(law.sig_pix, [p0, p1])
             if sig_starts[j1] > sig_starts[j0]:
@@ -592,7 +605,7 @@ class Detector:
                 x[first + np.arange(int(cs.sum()))] = sig_bins[sig_starts[j0]:sig_starts[j1]]
             if self._jitter_sampler is not None:
                 x += self._jitter_sampler.draw(rng, n)
-            x += offsets[pid]
+            x += np.repeat(offsets[:p1 - p0], c)
             local = np.bincount(x.astype(np.intp), minlength=(p1 - p0) * width)
             out[p0:p1] = local.reshape(p1 - p0, width)[:, half:half + k]
         if xt_pix is not None and xt_pix.size:

@@ -5,12 +5,14 @@ Frames are independent given (scenario, seed): each frame's random streams deriv
 (seed, frame index), so the bytes do not depend on how the work is split. Work goes out
 as chunks of frame indices; at most ``2 x workers`` chunks are in flight, so the driver's
 memory stays flat however long the sequence. Workers return frame arrays to the driver,
-which writes the store: no shared filesystem is needed.
+which writes the store: no shared filesystem is needed. In-process, the render of the next
+frame overlaps the detector, reconstruction and store write of this one (:func:`pipelined`).
 """
 from __future__ import annotations
 
 import contextlib
 import json
+import os
 from collections.abc import Iterable, Iterator
 
 _CACHE: dict[str, object] = {}
@@ -40,9 +42,98 @@ def simulate_chunk(scenario_json: str, seed: int, indices: list[int], threads: i
     return [(i, *sim.frame(i)) for i in indices]
 
 
+class _Failed:
+    def __init__(self, exc: BaseException):
+        self.exc = exc
+
+
+_DONE = object()
+
+
+def usable_cores() -> int:
+    """CPU cores this process may run on."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):  # pragma: no cover - not on every platform
+        return max(1, os.cpu_count() or 1)
+
+
+def pipelined(sim, indices: Iterable[int], *, threads: int | None = None) -> Iterator[tuple[int, dict, dict | None]]:
+    """Yield (index, arrays, events) of each frame, in order, rendering frame i + 1 (Mitsuba,
+    in a background thread) while frame i is finished (detector, reconstruction: NumPy)
+    and handed to the caller (who writes it). At most two rendered frames wait, so memory
+    stays flat; the bytes are those of ``sim.frame(i)``, frame by frame (Dr.Jit's results
+    do not depend on its thread count).
+
+    ``threads``: Dr.Jit worker threads while the frames run, default one fewer than the
+    usable cores (at least 1), so that the NumPy stages have a core of their own rather
+    than preempting the render's parallel kernels (measured on 2 cores: the render then
+    costs 46 instead of 70 ms of CPU per frame); restored afterwards.
+    """
+    import queue
+    import threading
+
+    indices = [int(i) for i in indices]
+    if len(indices) <= 1:
+        for i in indices:
+            yield (i, *sim.frame(i))
+        return
+    import drjit as dr
+
+    before = dr.thread_count()
+    dr.set_thread_count(max(1, usable_cores() - 1) if threads is None else max(1, int(threads)))
+    q: queue.Queue = queue.Queue(maxsize=1)
+    stop = threading.Event()
+
+    def put(item) -> bool:
+        while not stop.is_set():
+            try:
+                q.put(item, timeout=0.05)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def produce() -> None:
+        try:
+            for i in indices:
+                if stop.is_set() or not put(sim.render(i)):
+                    return
+        except BaseException as exc:  # handed to the consumer, raised there
+            put(_Failed(exc))
+            return
+        put(_DONE)
+
+    worker = threading.Thread(target=produce, name="gmapd-render", daemon=True)
+    worker.start()
+    try:
+        while True:
+            item = q.get()
+            if item is _DONE:
+                return
+            if isinstance(item, _Failed):
+                raise item.exc
+            yield (item.index, *sim.finish(item.index, item))
+    finally:
+        stop.set()
+        worker.join()
+        dr.set_thread_count(before)
+
+
 def chunks(indices: Iterable[int], size: int) -> list[list[int]]:
     idx = list(indices)
     return [idx[k:k + size] for k in range(0, len(idx), size)]
+
+
+# glibc malloc settings of the local workers, set before they start. Dask's default
+# (MALLOC_TRIM_THRESHOLD_=65536) fixes glibc's mmap threshold at 128 KiB, so every
+# frame's large temporaries (6.5 MB signal cube, histogram buffers) are mmapped, faulted
+# in and unmapped again: measured 25-70 % more CPU per frame. Large blocks from the heap,
+# trimmed only beyond 256 MiB, give the cost of a plain process; memory stays flat.
+WORKER_MALLOC_ENV = {
+    "distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": str(256 << 20),
+    "distributed.nanny.pre-spawn-environ.MALLOC_MMAP_THRESHOLD_": str(64 << 20),
+}
 
 
 @contextlib.contextmanager
@@ -66,8 +157,11 @@ def dask_client(*, workers: int | None = None, scheduler: str | None = None):
         return
     if workers < 1:
         raise ValueError(f"workers: must be >= 1, got {workers}")
-    cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
-                           dashboard_address=None, silence_logs=40)
+    import dask
+
+    with dask.config.set(WORKER_MALLOC_ENV):
+        cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
+                               dashboard_address=None, silence_logs=40)
     client = Client(cluster)
     client.gmapd_threads = 1  # Dr.Jit threads per worker process
     try:
@@ -80,12 +174,12 @@ def dask_client(*, workers: int | None = None, scheduler: str | None = None):
 def run(scenario_json: str, seed: int, indices: list[int], *, client=None,
         chunk_size: int = 8) -> Iterator[tuple[int, dict, dict | None]]:
     """Yield (index, arrays, events) for each frame in ``indices``, in completion order,
-    in-process (``client`` None) or on the Dask ``client``."""
+    in-process (``client`` None: :func:`pipelined`, the next frame rendering while this
+    one is finished) or on the Dask ``client`` (chunks of ``chunk_size`` frames)."""
     if not indices:
         return
     if client is None:
-        for part in chunks(indices, chunk_size):
-            yield from simulate_chunk(scenario_json, seed, part)
+        yield from pipelined(_cached_simulator(scenario_json, seed), indices)
         return
     from distributed import as_completed
 

@@ -4,6 +4,8 @@
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from .scenario import Scenario
@@ -86,13 +88,27 @@ def _rig_rotation(sensor, look_at_m) -> np.ndarray:
     return b0 @ b1.T
 
 
+@dataclass(frozen=True)
+class RenderedFrame:
+    """What :meth:`FrameSimulator.render` hands to :meth:`FrameSimulator.finish`:
+    frame ``index``, its mid-time ``time_s`` [s], the gate start ``gate_start_m`` [m] and
+    the renderer's :class:`sim.render.RenderResult`."""
+
+    index: int
+    time_s: float
+    gate_start_m: float
+    result: object
+
+
 class FrameSimulator:
     """Computes frames of one scenario: pose at the frame's mid-time -> render one pulse's
     photon budget -> Gm-APD histogram (or events) over M pulses -> intensity and range
     images, and the truth.
 
     The Mitsuba scene is built once (the first frame compiles its kernels); each frame
-    only moves vertices. Frames are independent: frame ``i`` depends on (scenario, seed,
+    only moves the target (:mod:`sim.render`). :meth:`frame` is :meth:`render` (Mitsuba)
+    then :meth:`finish` (NumPy), so that a caller may render the next frame while it
+    finishes this one. Frames are independent: frame ``i`` depends on (scenario, seed,
     i) only, so any split of the work gives the same bytes.
 
     A pointing change (``flight.follow_lag_s`` or ``look_at_schedule``) is rendered by
@@ -126,11 +142,13 @@ class FrameSimulator:
     def frame(self, index: int) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray] | None]:
         """Arrays of frame ``index`` (names as :func:`array_specs`) and its raw events
         (events mode) or None."""
-        from . import reconstruct
-        from .constants import C_M_PER_S
+        return self.finish(index, self.render(index))
+
+    def render(self, index: int) -> RenderedFrame:
+        """First stage of :meth:`frame`: pose, gate and the renderer's photons (Mitsuba)."""
         from .flight import frame_times
 
-        scn, det = self.scn, self.scn.detector
+        scn = self.scn
         t = float(frame_times(scn, frames=1, start=int(index))[0])
         pose = self.trajectory.pose(t)
         m = np.array(pose.matrix, float)
@@ -142,6 +160,18 @@ class FrameSimulator:
             m = rig @ m
         gate = self.gate_start_m(pose.range_m)
         res = self.renderer.render(m, t_s=t, seed=render_seed(self.seed, index), gate_start_m=gate)
+        return RenderedFrame(int(index), t, gate, res)
+
+    def finish(self, index: int, rendered: RenderedFrame) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray] | None]:
+        """Second stage of :meth:`frame` (NumPy only, no Mitsuba): the detector, the
+        reconstruction and the truth of a :meth:`render` result."""
+        from . import reconstruct
+        from .constants import C_M_PER_S
+
+        if rendered.index != int(index):
+            raise ValueError(f"rendered: holds frame {rendered.index}, not frame {index}")
+        scn, det = self.scn, self.scn.detector
+        t, gate, res = rendered.time_s, rendered.gate_start_m, rendered.result
         out = self.detector.sample(res.signal_photons, res.background_rate_hz, frame_rng(self.seed, index))
         hist = out.histogram
         gate_start_s = 2 * gate / C_M_PER_S

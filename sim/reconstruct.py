@@ -253,6 +253,17 @@ class Returns:
     significant: np.ndarray
 
 
+def _check_options(*, false_alarm, refine, refine_sigmas, window_sigmas) -> None:
+    if not 0 < false_alarm < 1:
+        raise ValueError(f"false_alarm: must be in (0, 1), got {false_alarm!r}")
+    if refine not in ("ml", "meanshift", "parabola", "none"):
+        raise ValueError(f"refine: expected 'ml', 'meanshift', 'parabola' or 'none', got {refine!r}")
+    if not refine_sigmas > 0:
+        raise ValueError(f"refine_sigmas: must be > 0, got {refine_sigmas!r}")
+    if not window_sigmas > 0:
+        raise ValueError(f"window_sigmas: must be > 0, got {window_sigmas!r}")
+
+
 def detect_returns(histogram, *, pulses: int, bin_width_s: float, gate_start_s: float, pulse_sigma_s: float,
                    jitter_sigma_s: float = 0.0, false_alarm: float = 1e-3, window_sigmas: float = 2.0,
                    min_counts: int = 2, refine: str = "ml", refine_sigmas: float = 2.0) -> Returns:
@@ -312,14 +323,7 @@ def detect_returns(histogram, *, pulses: int, bin_width_s: float, gate_start_s: 
     Returns
     """
     m = _check_pulses(pulses)
-    if not 0 < false_alarm < 1:
-        raise ValueError(f"false_alarm: must be in (0, 1), got {false_alarm!r}")
-    if refine not in ("ml", "meanshift", "parabola", "none"):
-        raise ValueError(f"refine: expected 'ml', 'meanshift', 'parabola' or 'none', got {refine!r}")
-    if not refine_sigmas > 0:
-        raise ValueError(f"refine_sigmas: must be > 0, got {refine_sigmas!r}")
-    if not window_sigmas > 0:
-        raise ValueError(f"window_sigmas: must be > 0, got {window_sigmas!r}")
+    _check_options(false_alarm=false_alarm, refine=refine, refine_sigmas=refine_sigmas, window_sigmas=window_sigmas)
     h = _check_hist(histogram).astype(np.float32)
     k = h.shape[-1]
     d, w = pulse_kernel(bin_width_s=bin_width_s, pulse_sigma_s=pulse_sigma_s, jitter_sigma_s=jitter_sigma_s)
@@ -448,11 +452,14 @@ def _ml_location(h: np.ndarray, tau0: np.ndarray, *, pulses: int, sigma_bins: fl
     amp = np.maximum(-np.log1p(-np.minimum(c_w / pulses, 0.999)) - b * nw, 1e-3)
     inv = 1 / (s * math.sqrt(2 * math.pi))
 
-    def jitter(x):  # recorded window from the extended window: sum_d w_d x[k - d]
-        out = np.zeros((n, nw))
-        for i, wd in enumerate(w):  # d = i - lj
-            out += wd * x[:, 2 * lj - i: 2 * lj - i + nw]
-        return out
+    # recorded window from the extended window: out_c = sum_d w_d x[c + lj - d], one
+    # matrix product with the banded (nw + 2 lj, nw) matrix J[c + 2 lj - i, c] = w_i
+    jmat = np.zeros((nw + 2 * lj, nw))
+    for i, wd in enumerate(w):  # d = i - lj
+        jmat[np.arange(nw) + 2 * lj - i, np.arange(nw)] = wd
+
+    def jitter(x):
+        return x @ jmat
 
     for _ in range(iterations):
         zl = (idx_e - (tau[:, None] + 0.5)) / s
@@ -495,14 +502,142 @@ def range_image(histogram, *, pulses: int, bin_width_s: float, gate_start_s: flo
 
     See :func:`detect_returns` for the method and the parameters.
 
+    Only the pixels that pass :func:`significance_screen` (a necessary condition for a
+    significant return, cheap to test) go through the matched filter and the refinement;
+    the others cannot be significant, so the image is that of :func:`detect_returns`.
+
     Returns
     -------
     (H, W) float32
     """
-    return detect_returns(histogram, pulses=pulses, bin_width_s=bin_width_s, gate_start_s=gate_start_s,
-                          pulse_sigma_s=pulse_sigma_s, jitter_sigma_s=jitter_sigma_s, false_alarm=false_alarm,
-                          window_sigmas=window_sigmas, min_counts=min_counts, refine=refine,
-                          refine_sigmas=refine_sigmas).range_m
+    kw = dict(pulses=pulses, bin_width_s=bin_width_s, gate_start_s=gate_start_s, pulse_sigma_s=pulse_sigma_s,
+              jitter_sigma_s=jitter_sigma_s, false_alarm=false_alarm, window_sigmas=window_sigmas,
+              min_counts=min_counts, refine=refine, refine_sigmas=refine_sigmas)
+    h = _check_hist(histogram)
+    if h.dtype.kind != "u" or h.ndim < 2:  # the screen needs non-negative integer counts
+        return detect_returns(h, **kw).range_m
+    # the options are checked here, not only by detect_returns: it may get no pixel
+    _check_pulses(pulses)
+    _check_options(false_alarm=false_alarm, refine=refine, refine_sigmas=refine_sigmas, window_sigmas=window_sigmas)
+    pulse_kernel(bin_width_s=bin_width_s, pulse_sigma_s=pulse_sigma_s, jitter_sigma_s=jitter_sigma_s)
+    cand = significance_screen(h, pulses=pulses, bin_width_s=bin_width_s, pulse_sigma_s=pulse_sigma_s,
+                               jitter_sigma_s=jitter_sigma_s, false_alarm=false_alarm,
+                               window_sigmas=window_sigmas, min_counts=min_counts)
+    out = np.full(h.shape[:-1], np.nan, np.float32)
+    if cand.any():
+        out[cand] = detect_returns(h[cand], **kw).range_m
+    return out
+
+
+def significance_screen(histogram, *, pulses: int, bin_width_s: float, pulse_sigma_s: float,
+                        jitter_sigma_s: float = 0.0, false_alarm: float = 1e-3, window_sigmas: float = 2.0,
+                        min_counts: int = 2, block: int = 25) -> np.ndarray:
+    """Pixels that may hold a significant return (:func:`detect_returns`, step 3).
+
+    A necessary condition, exact for non-negative integer counts. The test of step 3 is
+    made at the matched-filter peak k*, so a pixel can be significant only if *some*
+    window position k passes it with a background hazard and a window exposure no larger
+    than the pixel's at k*:
+
+    * hazard ``h_lb = (n - max_k c_excl(k) + 1) / (A - min_k A'_excl(k) + 1)`` (n, A: the
+      pixel's detections and armed exposure; c_excl the detections inside the excluded
+      window k +- 5 sigma, ``A'`` a lower bound of its armed exposure, below);
+    * window exposure ``A'_win(k) = n_win(k) (M - C_hi(k)) <= sum_window (M - C_i)``, C_i
+      the detections before bin i (non-decreasing), C_hi the count at the window's end,
+      n_win the window's bins inside the gate;
+    * ``P(Poisson(mu) >= c) < false_alarm / K`` exactly when ``mu < mu_max(c) =
+      gammaincinv(c, false_alarm / K)`` (the p-value grows with mu).
+
+    The screen is ``any_k h_lb A'_win(k) < mu_max(c_win(k))`` (with a 1e-6 relative margin
+    for rounding), on sliding sums of one cumulative sum, first per ``block`` of positions
+    (the block's largest count against its smallest exposure), then position by position
+    in the blocks that pass: a few passes over the histogram, against the matched filter's
+    FFT of every pixel.
+
+    Parameters
+    ----------
+    histogram : (..., K) unsigned integer array
+    pulses, bin_width_s, pulse_sigma_s, jitter_sigma_s, false_alarm, window_sigmas, min_counts
+        As :func:`detect_returns`.
+    block : int
+        Window positions per block of the first pass.
+
+    Returns
+    -------
+    (...) bool
+        False where :func:`detect_returns` surely finds no significant return.
+    """
+    from scipy.special import gammaincinv
+
+    m = _check_pulses(pulses)
+    h = _check_hist(histogram)
+    if h.dtype.kind != "u":
+        raise ValueError(f"histogram: the screen needs unsigned integer counts, got dtype {h.dtype}")
+    shape, k = h.shape[:-1], h.shape[-1]
+    h = np.ascontiguousarray(h.reshape(-1, k).T)  # (K, P): bins along the slow axis
+    n_px = h.shape[1]
+    n_tot = h.sum(0, dtype=np.int64)
+    if n_px and n_tot.max() > m:
+        raise ValueError(f"histogram: holds more detections than pulses={m} in some pixel")
+    sigma_bins = math.hypot(pulse_sigma_s, jitter_sigma_s) / bin_width_s
+    hw = max(1, int(math.ceil(window_sigmas * sigma_bins)))
+    hx = max(1, int(math.ceil(BACKGROUND_EXCLUSION_SIGMAS * sigma_bins)))
+    # row pad + j holds C_j (detections before bin j, j = 0..K), held constant outside the
+    # gate, so that a window [k - w, k + w] clipped to the gate is a difference of two slices
+    pad = max(hw, hx) + 1
+    cdt = h.dtype if np.iinfo(h.dtype).max >= m else np.int64
+    c = np.empty((k + 1 + 2 * pad, n_px), cdt)
+    c[:pad + 1] = 0
+    for j in range(k):  # row by row: numpy's cumsum along an axis is far slower
+        np.add(c[pad + j], h[j], out=c[pad + j + 1])
+    c[pad + k + 1:] = c[pad + k]
+    a_tot = m * k - c[pad:pad + k].sum(0, dtype=np.float64)  # sum_k (M - C_k)
+    cols = np.arange(k)
+
+    def n_in(half):  # bins of the window [k - half, k + half] inside the gate
+        return (np.minimum(cols + half + 1, k) - np.maximum(cols - half, 0)).astype(np.float32)
+
+    # smallest n_win (M - C_hi) over the positions (a lower bound of the excluded window's
+    # armed exposure): M - C_hi does not increase with k and n_win is constant inside, so
+    # only the edge positions and the last inner one can hold it
+    rows = np.arange(k)
+    if k > 2 * hx + 1:
+        rows = np.r_[0:hx, k - hx - 1:k]
+    a_x = np.subtract(m, c[pad + hx + 1 + rows], dtype=np.float32)
+    a_x *= n_in(hx)[rows, None]
+    c_x = c[pad + hx + 1:pad + hx + 1 + k] - c[pad - hx:pad - hx + k]
+    hz_lb = (n_tot - c_x.max(0, initial=0) + 1.0) / (a_tot - a_x.min(0, initial=np.inf) + 1.0)
+    hz_lb = (hz_lb * (1 - 1e-6)).astype(np.float32)
+    del c_x
+    c_w = c[pad + hw + 1:pad + hw + 1 + k] - c[pad - hw:pad - hw + k]  # (K, P)
+    cmax = int(c_w.max(initial=0))
+    mu_max = np.full(cmax + 1, -np.inf)
+    lo_c = max(1, int(min_counts))  # c_win = 0 has p = 1; c_win < min_counts never counts
+    if lo_c <= cmax:
+        mu_max[lo_c:] = gammaincinv(np.arange(lo_c, cmax + 1, dtype=np.float64), false_alarm / k) * (1 + 1e-6)
+    mu_max = mu_max.astype(np.float32)
+    # pass 1, per block of positions: largest count against the smallest exposure
+    # (n_win at its smallest in the block, M - C_hi at the block's last position)
+    starts = np.arange(0, k, block)
+    ends = np.minimum(starts + block, k) - 1
+    if k % block:  # zero counts never pass: pad to whole blocks
+        c_w = np.concatenate([c_w, np.zeros((block - k % block, n_px), c_w.dtype)])
+    c_blk = c_w.reshape(-1, block, n_px).max(1)  # (B, P)
+    n_blk = np.minimum.reduceat(n_in(hw), starts)
+    a_blk = np.subtract(m, c[pad + hw + 1 + ends], dtype=np.float32) * n_blk[:, None]
+    blk, pix = np.nonzero(a_blk * hz_lb < mu_max[c_blk])
+    out = np.zeros(n_px, bool)
+    if blk.size:
+        # pass 2, the positions of the blocks that passed
+        pos = starts[blk, None] + np.arange(block)
+        inside = pos < k
+        pos = np.minimum(pos, k - 1)
+        pix2 = np.broadcast_to(pix[:, None], pos.shape)
+        cw = c_w[pos, pix2]
+        mu = (m - c[pad + hw + 1 + pos, pix2]).astype(np.float32) * n_in(hw)[pos] * hz_lb[pix2]
+        ok = ((mu < mu_max[cw]) & inside).any(-1)
+        out[pix[ok]] = True
+    return out.reshape(shape)
 
 
 def peak_range(histogram, *, bin_width_s: float, gate_start_s: float, min_counts: int = 3) -> np.ndarray:

@@ -5,9 +5,15 @@
 path length (OPL = 2 R for the co-located laser), a ``spot`` emitter at the sensor, the
 target parts as meshes with two-sided Lambertian BSDFs at the laser wavelength, and the
 ``transient_path`` integrator (``max_depth = render.max_depth``; 2 = single bounce).
-Each :meth:`Renderer.render` moves the parts (a :class:`sim.targets.Target` at a pose and
-time, or any list of ``(Part, 4x4 part-to-world)``) by writing vertex positions through
-``mi.traverse`` (no rebuild, no recompilation) and returns the photons of one pulse.
+Each :meth:`Renderer.render` places the parts (a :class:`sim.targets.Target` at a pose and
+time, or any list of ``(Part, 4x4 part-to-world)``) and returns the photons of one pulse.
+When every part moved by one rigid motion G since the vertices were last written (a rigid
+target flying, tumbling, wobbling), the sensors and the laser are moved by G^-1 instead
+(opaque transforms: nothing recompiles, and the acceleration structure, whose rebuild costs
+~5 us per triangle, ~50 ms for the Elf 4, stays); the camera position and the sun direction
+of the truth pass follow. Parts that moved relative to each other (spinning blades,
+flapping wings) get their vertex positions written through ``mi.traverse`` (no
+recompilation, an acceleration-structure rebuild).
 
 Translucent parts (``Part.opacity < 1``: a propeller's time-averaged swept disc) are
 rendered opaque with ``effective_reflectance = reflectance * opacity``, the stand-in
@@ -323,9 +329,45 @@ class Renderer:
         self._current_ppo = {sid: (0.0, 0.0) for sid in self._sensor_ids.values()}
         self._gate_opaque = False
         self.set_gate(self.gate_start_m)
-        for pid, v in zip(self._part_ids, self._world_vertices(self.placed())):
+        # the sensors and the laser carry the inverse of the target's rigid motion since
+        # the last vertex write (see render); written once now as opaque values
+        self._base_to_world = np.array(to_world.matrix, np.float64)
+        self._endpoint_keys = ["laser.to_world"] + [f"{sid}.to_world" for sid in self._sensor_ids.values()]
+        self._endpoint_motion = {}
+        for key in self._endpoint_keys:
+            self._move_endpoint(key, np.eye(4))
+        placed = self.placed()
+        self._bvh_transforms = self._placed_transforms(placed)
+        for pid, v in zip(self._part_ids, self._world_vertices(placed)):
             self.params[f"{pid}.vertex_positions"] = mi.Float(v.astype(np.float32).ravel())
         self.params.update()
+
+    def _move_endpoint(self, key: str, motion: np.ndarray) -> None:
+        """Place the sensor or laser ``key`` at ``motion^-1`` applied to its pose (an opaque
+        kernel input: moving it compiles nothing)."""
+        mi, dr = self.mi, self._dr
+        m = mi.Matrix4f((np.linalg.inv(motion) @ self._base_to_world).astype(np.float32))
+        dr.make_opaque(m)
+        t = mi.AffineTransform4f(m)
+        dr.make_opaque(t)
+        self.params[key] = t
+        self._endpoint_motion[key] = motion
+
+    def _rigid_motion(self, transforms: list[np.ndarray]) -> np.ndarray | None:
+        """The rigid motion G with ``transforms[i] = G @ bvh[i]`` for every part (the parts
+        whose vertices the acceleration structure holds), or None when the parts moved
+        relative to each other (or G is not a proper rotation + translation)."""
+        ref = self._bvh_transforms
+        g = transforms[0] @ np.linalg.inv(ref[0])
+        r = g[:3, :3]
+        tol = 1e-9 * (1.0 + float(np.abs(g[:3, 3]).max()))
+        if (np.abs(g[3] - (0, 0, 0, 1)).max() > 1e-12 or np.abs(r.T @ r - np.eye(3)).max() > 1e-9
+                or np.linalg.det(r) <= 0):
+            return None
+        for t, t0 in zip(transforms[1:], ref[1:]):
+            if np.abs(t - g @ t0).max() > tol:
+                return None
+        return g
 
     def _mesh(self, pid: str, part: Part):
         mi = self.mi
@@ -351,7 +393,7 @@ class Renderer:
             raise ValueError(f"pose: must be a (4, 4) transform, got shape {pose.shape}")
         return self.target.placed(t_s, pose)
 
-    def _world_vertices(self, placed) -> list[np.ndarray]:
+    def _placed_transforms(self, placed) -> list[np.ndarray]:
         placed = list(placed)
         if len(placed) != len(self.parts):
             raise ValueError(f"placed: need one (Part, transform) per part ({len(self.parts)}), got {len(placed)}")
@@ -363,8 +405,13 @@ class Renderer:
             t = np.asarray(t, float)
             if t.shape != (4, 4):
                 raise ValueError(f"placed: transform of part {part.name!r} must be (4, 4), got {t.shape}")
-            out.append(transform_points(t, mine.mesh.vertices))
+            out.append(t)
         return out
+
+    def _world_vertices(self, placed, transforms: list[np.ndarray] | None = None) -> list[np.ndarray]:
+        if transforms is None:
+            transforms = self._placed_transforms(placed)
+        return [transform_points(t, part.mesh.vertices) for t, part in zip(transforms, self.parts)]
 
     def render(self, pose=None, *, t_s: float = 0.0, placed=None, seed: int = 0,
                crop: bool | None = None, gate_start_m: float | None = None) -> RenderResult:
@@ -393,9 +440,14 @@ class Renderer:
         if gate_start_m is not None:
             self.set_gate(gate_start_m)
         pose = target_pose(self.scenario) if pose is None else np.asarray(pose, float)
-        verts = self._world_vertices(self.placed(pose, t_s) if placed is None else placed)
-        for pid, v in zip(self._part_ids, verts):
-            self.params[f"{pid}.vertex_positions"] = mi.Float(v.astype(np.float32).ravel())
+        transforms = self._placed_transforms(self.placed(pose, t_s) if placed is None else placed)
+        verts = self._world_vertices(None, transforms)
+        motion = self._rigid_motion(transforms)
+        if motion is None:  # the parts moved relative to each other: new vertices
+            for pid, v in zip(self._part_ids, verts):
+                self.params[f"{pid}.vertex_positions"] = mi.Float(v.astype(np.float32).ravel())
+            self._bvh_transforms = transforms
+            motion = np.eye(4)
         crop = self.scenario.render.crop if crop is None else bool(crop)
         all_verts = np.concatenate(verts)
         window = self._window(all_verts, crop)
@@ -417,6 +469,9 @@ class Renderer:
                 self.params[f"{sid}.principal_point_offset_x"] = ppo[0]
                 self.params[f"{sid}.principal_point_offset_y"] = ppo[1]
                 self._current_ppo[sid] = ppo
+            for key in ("laser.to_world", f"{sid}.to_world"):
+                if not np.array_equal(self._endpoint_motion[key], motion):
+                    self._move_endpoint(key, motion)
             self.params.update()
             sig_w = self._transient(sid, seed)
             cov_w, rng_w, rad_w = self._truth_pass(sid, w, seed)
@@ -519,14 +574,18 @@ class Renderer:
                 if o < 1.0:
                     opacity = dr.select(si.shape == mi.ShapePtr(mesh), dr.opaque(mi.Float, o), opacity)
             opacity = dr.select(hit, opacity, 0.0)
-            cam = mi.Point3f(*(dr.opaque(mi.Float, float(c)) for c in self.camera.position_m))
+            # the sensor carries the inverse of the target's rigid motion (render): so do the
+            # camera position and the sun direction here
+            inv = np.linalg.inv(self._endpoint_motion[f"{sid}.to_world"])
+            cam_m = inv[:3, :3] @ np.asarray(self.camera.position_m, float) + inv[:3, 3]
+            cam = mi.Point3f(*(dr.opaque(mi.Float, float(c)) for c in cam_m))
             dist = dr.select(hit, dr.norm(si.p - cam), 0.0)
             t = dr.exp(-dr.opaque(mi.Float, self.sigma_ext_per_m) * dist)  # Koschmieder airlight
             l_sky = dr.opaque(mi.Float, self.sky.sky_radiance)
             l_tgt = rho * l_sky  # uniform dome over the sphere: rho / pi * (pi L_sky)
             if sun:
                 n = dr.select(dr.dot(si.n, ray.d) > 0, -si.n, si.n)  # normal towards the viewer
-                s = mi.Vector3f(*(dr.opaque(mi.Float, float(c)) for c in self.sky.sun_direction))
+                s = mi.Vector3f(*(dr.opaque(mi.Float, float(c)) for c in inv[:3, :3] @ np.asarray(self.sky.sun_direction, float)))
                 cos_s = dr.maximum(dr.dot(n, s), 0.0)
                 lit = hit & (cos_s > 0)
                 shadowed = self.scene.ray_test(si.spawn_ray(s), lit)
@@ -534,8 +593,12 @@ class Renderer:
                 l_tgt += dr.select(lit & ~shadowed, rho * e_sun * cos_s, 0.0)
             # a translucent part lets (1 - opacity) of the sky behind it through
             seen = dr.select(hit, t * (l_tgt + (1 - opacity) * l_sky) + (1 - t) * l_sky, l_sky)
+            weighted = opacity * dist
+            # one ray-casting kernel for the three sums (each block_sum evaluates its
+            # input on its own, which would trace every ray three times)
+            dr.eval(opacity, weighted, seen)
             n_hit = dr.block_sum(opacity, n_s)
-            sum_dist = dr.block_sum(opacity * dist, n_s)
+            sum_dist = dr.block_sum(weighted, n_s)
             sum_seen = dr.block_sum(seen, n_s)
             dr.eval(n_hit, sum_dist, sum_seen)
         nh = np.asarray(n_hit, np.float64).reshape(w, w)

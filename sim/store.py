@@ -16,6 +16,10 @@ the frames whose checksum is missing. Readers refuse a partial store unless aske
 
 Checksums hash the decoded array bytes (name, dtype, shape, data) in a fixed order, so
 they do not depend on compression, chunk layout, worker count or timestamps.
+
+Codecs (:func:`_compressor`): the histogram Blosc LZ4 with bit-shuffle, the images zstd,
+the few-number truth arrays raw. A frame's arrays are written concurrently, in one round
+trip to zarr's I/O loop.
 """
 from __future__ import annotations
 
@@ -58,7 +62,7 @@ def frame_checksum(data: dict[str, np.ndarray], events: dict[str, np.ndarray] | 
         h.update(name.encode())
         h.update(str(a.dtype).encode())
         h.update(repr(a.shape).encode())
-        h.update(a.tobytes())
+        h.update(a.reshape(-1).view(np.uint8) if a.size else b"")  # the bytes, without a copy
     return h.digest()
 
 
@@ -73,6 +77,39 @@ def software_versions() -> dict[str, str]:
         except PackageNotFoundError:
             out[pkg] = "absent"
     return out
+
+
+def _compressor(spec: ArraySpec):
+    """The codec of an array: the (H, W, K) histogram, mostly zeros and small counts, goes
+    through Blosc LZ4 with bit-shuffle (smaller than with zarr's default zstd, and about
+    5 x faster to write on a 64 x 64 x 400 frame); images keep the default (zstd); the
+    few-number truth arrays (centre, corners, sizes, scalars) are stored raw, which is
+    smaller than any compressed frame of a few bytes and skips a codec per frame."""
+    if int(np.prod(spec.shape, dtype=np.int64)) <= 16:
+        return None
+    if len(spec.shape) < 3:
+        return "auto"
+    from zarr.codecs import BloscCodec
+
+    return BloscCodec(cname="lz4", clevel=5, shuffle="bitshuffle", typesize=np.dtype(spec.dtype).itemsize)
+
+
+def _write_all(items) -> None:
+    """Write ``(array, index, value)`` items concurrently, in one round trip to zarr's I/O
+    loop (one ``array[index] = value`` each costs a round trip, most of a small write)."""
+    try:
+        import asyncio
+
+        from zarr.core.sync import sync
+    except ImportError:  # pragma: no cover - zarr internals moved: write one by one
+        for arr, index, value in items:
+            arr[index] = value
+        return
+
+    async def _all():
+        await asyncio.gather(*(arr.async_array.setitem(index, value) for arr, index, value in items))
+
+    sync(_all())
 
 
 def _is_store(path: Path) -> bool:
@@ -119,33 +156,50 @@ class SequenceWriter:
             old = self.group.attrs["gmapd"]
             if old.get("fingerprint") != record.get("fingerprint"):
                 raise StoreError(f"{self.path}: was made from a different scenario, seed or frame count; use --force to overwrite it")
+            self._open_arrays()
             return
         self.path.mkdir(parents=True, exist_ok=True)
         self.group = zarr.open_group(str(self.path), mode="w")
         for s in specs:
             self.group.create_array(s.name, shape=(self.n_frames, *s.shape), chunks=(1, *s.shape),
-                                    dtype=s.dtype, fill_value=s.fill)
-        self.group.create_array("checksum", shape=(self.n_frames, 32), chunks=(1, 32), dtype="u1", fill_value=0)
+                                    dtype=s.dtype, fill_value=s.fill, compressors=_compressor(s))
+        self.group.create_array("checksum", shape=(self.n_frames, 32), chunks=(1, 32), dtype="u1", fill_value=0,
+                                compressors=None)
         meta = {"format": FORMAT, "format_version": FORMAT_VERSION, "status": "partial",
                 "n_frames": self.n_frames, "created_unix": time.time(),
                 "software": software_versions(), **record}
         self.group.attrs["gmapd"] = meta
+        self._open_arrays()
+
+    def _open_arrays(self) -> None:
+        # array handles opened once (each ``group[name]`` re-reads the array's metadata),
+        # with write_empty_chunks (a runtime setting, not stored): every frame's chunk is
+        # written, without zarr first comparing all of it with the fill value (about half
+        # the CPU time of a frame's write)
+        def open_(name):
+            a = self.group[name]
+            return a.with_config({"write_empty_chunks": True}) if hasattr(a, "with_config") else a
+
+        self._arrays = {name: open_(name) for name in self.specs}
+        self._checksum = open_("checksum")
 
     def done_frames(self) -> np.ndarray:
         """(N,) bool: frames whose checksum has been written."""
-        return np.asarray(self.group["checksum"][:]).any(axis=1)
+        return np.asarray(self._checksum[:]).any(axis=1)
 
     def write_frame(self, index: int, data: dict[str, np.ndarray], events: dict[str, np.ndarray] | None = None) -> bytes:
         """Write one frame's arrays, then its checksum (which marks it finished)."""
         if set(data) != set(self.specs):
             missing, extra = set(self.specs) - set(data), set(data) - set(self.specs)
             raise ValueError(f"data: frame arrays differ from the store's: missing {sorted(missing)}, extra {sorted(extra)}")
+        arrays = {}
         for name, arr in data.items():
             spec = self.specs[name]
             a = np.asarray(arr)
             if a.shape != spec.shape:
                 raise ValueError(f"data[{name!r}]: shape must be {spec.shape}, got {a.shape}")
-            self.group[name][index] = a.astype(spec.dtype, copy=False)
+            arrays[name] = np.ascontiguousarray(a.astype(spec.dtype, copy=False))
+        _write_all([(self._arrays[name], index, a) for name, a in arrays.items()])
         if events is not None:
             eg = self.group.require_group(f"events/{index}")
             for k, v in events.items():
@@ -153,8 +207,8 @@ class SequenceWriter:
                 arr = eg.create_array(k, shape=v.shape, chunks=(max(1, v.shape[0]),) + v.shape[1:] if v.ndim else (), dtype=v.dtype, overwrite=True)
                 if v.size:
                     arr[...] = v
-        digest = frame_checksum({k: np.asarray(v).astype(self.specs[k].dtype, copy=False) for k, v in data.items()}, events)
-        self.group["checksum"][index] = np.frombuffer(digest, dtype="u1")
+        digest = frame_checksum(arrays, events)
+        self._checksum[index] = np.frombuffer(digest, dtype="u1")
         return digest
 
     def finish(self) -> None:

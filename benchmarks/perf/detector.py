@@ -9,7 +9,9 @@ jitter. Rows:
 * ``reference``: the naive per-pulse Bernoulli simulation (every bin of every pixel of
   every pulse; :func:`reference_histogram`), the baseline of the speed-up;
 * ``events``: :meth:`Detector.sample_events` (exact crosstalk), cost per pulse;
-* ``reconstruct``: :func:`sim.reconstruct.detect_returns` on the frame.
+* ``reconstruct``: :func:`sim.reconstruct.detect_returns` on the frame (every pixel);
+* ``range_image``: :func:`sim.reconstruct.range_image`, the pipeline's path (the same
+  ranges, from the pixels that pass the significance screen).
 
 Run ``python -m benchmarks.perf.detector [--frames N] [--reference-pulses M]``.
 """
@@ -131,6 +133,10 @@ def run(*, frames: int = 10, reference_pulses: int = PULSES) -> list[dict]:
     rc.detect_returns(hist, **kw)
     _, times = _time(lambda: rc.detect_returns(hist, **kw), frames)
     rows.append(dict(case="reconstruct", crosstalk=0.02, frame_ms=1e3 * statistics.median(times), min_ms=1e3 * min(times),
+                     per_pulse_us=float("nan"), detections=int(hist.sum())))
+    # the pipeline's path: the significance screen, then detect_returns on the pixels that pass
+    _, times = _time(lambda: rc.range_image(hist, **kw), frames)
+    rows.append(dict(case="range_image", crosstalk=0.02, frame_ms=1e3 * statistics.median(times), min_ms=1e3 * min(times),
                      per_pulse_us=float("nan"), detections=int(hist.sum())))
     for r in rows:
         r["speedup"] = t_ref * 1e3 / r["frame_ms"] if r["case"] in ("histogram", "events") else float("nan")

@@ -3,93 +3,209 @@
 Rows (no asserts; ratios measured side by side in one process):
 
 * ``pipeline``: frames per second of the whole chain (pose, render, detector,
-  reconstruction, store write) on ``elf4_hover_100m`` against Mitsuba's render alone on
-  the same frames and renderer (the floor), with the per-stage split.
-* ``scale``: wall time of the same frames with 1 and with 2 local Dask workers.
+  reconstruction, store write) on ``elf4_hover_100m``, as ``sim.simulate`` runs it
+  in-process (the next frame renders while this one is finished), against Mitsuba's
+  render alone on the same frames and renderer (the floor); also the strictly serial
+  chain and the per-stage split. Goals: within 1.3 x of the render, 25 frames/s.
+* ``scale``: wall time of the same frames with 1 and with 2 local Dask workers, the
+  steady-state rate once every worker runs, and the peak memory per worker.
 * ``memory``: peak RSS of a child process simulating N frames of the recede sequence,
   for two N (flat memory means the ratio stays near 1).
 
-``python -m benchmarks.perf.pipeline [--frames N] [--scale] [--memory N1,N2]``.
+``python -m benchmarks.perf.pipeline [--frames N] [--repeats R] [--scale] [--memory N1,N2]``.
 """
 from __future__ import annotations
 
 import argparse
 import json
-import resource
 import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
-import numpy as np
+GOAL_PIPELINE_OVER_RENDER = 1.3
+GOAL_PIPELINE_FPS = 25.0
 
 
-def pipeline_rows(frames: int = 40, scene: str = "elf4_hover_100m") -> list[dict]:
-    """Pipeline vs render-alone on the same frames (first frame excluded: JIT warm-up)."""
+def pipeline_rows(frames: int = 40, scene: str = "elf4_hover_100m", repeats: int = 3) -> list[dict]:
+    """Pipeline vs render-alone on the same frames (first frame excluded: JIT warm-up).
+
+    Each repeat times, side by side in this process: the render alone (pose + Mitsuba),
+    the in-process pipeline as ``sim.simulate`` runs it (:func:`sim.execution.pipelined`:
+    the next frame renders while this one goes through the detector, the reconstruction
+    and the store write), the same chain strictly one stage after the other
+    (``serial``), and each later stage alone (detector, reconstruction, store write, on
+    that repeat's renders). Figures are medians over the repeats; the ratios are taken
+    within a repeat, so they hold on a shared machine. ``cpu_over_render`` compares the
+    process CPU time (all threads) of the pipeline and of the render alone: the work
+    added to the floor, which is what the wall-clock ratio tends to when other processes
+    keep every core busy (the overlap then has no idle core to use). The pipeline runs
+    Dr.Jit on one core fewer than the machine has; ``*_pipeline_threads`` is the render
+    alone with that thread count.
+    """
+    import statistics
+
+    import drjit as dr
+
     import sim
-    from sim import reconstruct
+    from sim import execution, reconstruct
     from sim.constants import C_M_PER_S
-    from sim.pipeline import FrameSimulator, array_specs, frame_rng, render_seed
-    from sim.flight import frame_times
+    from sim.pipeline import FrameSimulator, array_specs, frame_rng
     from sim.simulate import store_record
     from sim.store import SequenceWriter
 
     scn = sim.with_overrides(sim.catalog.load(scene), **{"run.frames": frames + 1})
     fs = FrameSimulator(scn)
     fs.frame(0)  # compile
-    with tempfile.TemporaryDirectory() as tmp:
-        w = SequenceWriter(Path(tmp) / "s", array_specs(scn), frames + 1, store_record(scn))
-        t = {"render": 0.0, "detector": 0.0, "reconstruct": 0.0, "store": 0.0}
-        t_all = time.perf_counter()
-        for i in range(1, frames + 1):
-            data, ev = fs.frame(i)
-            t0 = time.perf_counter()
-            w.write_frame(i, data, ev)
-            t["store"] += time.perf_counter() - t0
-        t_pipeline = time.perf_counter() - t_all
-    # render alone, and the detector / reconstruction alone, on the same frames
     det = scn.detector
-    times = frame_times(scn)
-    renders = []
-    t_render = time.perf_counter()
-    for i in range(1, frames + 1):
-        pose = fs.trajectory.pose(float(times[i]))
-        r = fs.renderer.render(pose.matrix, t_s=float(times[i]), seed=render_seed(fs.seed, i),
-                               gate_start_m=fs.gate_start_m(pose.range_m))
-        renders.append(r)
-    t_render = time.perf_counter() - t_render
-    t0 = time.perf_counter()
-    hists = [fs.detector.sample(r.signal_photons, r.background_rate_hz, frame_rng(fs.seed, i)).histogram
-             for i, r in enumerate(renders, 1)]
-    t["detector"] = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    for h in hists:
-        reconstruct.range_image(h, pulses=det.pulses_per_frame, bin_width_s=det.tdc_bin_s,
-                                gate_start_s=2 * det.gate_start_m / C_M_PER_S, pulse_sigma_s=scn.laser.pulse_sigma_s,
-                                jitter_sigma_s=det.timing_jitter_ps * 1e-12)
-    t["reconstruct"] = time.perf_counter() - t0
-    t["render"] = t_render
-    return [{"benchmark": "pipeline", "scene": scene, "frames": frames,
-             "pipeline_fps": frames / t_pipeline, "render_alone_fps": frames / t_render,
-             "pipeline_over_render": t_pipeline / t_render,
-             **{f"{k}_ms_per_frame": 1e3 * v / frames for k, v in t.items()}}]
+    pipe_threads = max(1, execution.usable_cores() - 1)
+    idx = list(range(1, frames + 1))
+    reps = []
+    for rep in range(repeats):
+        t = {}
+        t0, c0 = time.perf_counter(), time.process_time()
+        rendered = [fs.render(i) for i in idx]
+        t["render"], t["render_cpu"] = time.perf_counter() - t0, time.process_time() - c0
+        # the render alone at the pipeline's Dr.Jit thread count (one core left to NumPy)
+        before = dr.thread_count()
+        dr.set_thread_count(pipe_threads)
+        t0, c0 = time.perf_counter(), time.process_time()
+        for i in idx:
+            fs.render(i)
+        t["render_pt"], t["render_pt_cpu"] = time.perf_counter() - t0, time.process_time() - c0
+        dr.set_thread_count(before)
+        with tempfile.TemporaryDirectory() as tmp:
+            w = SequenceWriter(Path(tmp) / "p", array_specs(scn), frames + 1, store_record(scn))
+            t0, c0 = time.perf_counter(), time.process_time()
+            for i, data, ev in execution.pipelined(fs, idx):
+                w.write_frame(i, data, ev)
+            t["pipeline"], t["pipeline_cpu"] = time.perf_counter() - t0, time.process_time() - c0
+            w = SequenceWriter(Path(tmp) / "s", array_specs(scn), frames + 1, store_record(scn))
+            t0 = time.perf_counter()
+            for i in idx:
+                w.write_frame(i, *fs.frame(i))
+            t["serial"] = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            outs = [fs.detector.sample(r.result.signal_photons, r.result.background_rate_hz, frame_rng(fs.seed, r.index))
+                    for r in rendered]
+            t["detector"] = time.perf_counter() - t0
+            t0 = time.perf_counter()
+            for r, o in zip(rendered, outs):
+                reconstruct.range_image(o.histogram, pulses=det.pulses_per_frame, bin_width_s=det.tdc_bin_s,
+                                        gate_start_s=2 * r.gate_start_m / C_M_PER_S,
+                                        pulse_sigma_s=scn.laser.pulse_sigma_s,
+                                        jitter_sigma_s=det.timing_jitter_ps * 1e-12)
+            t["reconstruct"] = time.perf_counter() - t0
+            done = [fs.finish(r.index, r) for r in rendered]
+            w = SequenceWriter(Path(tmp) / "w", array_specs(scn), frames + 1, store_record(scn))
+            t0 = time.perf_counter()
+            for r, (data, ev) in zip(rendered, done):
+                w.write_frame(r.index, data, ev)
+            t["store"] = time.perf_counter() - t0
+        del rendered, outs, done
+        t["pipeline_over_render"] = t["pipeline"] / t["render"]
+        t["serial_over_render"] = t["serial"] / t["render"]
+        t["cpu_over_render"] = t["pipeline_cpu"] / t["render_cpu"]
+        t["pipeline_over_render_pt"] = t["pipeline"] / t["render_pt"]
+        t["cpu_over_render_pt"] = t["pipeline_cpu"] / t["render_pt_cpu"]
+        reps.append(t)
+
+    def med(key):
+        return statistics.median(r[key] for r in reps)
+
+    row = {"benchmark": "pipeline", "scene": scene, "frames": frames, "repeats": repeats,
+           "pipeline_fps": frames / med("pipeline"), "render_alone_fps": frames / med("render"),
+           "serial_fps": frames / med("serial"),
+           "pipeline_over_render": med("pipeline_over_render"), "serial_over_render": med("serial_over_render"),
+           "cpu_over_render": med("cpu_over_render"),
+           "drjit_threads": dr.thread_count(), "pipeline_drjit_threads": pipe_threads,
+           "render_alone_fps_pipeline_threads": frames / med("render_pt"),
+           "pipeline_over_render_pipeline_threads": med("pipeline_over_render_pt"),
+           "cpu_over_render_pipeline_threads": med("cpu_over_render_pt"),
+           "render_cpu_ms_per_frame": 1e3 * med("render_cpu") / frames,
+           "pipeline_cpu_ms_per_frame": 1e3 * med("pipeline_cpu") / frames,
+           **{f"{k}_ms_per_frame": 1e3 * med(k) / frames for k in ("render", "detector", "reconstruct", "store")},
+           "goal_over_render": GOAL_PIPELINE_OVER_RENDER, "goal_fps": GOAL_PIPELINE_FPS}
+    row["over_render_met"] = row["pipeline_over_render"] <= GOAL_PIPELINE_OVER_RENDER
+    row["fps_met"] = row["pipeline_fps"] >= GOAL_PIPELINE_FPS
+    return [row]
 
 
-def scale_rows(frames: int = 24, scene: str = "elf4_hover_100m") -> list[dict]:
-    """Wall time with 1 and 2 local Dask workers (cluster start and first-frame JIT of
-    each worker included, as a user sees it)."""
+def scale_rows(frames: int = 24, scene: str = "elf4_hover_100m", chunk_size: int = 2) -> list[dict]:
+    """Dataset generation with 1 and 2 local Dask workers.
+
+    ``wall_*`` is what a user sees (cluster start and each worker's scene build and
+    first-frame JIT included); ``steady_*`` the frames per second once every worker has
+    built its scene and compiled (the rate of a long run, where start-up is amortised);
+    ``peak_rss_mib_per_worker`` the largest worker's peak RSS; ``cpu_share_per_worker``
+    the mean worker's CPU time over the wall time of its frames (1 = a core of its own;
+    well below 1 on a machine that other processes keep busy, where 2 workers cannot
+    scale: Linux shares the CPU between sessions, not processes, under autogroup
+    scheduling); ``worker_cpu_ms_per_frame`` / ``driver_cpu_ms_per_frame`` the CPU time per
+    frame of the workers (all together) and of the driver (receiving, writing the store,
+    as ``sim.simulate`` does), and ``cpu_speedup_bound_2_over_1`` the speed-up they allow
+    on 2 free cores, ``2 max(w1, d1) / (w2 + d2)``.
+    """
     import sim
+    from sim import execution
+    from sim.pipeline import array_specs, preflight
+    from sim.simulate import store_record
+    from sim.store import SequenceWriter
 
-    scn = sim.catalog.load(scene)
-    rows = {}
+    scn = sim.with_overrides(sim.catalog.load(scene), **{"run.frames": frames})
+    preflight(scn)
+    scenario_json = json.dumps(scn.model_dump(mode="json"))
+    out = {}
     with tempfile.TemporaryDirectory() as tmp:
         for n in (1, 2):
             t0 = time.perf_counter()
-            sim.simulate(scn, Path(tmp) / f"w{n}", frames=frames, workers=n, chunk_size=4, progress=False)
-            rows[n] = time.perf_counter() - t0
-    return [{"benchmark": "scale", "scene": scene, "frames": frames, "wall_1_worker_s": rows[1],
-             "wall_2_workers_s": rows[2], "speedup_2_over_1": rows[1] / rows[2]}]
+            with execution.dask_client(workers=n) as client:
+                # each worker builds its scene and compiles on a first frame; then the timed run
+                from distributed import wait
+
+                wait([client.submit(execution.simulate_chunk, scenario_json, scn.run.seed, [0], client.gmapd_threads,
+                                    pure=False, workers=[addr]) for addr in client.scheduler_info()["workers"]])
+                w = SequenceWriter(Path(tmp) / f"w{n}", array_specs(scn), frames, store_record(scn))
+                arrivals = []
+                cpu0, t1, d0 = client.run(time.process_time), time.perf_counter(), time.process_time()
+                for i, data, ev in execution.run(scenario_json, scn.run.seed, list(range(frames)), client=client,
+                                                 chunk_size=chunk_size):
+                    w.write_frame(i, data, ev)
+                    arrivals.append(time.perf_counter())
+                cpu1, t2, d1 = client.run(time.process_time), time.perf_counter(), time.process_time()
+                w.finish()
+                rss = client.run(peak_rss_kib)
+            wall = time.perf_counter() - t0
+            steady = frames / (t2 - t1)
+            cpu = sum(cpu1[k] - cpu0[k] for k in cpu1)  # all workers' CPU time over the frames
+            out[n] = (wall, steady, max(rss.values()) / 1024, cpu / len(cpu1) / (t2 - t1), cpu / frames,
+                      (d1 - d0) / frames)
+    return [{"benchmark": "scale", "scene": scene, "frames": frames, "chunk_size": chunk_size,
+             "wall_1_worker_s": out[1][0], "wall_2_workers_s": out[2][0], "speedup_2_over_1": out[1][0] / out[2][0],
+             "steady_fps_1_worker": out[1][1], "steady_fps_2_workers": out[2][1],
+             "steady_speedup_2_over_1": out[2][1] / out[1][1],
+             "peak_rss_mib_per_worker_1": out[1][2], "peak_rss_mib_per_worker_2": out[2][2],
+             "cpu_share_per_worker_1": out[1][3], "cpu_share_per_worker_2": out[2][3],
+             "worker_cpu_ms_per_frame_1": 1e3 * out[1][4], "worker_cpu_ms_per_frame_2": 1e3 * out[2][4],
+             "driver_cpu_ms_per_frame_1": 1e3 * out[1][5], "driver_cpu_ms_per_frame_2": 1e3 * out[2][5],
+             # on 2 free cores: 1 worker and the driver run side by side; 2 workers and the
+             # driver share the 2 cores
+             "cpu_speedup_bound_2_over_1": 2 * max(out[1][4], out[1][5]) / (out[2][4] + out[2][5])}]
+
+
+def peak_rss_kib() -> int:
+    """This process's peak resident set [KiB]: ``VmHWM`` (of this process image alone;
+    ``ru_maxrss`` keeps the parent's high-water mark across fork and exec on Linux)."""
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmHWM:"):
+                return int(line.split()[1])
+    except OSError:  # pragma: no cover - no procfs
+        pass
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
 
 
 _CHILD = """
@@ -97,7 +213,10 @@ import resource, sys, tempfile, sim
 scn = sim.catalog.load(sys.argv[1])
 with tempfile.TemporaryDirectory() as tmp:
     sim.simulate(scn, tmp + "/s", frames=int(sys.argv[2]), progress=False)
-print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+try:  # VmHWM: ru_maxrss would keep the parent's high-water mark across fork and exec
+    print(next(int(l.split()[1]) for l in open("/proc/self/status") if l.startswith("VmHWM:")))
+except (OSError, StopIteration):
+    print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
 """
 
 
@@ -123,11 +242,12 @@ def format_table(rows: list[dict]) -> str:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=40)
+    ap.add_argument("--repeats", type=int, default=3, help="side-by-side repeats (medians reported)")
     ap.add_argument("--scale", action="store_true", help="also 1 vs 2 Dask workers")
     ap.add_argument("--memory", default=None, help="N1,N2: peak memory for two frame counts of the recede sequence")
     ap.add_argument("--json", default=None, help="write rows to this JSON file")
     a = ap.parse_args(argv)
-    rows = pipeline_rows(a.frames)
+    rows = pipeline_rows(a.frames, repeats=a.repeats)
     if a.scale:
         rows += scale_rows()
     if a.memory:
