@@ -118,12 +118,13 @@ def trackers():
 
 
 @app.command()
-def demo(out: Path = typer.Option(Path("gmapd-out"), "--out", help="output directory")):
+def demo(out: Path = typer.Option(Path("gmapd-out"), "--out", help="output directory"),
+         suite: str = typer.Option("default", "--suite", help="suite under scenes/suites/ (smoke: a CI-sized run)")):
     """The main job: simulate the default suite, run every tracker, write the leaderboard,
     figures and HTML report under ./gmapd-out/, print the leaderboard."""
     from .demo import run_demo
 
-    run_demo(out)
+    run_demo(out, suite=suite)
 
 
 

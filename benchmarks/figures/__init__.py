@@ -170,8 +170,13 @@ def draw_all(out="gmapd-out", suite: str = "paper", cache_dir=None, *, frames: i
         recs = [r for r in results if r["sequence"]["id"] == sid]
         for fig in figs:
             t1 = time.perf_counter()
-            drawn[fig.name] = fig.draw(data, out / "figures" / f"{fig.name}.png", results=recs,
-                                       **fig.options)
+            try:
+                drawn[fig.name] = fig.draw(data, out / "figures" / f"{fig.name}.png", results=recs,
+                                           **fig.options)
+            except ValueError as exc:  # the sequence lacks what the figure shows (e.g. too short)
+                skipped[fig.name] = f"{sid}: {exc}"
+                _log(progress, f"{fig.name}: skipped ({skipped[fig.name]})")
+                continue
             _log(progress, f"{fig.name} from {sid} ({time.perf_counter() - t1:.1f} s)")
         del data
 
