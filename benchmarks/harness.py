@@ -444,6 +444,11 @@ def score(rec: dict, data: SequenceData) -> dict:
         frame_time_s=times if timed else np.ones(len(times)))
     if not timed:
         out["fps"] = float("nan")
+    pres = data.present[s]
+    pred = np.where(p["lost"][s][:, None], np.nan, p["center_px"][s])
+    rng = np.asarray(data.attributes.get("range_m", np.full(data.n_frames, np.nan)), float)[s]
+    out["lock_range_m"] = metrics.lock_range_m(
+        metrics.center_location_error(pred[pres], data.center_px[s][pres]), rng[pres])
     if out["track_loss_frame"] is not None:
         out["track_loss_frame"] = int(out["track_loss_frame"]) + s.start
     return out

@@ -16,7 +16,8 @@ Aggregation
 
 Attributes (per frame, from the truth in the store; present scored frames only)
 -------------------------------------------------------------------------------
-``range``     true range: < 150 m, 150-700 m, >= 700 m.
+``range``     true range: < 150 m, 150-700 m, 700-1200 m, >= 1200 m (the paper loses
+              the drone beyond 1.2 km, Sec. 4.4).
 ``speed``     apparent centre motion |c_t - c_(t-1)| [px/frame]: slow < 0.5, moderate
               0.5-2, fast >= 2 (frame 0 and frames after a gap use the next frame).
 ``attitude``  apparent attitude change of the true box from the previous frame, per
@@ -49,7 +50,8 @@ from . import metrics
 from .harness import INIT_LABELS, SequenceData, jsonable, prediction_arrays, score
 from .stats import bootstrap_mean_ci
 
-RANGE_BANDS_M = ((0.0, 150.0, "<150 m"), (150.0, 700.0, "150-700 m"), (700.0, math.inf, ">=700 m"))
+RANGE_BANDS_M = ((0.0, 150.0, "<150 m"), (150.0, 700.0, "150-700 m"), (700.0, 1200.0, "700-1200 m"),
+                 (1200.0, math.inf, ">=1200 m"))
 SPEED_BANDS_PX = ((0.0, 0.5, "slow <0.5 px/f"), (0.5, 2.0, "moderate 0.5-2 px/f"),
                   (2.0, math.inf, "fast >=2 px/f"))
 ATTITUDE_RATE_DEG_S = 10.0
@@ -70,13 +72,15 @@ ATTRIBUTES = {
 HEADLINE = (
     ("precision_2px", "P@2px"), ("success_auc", "AUC"), ("average_overlap", "AO"),
     ("cle_mean_px", "CLE px"), ("state_accuracy", "SA"),
-    ("size_under_25mm_body", "size<25mm"), ("fps", "FPS"),
+    ("size_under_25mm_body", "size<25mm"), ("lock_range_m", "lock m"),
+    ("in_view_fraction", "in view"), ("on_target_fraction", "on tgt"), ("fps", "FPS"),
 )
 AGGREGATED = (
     "cle_mean_px", "cle_median_px", "precision_2px", "norm_precision_auc", "success_auc",
     "average_overlap", "success_rate_50", "size_err_w_body_mm", "size_err_h_body_mm",
     "size_under_25mm_body", "size_err_w_deployed_mm", "size_err_h_deployed_mm",
-    "size_under_25mm_deployed", "state_accuracy", "fps",
+    "size_under_25mm_deployed", "state_accuracy", "lock_range_m", "in_view_fraction",
+    "on_target_fraction", "fps",
 )
 PROTOCOL = (
     "One-pass evaluation (OPE). Each tracker is initialised on the first frame where the "
@@ -382,6 +386,8 @@ def fmt_ci(c: dict | None, digits: int = 3) -> str:
 
 
 def _digits(metric: str) -> int:
+    if metric.endswith("_range_m"):
+        return 0
     return 1 if metric == "fps" else (2 if metric.endswith("_px") or metric.endswith("_mm") else 3)
 
 

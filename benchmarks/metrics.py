@@ -60,8 +60,14 @@ RULES = f"""Metric rules (benchmarks.metrics)
   strictly below it (frames without an estimate are not).
 - Track loss: index of the first frame of the first run of {LOSS_MIN_FRAMES} consecutive
   present frames with CLE > {LOSS_THRESHOLD_PX:g} px or no prediction; None if no such run.
+- Lock range: the largest true range among the in-lock frames (CLE <= {LOSS_THRESHOLD_PX:g} px)
+  before the track loss (all frames when there is none); on a receding flight the range
+  at which the lock was lost.
 - FPS: frames timed / total time (OTB); GOT-10k's mean of per-frame rates would weigh
   fast frames more.
+- Time on target (counter-UAS; a project choice): over every scored frame, absent ones
+  included, "in view" = fraction with the target present and "on target" = fraction with
+  the target present and a prediction within CLE <= {LOSS_THRESHOLD_PX:g} px of it.
 """
 
 
@@ -260,6 +266,31 @@ def track_loss_frame(cle_px, *, threshold_px: float = LOSS_THRESHOLD_PX,
     return None
 
 
+def lock_range_m(cle_px, range_m, *, threshold_px: float = LOSS_THRESHOLD_PX,
+                 k: int = LOSS_MIN_FRAMES) -> float:
+    """Farthest true range at which the tracker was on target before it lost lock [m].
+
+    Parameters
+    ----------
+    cle_px : (N,) centre location error [px] of the present frames, NaN without a
+        prediction.
+    range_m : (N,) true range of the same frames [m].
+
+    The frames before :func:`track_loss_frame` (all of them when the lock is never lost)
+    whose CLE is at most ``threshold_px`` are "in lock"; the result is the largest true
+    range among them, NaN when there is none. On a receding flight this is the range
+    at which the lock was lost; on a flight at constant range it is that range.
+    """
+    cle = np.asarray(cle_px, dtype=float).ravel()
+    rng = np.asarray(range_m, dtype=float).ravel()
+    if cle.shape != rng.shape:
+        raise ValueError(f"cle_px and range_m must have the same length, got {cle.size} and {rng.size}")
+    loss = track_loss_frame(cle, threshold_px=threshold_px, k=k)
+    end = len(cle) if loss is None else loss
+    ok = (cle[:end] <= threshold_px) & np.isfinite(rng[:end])
+    return float(np.max(rng[:end][ok])) if ok.any() else float("nan")
+
+
 def state_accuracy(iou, reported, present) -> float:
     """Anti-UAV state accuracy (Jiang et al. 2021), without the later penalty term.
 
@@ -318,7 +349,9 @@ def summarise(*, pred_center_px, pred_corners_px, pred_size_m, lost, true_center
         ``n_frames, n_present, n_reported, cle_mean_px, cle_median_px, precision_2px,
         norm_precision_auc, success_auc, average_overlap, success_rate_50,
         size_err_{w,h}_{body,deployed}_mm, size_under_25mm_{body,deployed},
-        track_loss_frame, state_accuracy, fps``. Fractions over zero present frames and
+        track_loss_frame, state_accuracy, fps, in_view_fraction, on_target_fraction``.
+        The last two are over all N frames (time on target, :data:`RULES`); the loss
+        threshold is their CLE bound. Fractions over zero present frames and
         means over zero predictions are NaN. ``track_loss_frame`` indexes the full
         sequence. The rules are in :data:`RULES`.
     """
@@ -376,4 +409,8 @@ def summarise(*, pred_center_px, pred_corners_px, pred_size_m, lost, true_center
     out["track_loss_frame"] = None if loss is None else int(np.flatnonzero(p)[loss])
     out["state_accuracy"] = state_accuracy(iou, reported, present)
     out["fps"] = frames_per_second(times)
+    on = np.zeros(n, bool)
+    on[p] = np.nan_to_num(cle, nan=np.inf) <= loss_threshold_px
+    out["in_view_fraction"] = float(p.mean()) if n else float("nan")
+    out["on_target_fraction"] = float(on.mean()) if n else float("nan")
     return out

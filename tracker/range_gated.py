@@ -92,7 +92,7 @@ Per frame, with a usable histogram (``frame.histogram`` (H, W, K), ``pulses`` M,
    filtered range ``L`` from the histogram (not the per-pixel range image, which is NaN on
    a weak target).
 8. **Coasting and loss**: without a detection the track coasts on the prediction (box of
-   the last extent, ``score`` 0) for up to ``max_misses`` frames; then, or when the
+   the last extent, ``score`` 0) for up to ``max_misses`` frames (``max_misses_unresolved`` for a sub-pixel target); then, or when the
    prediction leaves the image, it is lost and the whole frame is searched again in the
    same frame.
 
@@ -429,6 +429,16 @@ def _grow(sl: tuple[slice, slice], n: int, shape) -> tuple[slice, slice]:
             slice(max(cs.start - n, 0), min(cs.stop + n, shape[1])))
 
 
+UNRESOLVED_RUN_FOR_LONG_COAST = 10
+"""Consecutive unresolved detections after which a track coasts ``max_misses_unresolved``."""
+
+
+def _on_border(reg, shape) -> bool:
+    """Whether region ``reg`` touches the image border (a target partly outside the field)."""
+    x0, y0, x1, y1 = reg.bbox
+    return x0 <= 0 or y0 <= 0 or x1 >= shape[1] - 1 or y1 >= shape[0] - 1
+
+
 class _Maps:
     """Accumulated maps (H, W), float64: counts ``C = sum_j lambda^j G_j``, background
     ``B = sum_j lambda^j mu0_j``, ``D = sum_j lambda^2j mu0_j`` (the Poisson variance of
@@ -491,11 +501,13 @@ class RangeGatedTracker(Tracker):
     guard_m : float [1.5]
         Band on each side of the gate excluded from the background estimate [m] (pulse
         tails, the pile-up-distorted leading edge, a target's depth).
-    range_search_m : float [1.5]
+    range_search_m : float [2.5]
         Least half-width of the interval around the predicted range searched for the gate [m].
-    decay : float [0.8]
+    decay : float [0.9]
         Accumulation weight lambda per frame, in [0, 1) (memory ~ 1 / (1 - lambda)
-        frames); 0: no accumulation.
+        frames); 0: no accumulation. The accumulated test gains sqrt((1 + lambda) /
+        (1 - lambda)) in significance over one frame: 4.4x at 0.9 (3x at 0.8, which lost
+        ``elf4_long_range_10kw`` at 1349 m instead of 1466 m).
     alpha : float [1e-3]
         False-alarm probability per test family (detection, range, acquisition, consistency).
     k : float [3.0]
@@ -516,8 +528,10 @@ class RangeGatedTracker(Tracker):
         target or a detection on the accumulation.
     init_velocity_std : float [1.0]
         Initial image-plane velocity std [px/frame].
-    range_process_noise : float [0.01]
-        Range acceleration noise [m^2/frame^3] (0.1 m/frame^2 rms: 40 m/s^2 at 20 frames/s).
+    range_process_noise : float [0.001]
+        Range acceleration noise [m^2/frame^3] (0.03 m/frame^2 rms: 13 m/s^2 at 20
+        frames/s). At 0.01 the range rate of a faint receding target was so noisy that a
+        20-frame coast left the gate 1.7 m off the target.
     range_measurement_noise_m : float [0.3]
         Range measurement std [m].
     init_range_velocity_std : float [1.0]
@@ -525,20 +539,26 @@ class RangeGatedTracker(Tracker):
     gate_chi2 : float [13.8]
         Mahalanobis gate of a position measurement (99.9 % of chi^2, 2 dof).
     max_misses : int [5]
-        Frames coasted without a detection before the track is lost.
+        Frames coasted without a detection before the track of a resolved target is lost.
+    max_misses_unresolved : int [20]
+        The same for a track whose last ``UNRESOLVED_RUN_FOR_LONG_COAST`` (10) detections
+        were all unresolved (a sub-pixel, typically faint target, whose detections come
+        and go with the accumulation): on ``elf4_long_range_10kw`` the lock range rose
+        from 1397 m (5) to 1422 m (20) at ``decay`` 0.9. A target that shrinks as it
+        leaves the field is not such a track.
 
     The internal ``improved-meanshift`` (fallback, rectangle) uses ``k``, ``alpha``,
     ``pad_px`` and its own defaults otherwise.
     """
 
     def __init__(self, *, gate_halfwidth_m: float = 0.75, guard_m: float = 1.5,
-                 range_search_m: float = 1.5, decay: float = 0.8, alpha: float = 1e-3,
+                 range_search_m: float = 2.5, decay: float = 0.9, alpha: float = 1e-3,
                  k: float = 3.0, search_radius_px: float = 5.0, max_search_px: float = 16.0,
                  min_resolved_px: int = 6, pad_px: float = 2.0, process_noise: float = 0.1,
                  measurement_noise_px: float = 0.5, init_velocity_std: float = 1.0,
-                 range_process_noise: float = 0.01, range_measurement_noise_m: float = 0.3,
+                 range_process_noise: float = 0.001, range_measurement_noise_m: float = 0.3,
                  init_range_velocity_std: float = 1.0, gate_chi2: float = 13.8,
-                 max_misses: int = 5):
+                 max_misses: int = 5, max_misses_unresolved: int = 20):
         self.gate_halfwidth_m = check_param("gate_halfwidth_m", gate_halfwidth_m)
         self.guard_m = check_param("guard_m", guard_m, strict=False)
         self.range_search_m = check_param("range_search_m", range_search_m, strict=False)
@@ -566,6 +586,8 @@ class RangeGatedTracker(Tracker):
                                                    strict=False)
         self.gate_chi2 = check_param("gate_chi2", gate_chi2)
         self.max_misses = check_param("max_misses", max_misses, integer=True, strict=False)
+        self.max_misses_unresolved = check_param("max_misses_unresolved", max_misses_unresolved,
+                                                 integer=True, strict=False)
         self._ims = ImprovedMeanShift(k=self.k, alpha=self.alpha, pad_px=self.pad_px)
         self._reset()
 
@@ -584,6 +606,8 @@ class RangeGatedTracker(Tracker):
         self.extent = np.array([1.0, 1.0])  # last box sides (w, h) [px], axis-aligned extent
         self.box: RotatedBox | None = None
         self.resolved = False
+        self._unresolved_run = 0  # consecutive detections of an unresolved target
+        self._last_on_border = False  # the last detected region touched the image border
         self.signal = 0.0  # per-frame target excess in the aperture [counts]
         self._acc: _Maps | None = None
 
@@ -844,14 +868,19 @@ class RangeGatedTracker(Tracker):
         return RotatedBox(np.asarray(center, dtype=np.float64), float(x1 - x0 + 1),
                           float(y1 - y0 + 1), 0.0)
 
-    def _state(self, center, score: float) -> TrackState:
+    def _state(self, center, score: float, *, sized: bool = False) -> TrackState:
+        """The reported state at ``center``; a size (Eq. 28) only when ``sized``: the
+        frame's target was measured on the intensity image (resolved, its Canny + PCA
+        rectangle). A gated box, a coasted one or an unresolved target's pixel extent is
+        no size measurement (measured on ``elf4_hover_100m``: reporting them raised the
+        mean H error above ``improved-meanshift``'s, 64 against 57 mm)."""
         c = np.asarray(center, dtype=np.float64)
         if self.box is not None:
             box = RotatedBox(c, self.box.w, self.box.h, self.box.theta)
         else:
             box = RotatedBox(c, float(self.extent[0]), float(self.extent[1]), 0.0)
         size = None
-        if self.rf is not None and self.rf.range_m > 0 and self._ifov > 0:
+        if sized and self.rf is not None and self.rf.range_m > 0 and self._ifov > 0:
             size = size_from_extent(box.w, box.h, self.rf.range_m, self._ifov)
         return TrackState(c, box.corners, size, False, float(min(max(score, 0.0), 1.0)))
 
@@ -860,6 +889,7 @@ class RangeGatedTracker(Tracker):
         self.extent = np.array([x1 - x0 + 1.0, y1 - y0 + 1.0])
         self.box = box
         self.resolved = resolved
+        self._unresolved_run = 0 if resolved else self._unresolved_run + 1
         self.signal = per_frame if self.signal <= 0 else 0.5 * (self.signal + per_frame)
 
     # -- acquisition ---------------------------------------------------------------------
@@ -994,6 +1024,8 @@ class RangeGatedTracker(Tracker):
             peak = (r, c)
         center, reg, resolved, per_frame = self._measure(maps, obs if det is not None else
                                                          (slice(0, shape[0]), slice(0, shape[1])), peak)
+        if _on_border(reg, shape):  # entering or leaving the field: wait until it is whole
+            return TrackState.lost_state()
         self._search_maps = None
         self._within = None
         im = self._resolved_measure(f, center, reg) if (resolved and det is not None) else None
@@ -1005,7 +1037,7 @@ class RangeGatedTracker(Tracker):
         self.rf = self._new_range(gh.range_of(k_meas))
         self._acc = single
         self._remember(reg, box, resolved, per_frame)
-        return self._state(center, 1.0 - p)
+        return self._state(center, 1.0 - p, sized=im is not None)
 
     # -- tracking ------------------------------------------------------------------------
     def _track(self, f, gh: GatedHistogram) -> TrackState:
@@ -1076,6 +1108,10 @@ class RangeGatedTracker(Tracker):
         center, reg, resolved, per_frame = self._measure(maps, obs, det[:2], anchor)
         single_det = maps is single
         im = self._resolved_measure(f, center, reg) if (resolved and single_det) else None
+        on_border = _on_border(reg, shape)
+        if im is None and (self.resolved or not single_det) and on_border:
+            return self._leaving()
+        self._last_on_border = on_border
         if im is not None:
             center = im[0]
         # an unresolved or accumulated centroid is noisier than a resolved one
@@ -1102,7 +1138,7 @@ class RangeGatedTracker(Tracker):
                                                           resolved and single_det)
         self._remember(reg, box, resolved, per_frame)
         report = center if (resolved and single_det) else kf.position
-        return self._state(report, 1.0 - det[2])
+        return self._state(report, 1.0 - det[2], sized=im is not None)
 
     def _consistent(self, single: _Maps, pos, shape) -> bool:
         """False when the frame's aperture counts are too few for the track's signal."""
@@ -1118,9 +1154,25 @@ class RangeGatedTracker(Tracker):
         p = float(gammaincc(c + 1.0, lam))  # P(Poisson(lam) <= c)
         return p >= self.alpha
 
+    def _leaving(self) -> TrackState:
+        """A region on the image border that the intensity measurement does not find,
+        of a resolved target or found only in the accumulation: the target is leaving the
+        field, the gated centroid of what is left is biased inwards and the accumulated
+        evidence is that of frames before. The filter coasts on its prediction
+        (no update) and the target is reported lost, as ``improved-meanshift`` does, until
+        it is whole again; after ``max_misses`` such frames the track is dropped."""
+        self.misses += 1
+        if self.misses > self.max_misses:
+            self._drop_track()
+        return TrackState.lost_state()
+
     def _miss(self, f, gh: GatedHistogram) -> TrackState:
+        if self._last_on_border:  # it was leaving the field: do not coast it on the border
+            return self._leaving()
         self.misses += 1
         pos = self.kf.position
-        if self.misses > self.max_misses or not inside_image(pos, f.intensity.shape):
+        faint = self._unresolved_run >= UNRESOLVED_RUN_FOR_LONG_COAST
+        limit = self.max_misses_unresolved if faint else self.max_misses
+        if self.misses > limit or not inside_image(pos, f.intensity.shape):
             return self._search(f, gh, None)
         return self._state(pos, 0.0)

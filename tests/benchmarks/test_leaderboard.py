@@ -37,7 +37,7 @@ def test_frame_attributes_by_hand():
     a = leaderboard.frame_attributes(center_px=centers, corners_px=corners, true_range_m=rng,
                                      coverage=cov, signal_photons=sig, background_pe=bg,
                                      present=present, time_s=np.arange(5) * 0.1)
-    assert list(a["range"]) == ["<150 m", "<150 m", "150-700 m", "", ">=700 m"]
+    assert list(a["range"]) == ["<150 m", "<150 m", "150-700 m", "", "700-1200 m"]
     # speed: frame 0 uses the next frame (1 px), 1: 1 px, 2: 5 px, 4: after a gap and no next -> undefined
     assert a["speed_px"][:3] == pytest.approx([1.0, 1.0, 5.0])
     assert np.isnan(a["speed_px"][3]) and np.isnan(a["speed_px"][4])
@@ -100,8 +100,12 @@ def test_attribute_breakdown_pools_present_scored_frames(drawn, tk, tmp_path):
     rows = {r["tracker"]: r for r in board["attributes"]["range"]["rows"]}
     # drawn seeds: 9 + 9 + 7 present scored frames at 100 m; far: 9 frames at 900 m
     assert rows["oracle"]["<150 m"]["n_frames"] == 25
-    assert rows["oracle"][">=700 m"]["n_frames"] == 9
+    assert rows["oracle"]["700-1200 m"]["n_frames"] == 9
     assert rows["oracle"]["150-700 m"]["n_frames"] == 0
+    assert rows["oracle"][">=1200 m"]["n_frames"] == 0
+    # lock range: the oracle stays on target, so its farthest in-lock range per scenario
+    lock = sorted(e["lock_range_m"]["mean"] for e in board["per_scenario"] if e["tracker"] == "oracle")
+    assert lock == pytest.approx([100.0, 900.0], abs=1.0)
     assert rows["shift1"]["<150 m"]["precision_2px"] == 1.0
     assert rows["oracle"]["<150 m"]["average_overlap"] == pytest.approx(1.0)
     assert rows["crash"]["<150 m"]["n_frames"] == 0

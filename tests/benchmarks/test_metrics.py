@@ -196,6 +196,27 @@ def test_track_loss_rejects_k_below_one():
         m.track_loss_frame([1.0], k=0)
 
 
+
+@pytest.mark.parametrize("cle, rng, expected", [
+    # receding: on target to 300 m, lost from 400 m (3 frames above 3 px) -> 300 m
+    ([0, 1, 2, 9, 9, 9, 0], [100, 200, 300, 400, 500, 600, 700], 300.0),
+    # never lost (2 bad frames < k): the farthest in-lock frame, not the bad one at 500 m
+    ([0, 9, 9, 0, 0], [100, 500, 600, 200, 250], 250.0),
+    # lost from the first frame: no in-lock frame
+    ([NAN, NAN, NAN, 0], [100, 200, 300, 400], NAN),
+    # a frame at the threshold is in lock (CLE <= 3 px)
+    ([3, 4, 4, 4], [150, 160, 170, 180], 150.0),
+])
+def test_lock_range(cle, rng, expected):
+    got = m.lock_range_m(cle, rng, threshold_px=3.0, k=3)
+    assert (np.isnan(got) and np.isnan(expected)) or got == pytest.approx(expected)
+
+
+def test_lock_range_rejects_unequal_lengths():
+    with pytest.raises(ValueError, match="same length, got 2 and 3"):
+        m.lock_range_m([0, 0], [1, 2, 3])
+
+
 # --- state accuracy ---------------------------------------------------------------------
 
 @pytest.mark.parametrize("iou, reported, present, expected", [
@@ -318,6 +339,9 @@ def test_summarise_by_hand():
         "track_loss_frame": None,
         "state_accuracy": (1 + 1 / 3 + 0 + 1 + 0) / 5,
         "fps": 5 / 0.2,
+        "in_view_fraction": 4 / 5,
+        # present and CLE <= 3 px: frames 0 (0), 1 (0.5), 4 (3); 2 lost, 3 absent
+        "on_target_fraction": 3 / 5,
     }
     assert set(s) == set(expected)
     for key, value in expected.items():

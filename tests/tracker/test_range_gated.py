@@ -144,7 +144,18 @@ def test_weak_target_buried_in_the_intensity_image(seed):
     lost = np.flatnonzero(np.isnan(cle))
     assert lost.size <= 3 and (lost.size == 0 or lost.max() < 3)  # only while acquiring
     assert np.nanmean(cle) < 1.0 and np.nanmax(cle) < 2.0
-    assert all(s.size_m is not None for s in states if not s.lost)  # range from the histogram
+    # an unresolved target gets no size (its box is the pixel extent, not a measurement),
+    # but its range comes from the histogram: 700 m gate start + 100.5 bins of 7.5 cm
+    assert all(s.size_m is None for s in states if not s.lost)
+    t = tracker.create("range-gated")
+    t.init(seq[0][0])
+    ranges = []
+    for f, _ in seq[1:]:
+        t.update(f)
+        ranges.append(t.rf.range_m)
+    # each frame's filtered range within +-0.25 m (3 bins: the pulse sigma is 4 bins);
+    # their mean over the last 10 frames within 0.05 m
+    assert np.mean(ranges[-10:]) == pytest.approx(700.0 + (K_TARGET + 0.5) * BIN_M, abs=0.05)
 
 
 @pytest.mark.parametrize("seed", [1, 2, 3])
@@ -163,11 +174,15 @@ def test_a_first_box_restricts_the_first_search(seed):
 @pytest.mark.parametrize("seed", [1, 2])
 def test_fading_target_needs_the_accumulation(seed):
     """The target fades from 0.08 to 0.015 events/pulse: single frames stop detecting it
-    (decay=0 loses it), the motion-compensated accumulation keeps the lock."""
+    (decay=0: 17 and 21 of 39 frames without a detection, coasted on the filter, or lost
+    after 5 misses), the motion-compensated accumulation detects it in all but 2."""
     seq = moving(seed, 40, 0.08, 0.015)
-    _, cle = track("range-gated", seq)
+    states, cle = track("range-gated", seq)
     assert np.isnan(cle).sum() <= 1 and np.nanmean(cle) < 1.0
-    _, cle0 = track("range-gated", seq, decay=0.0)
+    assert sum(s.lost or s.score == 0 for s in states[1:]) <= 3
+    states0, cle0 = track("range-gated", seq, decay=0.0)
+    assert sum(s.lost or s.score == 0 for s in states0[1:]) >= 12
+    _, cle0 = track("range-gated", seq, decay=0.0, max_misses_unresolved=5)
     assert np.isnan(cle0).sum() >= 5
     assert np.isnan(track("improved-meanshift", seq)[1]).all()
 
@@ -319,3 +334,19 @@ def test_parameters_are_checked():
     with pytest.raises(ValueError, match="range-gated.*bogus"):
         tracker.create("range-gated", bogus=1)
     assert not RangeGatedTracker.needs_box
+
+
+def test_a_target_leaving_the_field_is_let_go():
+    """An 8 x 6 px target drives out of the right edge at 1 px/frame. While part of it is
+    inside, range-gated measures it as improved-meanshift does (the centroid of what is
+    left: 0.3 .. 4 px behind the truth) and lets it go at most one frame later (here:
+    1 frame); once it is wholly outside it reports nothing (no coasting on empty sky)."""
+    seq = moving(5, 24, 0.5, size=(8.0, 6.0), start=(20.0, 16.0), vel=(1.0, 0.0), bg=0.05)
+    states, cle = track("range-gated", seq)
+    ims, cle_ims = track("improved-meanshift", seq)
+    outside = np.array([c[0] - 4.0 > SHAPE[1] - 0.5 for _, c in seq])
+    assert outside.sum() >= 3 and all(s.lost for s, o in zip(states, outside) if o)
+    both = ~np.isnan(cle) & ~np.isnan(cle_ims)
+    assert np.abs(cle[both] - cle_ims[both]).max() < 0.1
+    assert np.sum(~np.isnan(cle) & np.isnan(cle_ims)) <= 1
+    assert not np.isnan(cle[:12]).any()  # whole in view: never lost
