@@ -8,6 +8,10 @@ Protocol (got-10k / OTB one-pass evaluation, OPE)
   whose class sets ``needs_box = True`` gets the true box of ``f0`` (its four corners,
   MODEL.md §1 coordinates); one that does not (``improved-meanshift``) gets no box and
   must find the target itself. The oracle (below) is handed the truth of every frame.
+  In a sequence with other objects in the scene (a second drone, a bird, a building:
+  the store holds ``objects_center_px``) *every* tracker gets the true box of ``f0``
+  (``init = "designated"``): with two drones in view, which one is the target must be
+  said, as an operator designates it.
 * Frames before ``f0`` are recorded as "no target" without calling the tracker. The
   initialisation frame is recorded but **not scored** (GOT-10k skips it too: a tracker
   given the true box would score it for free). Scores are over frames ``f0 + 1 .. N-1``.
@@ -63,6 +67,7 @@ ORACLE = "oracle"
 
 INIT_LABELS = {
     "true-box": "true first box",
+    "designated": "true first box where other objects are in view, else none",
     "none": "none (starts from nothing)",
     "truth": "truth every frame (reference)",
     "imported": "outside tracker (its own)",
@@ -194,6 +199,7 @@ class SequenceData:
     present: np.ndarray            # (N,) bool
     shape: tuple[int, int]
     attributes: dict = field(default_factory=dict)  # name -> (N,) labels, see leaderboard
+    designated: bool = False       # other objects in the scene: every tracker gets the first box
 
     @property
     def n_frames(self) -> int:
@@ -282,7 +288,8 @@ def load_sequence(path, *, seq_id: str | None = None) -> SequenceData:
         center_px=arr["center_px"].astype(float), corners_px=arr["corners_px"].astype(float),
         size_body_m=arr["size_body_m"].astype(float),
         size_deployed_m=arr["size_deployed_m"].astype(float),
-        present=present, shape=tuple(arr["intensity"].shape[1:3]), attributes=attrs)
+        present=present, shape=tuple(arr["intensity"].shape[1:3]), attributes=attrs,
+        designated="objects_center_px" in seq._names)
 
 
 # ---------------------------------------------------------------------- running
@@ -341,6 +348,8 @@ def track_sequence(spec: TrackerSpec, data: SequenceData) -> dict:
             init_kind = "truth"
         elif needs_box:
             init_kind = "true-box"
+        elif data.designated:
+            init_kind, needs_box = "designated", True
         if needs_box and not data.present[f0]:
             pass  # never present: a tracker needing a box cannot start; all "no target"
         else:
@@ -522,7 +531,8 @@ def is_finished(path, spec: TrackerSpec, data: SequenceData) -> bool:
         return False
     return (rec.get("status") == "ok" and rec.get("params_hash") == _params_hash(spec.params)
             and rec["sequence"].get("fingerprint") == data.fingerprint
-            and rec["sequence"].get("n_frames") == data.n_frames)
+            and rec["sequence"].get("n_frames") == data.n_frames
+            and not (data.designated and rec.get("init") == "none"))  # from before designation
 
 
 @dataclass

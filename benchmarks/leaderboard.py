@@ -86,7 +86,9 @@ PROTOCOL = (
     "One-pass evaluation (OPE). Each tracker is initialised on the first frame where the "
     "target is present: trackers that need a box get the true box of that frame; "
     "improved-meanshift (and any tracker without needs_box) gets no box and starts from "
-    "nothing; the oracle replays the truth (an upper-bound reference, not a tracker). "
+    "nothing, except in scenes with other objects in view, where every tracker is given "
+    "the true first box (the target designated); the oracle replays the truth (an "
+    "upper-bound reference, not a tracker). "
     "The initialisation frame is not scored. Means over seeds (per scenario) or over "
     "sequences (overall) with 95 % percentile-bootstrap intervals."
 )
@@ -266,7 +268,10 @@ def build(results: list[dict], sequences: list[SequenceData], *, suite: str = "c
         if name not in names:
             names.append(name)
         if r.get("init") and (name not in init_of or r["status"] == "ok"):
-            init_of[name] = r["init"]
+            # a tracker started from nothing that was given the box on some sequences
+            # (other objects in view) is labelled "designated"
+            if not (init_of.get(name) == "designated" and r["init"] == "none"):
+                init_of[name] = r["init"]
         recs[(name, sid)] = r
     seq_rows = [{"id": d.id, "scenario": d.scenario, "seed": d.seed, "n_frames": d.n_frames,
                  "n_present": int(d.present.sum()), "init_frame": d.init_frame,

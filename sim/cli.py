@@ -144,7 +144,7 @@ def _int_list(text: str | None, option: str) -> list[int] | None:
 
 @app.command()
 def bench(
-    suite: str = typer.Option("default", "--suite", help="suite under scenes/suites/ (default, paper, long-range)"),
+    suite: str = typer.Option("default", "--suite", help="suite under scenes/suites/ (default, paper, long-range, hard, smoke)"),
     trackers: Optional[str] = typer.Option(None, "--trackers", help="comma-separated tracker names (default: all; 'oracle' = truth replayed)"),
     out: Path = typer.Option(Path("gmapd-out"), "--out", help="output directory"),
     import_dir: Optional[Path] = typer.Option(None, "--import", help="results of outside trackers (OTB or GOT-10k layout) to rank with the built-in ones"),
@@ -298,7 +298,9 @@ def figures(out: Path = typer.Option(Path("gmapd-out"), "--out", help="output di
 def perf(out: Optional[Path] = typer.Option(None, "--out", help="write every benchmark row as JSON to this file"),
          quick: bool = typer.Option(False, "--quick", help="fewer frames and repeats (a smoke run)"),
          memory: Optional[str] = typer.Option(None, "--memory", help="N1,N2: recede-sequence frame counts for peak memory (default 100,400)"),
-         no_scale: bool = typer.Option(False, "--no-scale", help="skip 1 against 2 Dask workers")):
+         no_scale: bool = typer.Option(False, "--no-scale", help="skip 1 against 2 Dask workers"),
+         memory_spp: Optional[int] = typer.Option(None, "--memory-spp", help="render.spp of the memory rows (cheaper long runs)"),
+         no_harness: bool = typer.Option(False, "--no-harness", help="skip the harness end to end / on cached sequences")):
     """Run every performance benchmark (benchmarks/perf) and print one table of the goals."""
     from benchmarks.perf import suite
 
@@ -306,6 +308,7 @@ def perf(out: Optional[Path] = typer.Option(None, "--out", help="write every ben
     if counts is not None and (len(counts) != 2 or min(counts) < 1):
         raise InputError(f"--memory: expected two positive frame counts N1,N2, got {memory!r}")
     res = suite.run_all(quick=quick, memory=tuple(counts) if counts else None, scale=not no_scale,
+                        harness=not no_harness, memory_overrides={"render.spp": memory_spp} if memory_spp else None,
                         progress=lambda line: print(line, file=sys.stderr))
     rows = suite.summary_rows(res)
     print(suite.format_table(rows, res["meta"][0]))

@@ -75,6 +75,10 @@ class Frame:
         M, pulses accumulated in the frame.
     gate_start_m, bin_width_m : float
         Range at the start of the gate and range width of one TDC bin [m].
+    extras : dict
+        Optional per-frame arrays; scenes with more objects (``[[objects]]``) give
+        ``objects_center_px`` (n_objects, 2) [px] and ``objects_range_m`` (n_objects,) [m],
+        the truth of the distractors and clutter (``truth`` is the primary target's).
     """
 
     index: int

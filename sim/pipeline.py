@@ -27,7 +27,11 @@ def array_specs(scn: Scenario) -> list[ArraySpec]:
     (H, W, K); ``coverage`` pixel fraction covered by the target; ``range_map_m`` true
     range per pixel; ``center_px``, ``corners_px`` projected centre and rotated box;
     ``true_range_m``; ``size_body_m``, ``size_deployed_m`` (W, H) [m]; ``visible``;
-    ``time_s`` frame mid-time; ``gate_start_m`` the gate used for the frame.
+    ``time_s`` frame mid-time; ``gate_start_m`` the gate used for the frame. Scenes with
+    ``[[objects]]`` (distractors, clutter; the arrays above are the primary target's) add
+    ``objects_center_px`` (n_objects, 2) projected origin of each object [px] and
+    ``objects_range_m`` (n_objects,) its distance from the sensor [m], in ``[[objects]]``
+    order.
     """
     n = scn.sensor.pixels
     k = scn.detector.n_bins
@@ -47,11 +51,13 @@ def array_specs(scn: Scenario) -> list[ArraySpec]:
         ArraySpec("visible", (), "u1", 0),
         ArraySpec("time_s", (), "f8", NAN),
         ArraySpec("gate_start_m", (), "f8", NAN),
-    ]
+    ] + ([ArraySpec("objects_center_px", (len(scn.objects), 2), "f8", NAN),
+          ArraySpec("objects_range_m", (len(scn.objects),), "f8", NAN)] if scn.objects else [])
 
 
 FRAME_STREAM = 0x46524D45  # "FRME": spawn key of the per-frame detector streams
 RENDER_STREAM = 0x524E4452  # "RNDR": the renderer's per-frame sampler seeds
+OBJECT_STREAM = 0x4F424A53  # "OBJS": the flights of the scene's other objects
 
 
 def frame_rng(seed: int, index: int) -> np.random.Generator:
@@ -64,6 +70,21 @@ def render_seed(seed: int, index: int) -> int:
     return int(np.random.SeedSequence(int(seed), spawn_key=(RENDER_STREAM, int(index))).generate_state(1)[0])
 
 
+def object_seed(seed: int, k: int) -> int:
+    """Flight seed (32-bit) of ``scn.objects[k]``, from (seed, k) alone: apart from the
+    primary's flight and from every other object's."""
+    return int(np.random.SeedSequence(int(seed), spawn_key=(OBJECT_STREAM, int(k))).generate_state(1)[0])
+
+
+def object_trajectories(scn: Scenario, seed: int) -> list:
+    """The :class:`sim.flight.Trajectory` of each of ``scn.objects`` (static ones too)."""
+    from .flight import Trajectory
+
+    return [Trajectory(o.flight, sensor=scn.sensor, position_m=o.target.position_m,
+                       orientation_deg=o.target.orientation_deg, seed=object_seed(seed, k))
+            for k, o in enumerate(scn.objects)]
+
+
 def preflight(scn: Scenario) -> None:
     """Build what can fail on bad input (target geometry, flight) without rendering, so
     that ``simulate`` raises before anything is written."""
@@ -72,6 +93,13 @@ def preflight(scn: Scenario) -> None:
     try:
         targets.from_config(scn.target)
         flight.trajectory(scn).pose(0.0)
+        for k, o in enumerate(scn.objects):
+            try:
+                targets.from_config(o.target)
+                flight.Trajectory(o.flight, sensor=scn.sensor, position_m=o.target.position_m,
+                                  orientation_deg=o.target.orientation_deg).pose(0.0)
+            except ValueError as exc:
+                raise ValueError(f"objects[{k}].{exc}") from None
     except (ValueError, OSError) as exc:
         from .scenario import ScenarioError
 
@@ -112,8 +140,8 @@ class FrameSimulator:
     i) only, so any split of the work gives the same bytes.
 
     A pointing change (``flight.follow_lag_s`` or ``look_at_schedule``) is rendered by
-    rotating the target about the sensor into the sensor's initial frame (the scene
-    holds only the target, the laser rides with the sensor and the overcast sky is
+    rotating the target (and the scene's other objects, ``[[objects]]``) about the sensor
+    into the sensor's initial frame (the laser rides with the sensor and the overcast sky is
     isotropic; for a clear sky the sun direction is kept fixed relative to the sensor,
     an error of the pointing change, a few degrees at most). The gate follows the true
     range when ``detector.gate_tracking`` (centred on it), else stays at
@@ -129,6 +157,7 @@ class FrameSimulator:
         self.seed = scn.run.seed if seed is None else int(seed)
         self.target = targets.from_config(scn.target)
         self.trajectory = flight.trajectory(scn, seed=self.seed)
+        self.object_trajectories = object_trajectories(scn, self.seed)
         self.renderer = Renderer(scn, self.target)
         self.detector = Detector(scn.detector, scn.sensor.pixels, seed=self.seed)
         self.times = None
@@ -144,22 +173,35 @@ class FrameSimulator:
         (events mode) or None."""
         return self.finish(index, self.render(index))
 
-    def render(self, index: int) -> RenderedFrame:
-        """First stage of :meth:`frame`: pose, gate and the renderer's photons (Mitsuba)."""
+    def render(self, index: int, *, look_at_m=None) -> RenderedFrame:
+        """First stage of :meth:`frame`: pose, gate and the renderer's photons (Mitsuba).
+
+        ``look_at_m`` (3,) [m]: point the sensor there for this frame instead of the
+        flight's pointing (the closed-loop servo, :mod:`sim.closed_loop`); the truth is
+        then in that sensor's image."""
         from .flight import frame_times
 
         scn = self.scn
         t = float(frame_times(scn, frames=1, start=int(index))[0])
         pose = self.trajectory.pose(t)
         m = np.array(pose.matrix, float)
-        if not np.allclose(pose.look_at_m, scn.sensor.look_at_m):
+        look = pose.look_at_m if look_at_m is None else np.asarray(look_at_m, float)
+        moved = (not np.allclose(look, scn.sensor.look_at_m) if look_at_m is None
+                 else not np.array_equal(look, np.asarray(scn.sensor.look_at_m, float)))
+        if moved:
             s = np.asarray(scn.sensor.position_m, float)
             rig = np.eye(4)
-            rig[:3, :3] = _rig_rotation(scn.sensor, pose.look_at_m)
+            rig[:3, :3] = _rig_rotation(scn.sensor, look)
             rig[:3, 3] = s - rig[:3, :3] @ s
             m = rig @ m
+        objs = None
+        if self.object_trajectories:  # the other objects, turned with the primary when pointing moved
+            objs = [np.array(tr.pose(t).matrix, float) for tr in self.object_trajectories]
+            if moved:
+                objs = [rig @ o for o in objs]
         gate = self.gate_start_m(pose.range_m)
-        res = self.renderer.render(m, t_s=t, seed=render_seed(self.seed, index), gate_start_m=gate)
+        res = self.renderer.render(m, t_s=t, seed=render_seed(self.seed, index), gate_start_m=gate,
+                                   object_poses=objs)
         return RenderedFrame(int(index), t, gate, res)
 
     def finish(self, index: int, rendered: RenderedFrame) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray] | None]:
@@ -196,6 +238,9 @@ class FrameSimulator:
             "time_s": np.asarray(t, float),
             "gate_start_m": np.asarray(gate, float),
         }
+        if res.objects_center_px is not None:
+            data["objects_center_px"] = np.asarray(res.objects_center_px, float)
+            data["objects_range_m"] = np.asarray(res.objects_range_m, float)
         events = None
         if out.events is not None:
             ev = out.events

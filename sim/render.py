@@ -15,6 +15,23 @@ of the truth pass follow. Parts that moved relative to each other (spinning blad
 flapping wings) get their vertex positions written through ``mi.traverse`` (no
 recompilation, an acceleration-structure rebuild).
 
+Several objects (``scenario.objects``: distractors and clutter)
+    Their parts join the same Mitsuba scene: they return light (the transient and the
+    background see every surface) and occlude, but the truth (coverage, range map,
+    centre, box, size, visible) is the primary target's alone: a truth ray counts when the
+    first surface it hits is one of the primary's meshes (``si.shape == mi.ShapePtr(mesh)``),
+    so a distractor in front hides the target. With objects the rigid-motion shortcut is
+    off (moving the camera would move the static objects too): each render writes the
+    vertices of every object (the primary included) whose part-to-world transforms changed
+    since they were last written (an acceleration-structure rebuild); a static object is
+    written once. The crop window covers the projected vertices of every object (in
+    practice the full frame whenever a building or a tree line is in the scene), so every
+    surface that can return light or background into a pixel is rendered. ``visible``
+    then counts the signal of the primary's pixels within the pulse support of its true
+    range only (a distractor within ~2 m in range of the target's pixels adds to it). The
+    truth also gives each object's projected origin and range
+    (:attr:`RenderResult.objects_center_px`, :attr:`RenderResult.objects_range_m`).
+
 Translucent parts (``Part.opacity < 1``: a propeller's time-averaged swept disc) are
 rendered opaque with ``effective_reflectance = reflectance * opacity``, the stand-in
 :mod:`sim.targets` documents: the mean return of the disc is right, but it hides what lies
@@ -88,7 +105,7 @@ from .atmosphere import extinction_per_m
 from .backend import set_variant
 from .constants import C_M_PER_S
 from .frame import Truth
-from .targets import Part
+from .targets import Part, Target
 from .truth import Camera, make_truth, pose_matrix, transform_points
 
 WINDOW_SIZES_PX = (8, 16, 24, 32, 48, 64, 96, 128, 192, 256, 384, 512)
@@ -116,6 +133,10 @@ class RenderResult:
         target is out of view).
     render_time_s : float
         Wall time of the call [s].
+    objects_center_px : (n_objects, 2) float64 or None
+        Projection (x, y) of each scene object's origin [px] (None without objects).
+    objects_range_m : (n_objects,) float64 or None
+        Distance from the sensor to each object's origin [m].
     """
 
     signal_photons: np.ndarray
@@ -123,6 +144,8 @@ class RenderResult:
     truth: Truth
     window_px: tuple[int, int, int, int]
     render_time_s: float
+    objects_center_px: np.ndarray | None = None
+    objects_range_m: np.ndarray | None = None
 
 
 def scenario_target(scenario):
@@ -169,6 +192,10 @@ class Renderer:
     sample_budget : int, keyword-only
         Samples per frame that a small window may use above ``render.spp`` (0: never
         more than ``render.spp``); also sets the truth pass's rays per pixel.
+    objects : list of sim.targets.Target, optional, keyword-only
+        More objects in the scene (distractors, clutter), placed by each render's
+        ``object_poses``; default: built from ``scenario.objects`` (static at their
+        configured poses).
 
     Notes
     -----
@@ -177,14 +204,12 @@ class Renderer:
     """
 
     def __init__(self, scenario, target=None, *, time_oversample: int = 4,
-                 coverage_grid: int = 16, sample_budget: int = 2**18):
+                 coverage_grid: int = 16, sample_budget: int = 2**18, objects=None):
         if int(time_oversample) < 1:
             raise ValueError(f"time_oversample: must be >= 1, got {time_oversample!r}")
         if int(coverage_grid) < 1:
             raise ValueError(f"coverage_grid: must be >= 1, got {coverage_grid!r}")
         self.scenario = scenario
-        from .targets import Target
-
         if target is None:
             target = scenario_target(scenario)
         if isinstance(target, Target):
@@ -195,6 +220,18 @@ class Renderer:
                 raise ValueError(f"target: must be a Target or a non-empty list of Part, got {target!r}")
             self.target = Target("parts", tuple(parts), tuple(True for _ in parts))
         self.parts = list(self.target.parts)
+        if objects is None:
+            from . import targets
+
+            objects = [targets.from_config(o.target) for o in getattr(scenario, "objects", ())]
+            self._object_poses = [pose_matrix(o.target.position_m, o.target.orientation_deg)
+                                  for o in getattr(scenario, "objects", ())]
+        else:
+            objects = list(objects)
+            if not all(isinstance(o, Target) for o in objects):
+                raise ValueError(f"objects: must be a list of Target, got {objects!r}")
+            self._object_poses = [np.eye(4) for _ in objects]
+        self.objects = objects
         self.time_oversample = int(time_oversample)
         self.coverage_grid = int(coverage_grid)
         if int(sample_budget) < 0:
@@ -317,6 +354,21 @@ class Renderer:
             scene[pid] = mesh
             self._part_ids.append(pid)
             self._meshes.append(mesh)
+        # more objects (distractors, clutter): their own meshes, vertices written when moved
+        self._obj_part_ids, self._obj_meshes = [], []
+        for k, obj in enumerate(self.objects):
+            ids, meshes = [], []
+            for i, part in enumerate(obj.parts):
+                pid = f"obj{k}_part{i}"
+                mesh = self._mesh(pid, part)
+                scene[pid] = mesh
+                ids.append(pid)
+                meshes.append(mesh)
+            self._obj_part_ids.append(ids)
+            self._obj_meshes.append(meshes)
+        # every part and mesh in the scene (translucency of whatever a truth ray hits)
+        self._all_parts = self.parts + [p for obj in self.objects for p in obj.parts]
+        self._all_meshes = self._meshes + [m for ms in self._obj_meshes for m in ms]
         self.scene = mi.load_dict(scene)
         self.params = mi.traverse(self.scene)
         self._sensors = {s.id(): s for s in self.scene.sensors()}
@@ -340,7 +392,26 @@ class Renderer:
         self._bvh_transforms = self._placed_transforms(placed)
         for pid, v in zip(self._part_ids, self._world_vertices(placed)):
             self.params[f"{pid}.vertex_positions"] = mi.Float(v.astype(np.float32).ravel())
+        self._obj_transforms = [None] * len(self.objects)
+        for k, pose in enumerate(self._object_poses):
+            self._place_object(k, pose, 0.0)
         self.params.update()
+
+    def _place_object(self, k: int, pose, t_s: float) -> np.ndarray:
+        """Write object ``k``'s vertices at ``pose`` and ``t_s`` when its part transforms
+        changed since the last write; returns its world vertices (N, 3)."""
+        obj = self.objects[k]
+        pose = np.asarray(pose, float)
+        if pose.shape != (4, 4):
+            raise ValueError(f"object_poses[{k}]: must be a (4, 4) transform, got shape {pose.shape}")
+        transforms = [t for _, t in obj.placed(t_s, pose)]
+        verts = [transform_points(t, part.mesh.vertices) for t, part in zip(transforms, obj.parts)]
+        old = self._obj_transforms[k]
+        if old is None or any(not np.array_equal(a, b) for a, b in zip(old, transforms)):
+            for pid, v in zip(self._obj_part_ids[k], verts):
+                self.params[f"{pid}.vertex_positions"] = self.mi.Float(v.astype(np.float32).ravel())
+            self._obj_transforms[k] = transforms
+        return np.concatenate(verts)
 
     def _move_endpoint(self, key: str, motion: np.ndarray) -> None:
         """Place the sensor or laser ``key`` at ``motion^-1`` applied to its pose (an opaque
@@ -414,7 +485,8 @@ class Renderer:
         return [transform_points(t, part.mesh.vertices) for t, part in zip(transforms, self.parts)]
 
     def render(self, pose=None, *, t_s: float = 0.0, placed=None, seed: int = 0,
-               crop: bool | None = None, gate_start_m: float | None = None) -> RenderResult:
+               crop: bool | None = None, gate_start_m: float | None = None,
+               object_poses=None) -> RenderResult:
         """Render one pulse with the target at ``pose`` and time ``t_s``.
 
         Parameters
@@ -434,6 +506,10 @@ class Renderer:
             Render only the window around the target (default ``render.crop``).
         gate_start_m : float, optional, keyword-only
             Move the range gate first (:meth:`set_gate`); default: keep the current one.
+        object_poses : list of (4, 4) arrays, optional, keyword-only
+            Object-to-world transform of each of :attr:`objects` (at time ``t_s`` for
+            their part motion); default: where they were last placed (at first, their
+            configured poses).
         """
         t0 = time.perf_counter()
         mi = self.mi
@@ -442,7 +518,17 @@ class Renderer:
         pose = target_pose(self.scenario) if pose is None else np.asarray(pose, float)
         transforms = self._placed_transforms(self.placed(pose, t_s) if placed is None else placed)
         verts = self._world_vertices(None, transforms)
-        motion = self._rigid_motion(transforms)
+        if self.objects:  # no rigid shortcut: moving the camera would move the objects
+            motion = None if any(not np.array_equal(a, b) for a, b in zip(transforms, self._bvh_transforms)) else np.eye(4)
+            if object_poses is None:
+                object_poses = self._object_poses
+            if len(object_poses) != len(self.objects):
+                raise ValueError(f"object_poses: need one (4, 4) pose per object ({len(self.objects)}), got {len(object_poses)}")
+            self._object_poses = [np.asarray(p, float) for p in object_poses]
+            obj_verts = [self._place_object(k, p, t_s) for k, p in enumerate(self._object_poses)]
+        else:
+            motion = self._rigid_motion(transforms)
+            obj_verts = []
         if motion is None:  # the parts moved relative to each other: new vertices
             for pid, v in zip(self._part_ids, verts):
                 self.params[f"{pid}.vertex_positions"] = mi.Float(v.astype(np.float32).ravel())
@@ -450,7 +536,7 @@ class Renderer:
             motion = np.eye(4)
         crop = self.scenario.render.crop if crop is None else bool(crop)
         all_verts = np.concatenate(verts)
-        window = self._window(all_verts, crop)
+        window = self._window(np.concatenate([all_verts, *obj_verts]), crop)
 
         H = W = self.pixels
         K = self.n_bins
@@ -485,7 +571,8 @@ class Renderer:
 
         background = radiometry.scenario_background_rate_hz(self.scenario, radiance).astype(np.float32)
         det = self.scenario.detector
-        pe_per_frame = float(signal.sum(dtype=np.float64)) * det.pde * det.fill_factor * det.pulses_per_frame
+        total = self._primary_signal(signal, range_map) if self.objects else float(signal.sum(dtype=np.float64))
+        pe_per_frame = total * det.pde * det.fill_factor * det.pulses_per_frame
         visible = bool(coverage.max() > 0 and pe_per_frame >= 1.0)
         sen = self.scenario.sensor
         size_body = self.target.image_extent_m(t_s, pose, sen.position_m, which="body", up=sen.up)[:2]
@@ -493,7 +580,25 @@ class Renderer:
         truth = make_truth(self.camera, origin_m=pose[:3, 3], vertices_m=all_verts, size_body_m=size_body,
                            size_deployed_m=size_deployed, coverage=coverage, range_map_m=range_map,
                            visible=visible)
-        return RenderResult(signal, background, truth, win, time.perf_counter() - t0)
+        obj_xy = obj_rng = None
+        if self.objects:
+            origins = np.array([p[:3, 3] for p in self._object_poses], float)
+            obj_xy = self.camera.project(origins)[0]
+            obj_rng = np.linalg.norm(origins - self.camera.position_m, axis=1)
+        return RenderResult(signal, background, truth, win, time.perf_counter() - t0, obj_xy, obj_rng)
+
+    def _primary_signal(self, signal: np.ndarray, range_map: np.ndarray) -> float:
+        """Signal photons per pulse of the primary target's pixels within the pulse support
+        (5 sigma) + 0.5 m of their true range (with objects, whose returns share pixels)."""
+        rows, cols = np.nonzero(np.isfinite(range_map))
+        if len(rows) == 0:
+            return 0.0
+        las = self.scenario.laser
+        half = PULSE_SUPPORT_SIGMA * las.pulse_sigma_s * C_M_PER_S / 2 + 0.5
+        k = np.arange(self.n_bins)
+        r = self.gate_start_m + (k[None, :] + 0.5) * self.bin_width_m
+        near = np.abs(r - range_map[rows, cols, None].astype(np.float64)) <= half
+        return float((signal[rows, cols].astype(np.float64) * near).sum())
 
     def _window(self, verts: np.ndarray, crop: bool):
         """(x0, y0, w) of the square window to render, or None when out of view."""
@@ -569,11 +674,17 @@ class Renderer:
             hit = si.is_valid()
             rho = mi.Float(si.bsdf().eval_diffuse_reflectance(si, hit)[0])  # reflectance * opacity
             opacity = mi.Float(1.0)
-            for part, mesh in zip(self.parts, self._meshes):
+            for part, mesh in zip(self._all_parts, self._all_meshes):
                 o = float(getattr(part, "opacity", 1.0))
                 if o < 1.0:
                     opacity = dr.select(si.shape == mi.ShapePtr(mesh), dr.opaque(mi.Float, o), opacity)
             opacity = dr.select(hit, opacity, 0.0)
+            cover = opacity  # the truth counts the primary target's surfaces only
+            if self.objects:
+                mine = si.shape == mi.ShapePtr(self._meshes[0])
+                for mesh in self._meshes[1:]:
+                    mine |= si.shape == mi.ShapePtr(mesh)
+                cover = dr.select(mine, opacity, 0.0)
             # the sensor carries the inverse of the target's rigid motion (render): so do the
             # camera position and the sun direction here
             inv = np.linalg.inv(self._endpoint_motion[f"{sid}.to_world"])
@@ -593,11 +704,11 @@ class Renderer:
                 l_tgt += dr.select(lit & ~shadowed, rho * e_sun * cos_s, 0.0)
             # a translucent part lets (1 - opacity) of the sky behind it through
             seen = dr.select(hit, t * (l_tgt + (1 - opacity) * l_sky) + (1 - t) * l_sky, l_sky)
-            weighted = opacity * dist
+            weighted = cover * dist
             # one ray-casting kernel for the three sums (each block_sum evaluates its
             # input on its own, which would trace every ray three times)
-            dr.eval(opacity, weighted, seen)
-            n_hit = dr.block_sum(opacity, n_s)
+            dr.eval(cover, weighted, seen)
+            n_hit = dr.block_sum(cover, n_s)
             sum_dist = dr.block_sum(weighted, n_s)
             sum_seen = dr.block_sum(seen, n_s)
             dr.eval(n_hit, sum_dist, sum_seen)

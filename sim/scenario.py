@@ -1,5 +1,6 @@
 """Scenario schema: one TOML file describes sensor, laser, detector, atmosphere, target
-and run (pydantic v2, unknown keys rejected).
+and run (pydantic v2, unknown keys rejected), and optionally more objects in the scene
+(``[[objects]]``: distractors and clutter, :class:`SceneObject`) besides the tracked target.
 
 Defaults are the paper's system (Guo et al., Drones 2025, 9, 85: 64 x 64 Gm-APD,
 1.8 deg FOV, 1064 nm, 20 kHz) where it gives them; everything else is a documented
@@ -18,7 +19,7 @@ from __future__ import annotations
 import math
 import tomllib
 from pathlib import Path
-from typing import Annotated, Literal
+from typing import Annotated, ClassVar, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
 
@@ -37,6 +38,31 @@ Frac = Annotated[float, Field(gt=0, le=1)]
 
 class _Section(BaseModel):
     model_config = ConfigDict(extra="forbid", validate_default=True, frozen=True)
+    # Fields added after stores existed: left out of model_dump while they hold their
+    # default, so that the dump (and a store's fingerprint) of an older scenario is unchanged.
+    _omit_if_default: ClassVar[frozenset[str]] = frozenset()
+
+    def model_dump(self, **kwargs) -> dict:
+        out = super().model_dump(**kwargs)
+        _omit_defaults(self, out)
+        return out
+
+
+def _omit_defaults(model: _Section, out: dict) -> None:
+    """Drop ``model._omit_if_default`` fields holding their default from the dump ``out``,
+    in nested sections too (in place)."""
+    fields = type(model).model_fields
+    for name in model._omit_if_default:
+        if name in out and getattr(model, name) == fields[name].get_default(call_default_factory=True):
+            del out[name]
+    for name in fields:
+        v, o = getattr(model, name), out.get(name)
+        if isinstance(v, _Section) and isinstance(o, dict):
+            _omit_defaults(v, o)
+        elif isinstance(v, tuple) and isinstance(o, (list, tuple)):
+            for vi, oi in zip(v, o):
+                if isinstance(vi, _Section) and isinstance(oi, dict):
+                    _omit_defaults(vi, oi)
 
 
 class SensorConfig(_Section):
@@ -150,6 +176,11 @@ class TargetConfig(_Section):
     propeller_rpm: float | None = Field(None, ge=0, le=100_000, description="rotor speed [rev/min]; unset: the model's (elf4 5500, hover)")
     propeller_blur: Literal["disc", "blades"] = Field("disc", description="propellers within a frame: time-averaged swept disc, or the blades at each instant")
     flap_hz: float | None = Field(None, gt=0, le=50, description="bird wing-beat frequency [Hz]; unset: 4")
+    width_m: float | None = Field(None, gt=0, le=1000, description="building: facade width; tree-line: length of the line [m]; unset: the model's (40 m)")
+    height_m: float | None = Field(None, gt=0, le=500, description="building: facade height; tree-line: mean tree height [m]; unset: the model's (building 60 m, trees 10 m)")
+    layout_seed: int | None = Field(None, ge=0, lt=2**32, description="tree-line: seed of the trees' sizes and spacing; unset: 0")
+
+    _omit_if_default: ClassVar[frozenset[str]] = frozenset({"width_m", "height_m", "layout_seed"})
 
     @model_validator(mode="after")
     def _one_source(self):
@@ -178,6 +209,54 @@ class RunConfig(_Section):
     seed: int = Field(0, ge=0, lt=2**63)
 
 
+class SceneObject(_Section):
+    """One more object in the scene (TOML ``[[objects]]``): a distractor or clutter that
+    returns light and occludes, but is not the tracked target (``Scenario.target``).
+
+    ``target`` places it (``position_m``, ``orientation_deg``) when ``flight`` is unset
+    (static); ``flight`` moves it like the primary's flight (seeded apart from it)."""
+
+    name: str = Field("", description="label (truth arrays are in [[objects]] order)")
+    role: Literal["distractor", "clutter"] = Field("distractor", description="distractor: a moving look-alike (a second drone, a bird); clutter: background (a building, trees); a label only")
+    target: TargetConfig
+    flight: FlightConfig | None = Field(None, description="trajectory (sim.flight); unset: static at target.position_m")
+
+    @model_validator(mode="after")
+    def _no_pointing(self):
+        f = self.flight
+        if f is not None and (f.follow_lag_s is not None or f.look_at_schedule is not None):
+            name = "follow_lag_s" if f.follow_lag_s is not None else "look_at_schedule"
+            raise ValueError(f"flight.{name}: the sensor pointing follows the primary target's [flight] only")
+        return self
+
+
+class ServoConfig(_Section):
+    """The ``[servo]`` table: a closed-loop pointing servo (:mod:`sim.servo`,
+    :mod:`sim.closed_loop`). The in-loop ``tracker`` runs on each frame as it is simulated
+    and its estimate steers a two-axis (azimuth, elevation) gimbal; frames then depend on
+    each other and are simulated in order, in-process. Unset: the open-loop sensor."""
+
+    tracker: str = Field("range-gated", description="registered tracker that steers the sensor (tracker.names()); one that needs a first box gets the true box of the first frame the target is visible in (an operator's designation)")
+    max_rate_deg_s: float = Field(20.0, gt=0, le=1000, description="gimbal rate limit per axis [deg/s] (assumption: a light counter-UAS pan-tilt head)")
+    max_accel_deg_s2: float = Field(60.0, gt=0, le=100_000, description="gimbal acceleration limit per axis [deg/s^2] (assumption)")
+    latency_s: float = Field(0.02, ge=0, le=1, description="delay from the end of a frame to the servo applying the command computed from it [s] (readout, tracking, bus)")
+    kp_per_s: float = Field(20.0, gt=0, le=1000, description="proportional gain of the position loop [1/s]")
+    alpha: Frac = Field(0.5, description="alpha-beta filter position gain on the measured target angles")
+    beta: float = Field(0.15, ge=0, lt=2, description="alpha-beta filter rate gain (stable for beta < 4 - 2 alpha, which alpha <= 1 and beta < 2 ensure)")
+    feedforward: bool = Field(True, description="feed the filtered target rate forward and extrapolate the reference over the latency; false: position loop on the last measurement")
+    coast_s: float = Field(0.5, ge=0, le=60, description="after the tracker loses the target, follow the predicted motion this long [s], then brake and hold")
+    substep_s: float = Field(1e-3, gt=0, le=0.1, description="integration step of the gimbal [s]")
+
+    @field_validator("tracker")
+    @classmethod
+    def _known_tracker(cls, v: str) -> str:
+        import tracker  # registry of the trackers (imported only for a servo)
+
+        if v not in tracker.names():
+            raise ValueError(f"unknown tracker {v!r}; known: {', '.join(tracker.names())}")
+        return v
+
+
 class Scenario(_Section):
     name: str = "scenario"
     description: str = ""
@@ -189,6 +268,11 @@ class Scenario(_Section):
     render: RenderConfig = RenderConfig()
     run: RunConfig = RunConfig()
     flight: FlightConfig | None = Field(None, description="trajectory (sim.flight); unset: static at target.position_m")
+    objects: tuple[SceneObject, ...] = Field((), description="more objects in the scene ([[objects]]): distractors and clutter; the truth is the primary target's")
+
+    servo: ServoConfig | None = Field(None, description="closed-loop pointing servo ([servo], sim.closed_loop); unset: open loop")
+
+    _omit_if_default: ClassVar[frozenset[str]] = frozenset({"objects", "servo"})
 
     @property
     def frame_time_s(self) -> float:
@@ -201,6 +285,10 @@ class Scenario(_Section):
         gate_end = self.detector.gate_start_m + self.detector.gate_width_m
         if gate_end > period_m:
             raise ValueError(f"detector.gate_width_m: gate ends at {gate_end:.1f} m, beyond the unambiguous range {period_m:.1f} m of laser.repetition_hz")
+        f = self.flight
+        if self.servo is not None and f is not None and (f.follow_lag_s is not None or f.look_at_schedule is not None):
+            name = "follow_lag_s" if f.follow_lag_s is not None else "look_at_schedule"
+            raise ValueError(f"servo: cannot be combined with flight.{name} (the servo steers the sensor); remove one of them")
         return self
 
 
@@ -208,7 +296,7 @@ _REQUIRED = ("sensor", "laser", "detector", "atmosphere", "target")
 
 
 def _format_error(err: dict) -> str:
-    loc = ".".join(str(p) for p in err["loc"])
+    loc = "".join(f"[{p}]" if isinstance(p, int) else f".{p}" for p in err["loc"]).lstrip(".")
     kind = err["type"]
     ctx = err.get("ctx") or {}
     got = err.get("input")
@@ -242,11 +330,18 @@ def scenario_from_dict(data: dict, *, source: str = "<dict>", base_dir: Path | N
     for section in _REQUIRED:
         if section not in data:
             raise ScenarioError(f"{source}: {section}: required section is missing")
-    tgt = data.get("target")
-    if isinstance(tgt, dict) and isinstance(tgt.get("mesh"), str) and base_dir is not None:
-        p = Path(tgt["mesh"])
-        if not p.is_absolute() and not p.is_file():
-            data = {**data, "target": {**tgt, "mesh": str(base_dir / p)}}
+
+    def resolve(tgt):
+        if isinstance(tgt, dict) and isinstance(tgt.get("mesh"), str) and base_dir is not None:
+            p = Path(tgt["mesh"])
+            if not p.is_absolute() and not p.is_file():
+                return {**tgt, "mesh": str(base_dir / p)}
+        return tgt
+
+    data = {**data, "target": resolve(data.get("target"))}
+    if isinstance(data.get("objects"), list):
+        data["objects"] = [{**o, "target": resolve(o.get("target"))} if isinstance(o, dict) and "target" in o else o
+                           for o in data["objects"]]
     try:
         return Scenario.model_validate(data)
     except ValidationError as exc:

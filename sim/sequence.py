@@ -1,7 +1,9 @@
 """Reading a sequence store as the contract's frames: ``open_sequence(path)``.
 
 ``len(seq)``, ``seq[i]`` (a :class:`sim.frame.Frame`), iteration, ``seq.scenario``,
-``seq.seed``, ``seq.meta``. Frames are read lazily, one chunk per array.
+``seq.seed``, ``seq.meta``. Frames are read lazily, one chunk per array. A scene with
+``[[objects]]`` puts their truth in ``frame.extras`` (``objects_center_px``,
+``objects_range_m``, see :func:`sim.pipeline.array_specs`).
 """
 from __future__ import annotations
 
@@ -80,6 +82,7 @@ class Sequence:
             signal_photons=rd("signal_photons"), background_pe=rd("background_pe"), histogram=rd("histogram"),
             truth=truth, ifov_deg=self.ifov_deg, pulses=self.scenario.detector.pulses_per_frame,
             gate_start_m=gate_start, bin_width_m=self.bin_width_m,
+            extras={k: rd(k) for k in ("objects_center_px", "objects_range_m") if k in self._names},
         )
 
     def __repr__(self) -> str:

@@ -50,6 +50,11 @@ def simulate(scn: Scenario, out, *, frames: int | None = None, seed: int | None 
         scn = with_overrides(scn, **over)
     if workers is not None and workers < 1:
         raise ValueError(f"workers: must be >= 1, got {workers}")
+    if scn.servo is not None:  # closed loop: frames depend on each other (sim.closed_loop)
+        from .closed_loop import simulate_closed_loop
+
+        return simulate_closed_loop(scn, out, workers=workers, scheduler=scheduler, client=client,
+                                    resume=resume, force=force, progress=progress)
     preflight(scn)  # fail on bad targets/flights before anything is written
     record = store_record(scn)
     writer = SequenceWriter(out, array_specs(scn), scn.run.frames, record, resume=resume, force=force)
@@ -57,10 +62,12 @@ def simulate(scn: Scenario, out, *, frames: int | None = None, seed: int | None 
     scenario_json = json.dumps(scn.model_dump(mode="json"))
     if client is None and todo and (workers or scheduler):
         with execution.dask_client(workers=workers, scheduler=scheduler) as own:
-            _write(writer, scn, execution.run(scenario_json, scn.run.seed, todo, client=own, chunk_size=chunk_size),
+            _write(writer, scn, execution.run(scenario_json, scn.run.seed, todo, client=own, chunk_size=chunk_size,
+                                              encoder=writer.encoder()),
                    len(todo), progress)
     else:
-        _write(writer, scn, execution.run(scenario_json, scn.run.seed, todo, client=client, chunk_size=chunk_size),
+        _write(writer, scn, execution.run(scenario_json, scn.run.seed, todo, client=client, chunk_size=chunk_size,
+                                          encoder=writer.encoder()),  # frames compressed and hashed off this thread
                len(todo), progress)
     writer.finish()
     return open_sequence(Path(out))

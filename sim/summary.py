@@ -12,7 +12,8 @@ def summary(path) -> dict:
     """A JSON-ready summary of the store at ``path``.
 
     Keys: path, name, status, n_frames, written, seed, software, scenario (name,
-    target, sensor pixels, bins), frames (list of per-frame dicts: index, time_s,
+    target, sensor pixels, bins; objects [{name, role, model}] for a scene with
+    ``[[objects]]``), frames (list of per-frame dicts: index, time_s,
     signal_photons_total [expected signal PE per pulse summed over pixels],
     background_pe_total [expected primary events per gate summed over pixels],
     detections_total, visible, true_range_m), problems (list of {frame, problem}).
@@ -39,7 +40,7 @@ def summary(path) -> dict:
             frames.append({"index": i, "error": f"{type(exc).__name__}: {exc}"})
     problems = [{"frame": i, "problem": p} for i, p in verify(path) if p != "not written" or meta.get("status") == "complete"]
     scn = meta.get("scenario", {})
-    return {
+    out = {
         "path": str(Path(path)), "name": meta.get("name"), "status": meta.get("status"),
         "n_frames": int(meta.get("n_frames", 0)), "written": int(written.sum()), "seed": meta.get("seed"),
         "software": meta.get("software", {}), "fingerprint": meta.get("fingerprint"),
@@ -48,6 +49,11 @@ def summary(path) -> dict:
                      "pulses_per_frame": scn.get("detector", {}).get("pulses_per_frame")},
         "frames": frames, "problems": problems,
     }
+    if scn.get("objects"):  # more objects in the scene (distractors, clutter)
+        out["scenario"]["objects"] = [{"name": o.get("name", ""), "role": o.get("role", "distractor"),
+                                       "model": o.get("target", {}).get("model") or o.get("target", {}).get("mesh")}
+                                      for o in scn["objects"]]
+    return out
 
 
 def render_text(info: dict) -> str:
@@ -56,6 +62,9 @@ def render_text(info: dict) -> str:
              f"status {info['status']}, seed {info['seed']}",
              f"  target {info['scenario']['target']}, {info['scenario']['pixels']} px, "
              f"{info['scenario']['pulses_per_frame']} pulses/frame"]
+    if info["scenario"].get("objects"):
+        lines.append("  objects (truth is the target's): " + ", ".join(
+            f"{o['name'] or o['model']} ({o['model']}, {o['role']})" for o in info["scenario"]["objects"]))
     fr = [f for f in info["frames"] if "error" not in f]
     if fr:
         sig = np.array([f["signal_photons_total"] for f in fr])

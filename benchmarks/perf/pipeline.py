@@ -13,6 +13,22 @@ Rows (no asserts; ratios measured side by side in one process):
   for two N (flat memory means the ratio stays near 1).
 
 ``python -m benchmarks.perf.pipeline [--frames N] [--repeats R] [--scale] [--memory N1,N2]``.
+
+Profile (pyinstrument, elf4_hover_100m, 64 x 64 x 400, idle machine, ms per frame):
+render 37 wall / 72 CPU at 2 Dr.Jit threads, 45 at 1 (kernels in ``np.asarray`` of the
+transient 16, the truth pass 8.5, ``fftconvolve`` of the transient 8, mitransient's
+Python tracing 13: in sim/render.py, not changed here); detector 20 (``sample_histogram``
+loop 6, crosstalk 5.5, jitter draws 3, input checks 2); reconstruction 16 (screen 7, ML
+refinement 7); store 15-22 with zarr's ``array[i] = value``, now 5 encode + 2 write
+(:class:`sim.store.FrameEncoder`). Mitsuba holds the GIL ~46 % of its render (a Python
+loop beside it runs at 54 % speed), so a finishing thread runs at about half speed
+beside it (finish 37 ms alone, 85 ms beside the render): the pipeline is near the
+serial chain, ~2.4 x the render. Verdict: within 1.3 x needs the finish off this
+process's GIL *and* an idle second core (render at 1 thread is already 1.22 x the
+2-thread render); 25 frames/s needs the render itself under 40 ms at 1 thread, i.e.
+the render hot spots above. The helper-process pipeline (``GMAPD_FINISH_PROCESS=1``)
+removes the GIL share but was measured only under load average ~9 (other sessions),
+where it took 2 x the wall time of the thread pipeline: not the default.
 """
 from __future__ import annotations
 
@@ -76,11 +92,21 @@ def pipeline_rows(frames: int = 40, scene: str = "elf4_hover_100m", repeats: int
         t["render_pt"], t["render_pt_cpu"] = time.perf_counter() - t0, time.process_time() - c0
         dr.set_thread_count(before)
         with tempfile.TemporaryDirectory() as tmp:
-            w = SequenceWriter(Path(tmp) / "p", array_specs(scn), frames + 1, store_record(scn))
+            # as sim.simulate runs it: frames finished (and encoded) in this thread
+            w = SequenceWriter(Path(tmp) / "t", array_specs(scn), frames + 1, store_record(scn))
             t0, c0 = time.perf_counter(), time.process_time()
             for i, data, ev in execution.pipelined(fs, idx):
                 w.write_frame(i, data, ev)
             t["pipeline"], t["pipeline_cpu"] = time.perf_counter() - t0, time.process_time() - c0
+            # opt-in (GMAPD_FINISH_PROCESS=1): finished and encoded in the helper process
+            w = SequenceWriter(Path(tmp) / "p", array_specs(scn), frames + 1, store_record(scn))
+            h0 = dict(execution.FINISH_STATS)
+            t0, c0 = time.perf_counter(), time.process_time()
+            for i, data, ev in execution.pipelined_process(fs, idx, encoder=w.encoder()):
+                w.write_frame(i, data, ev)
+            t["process"], t["process_cpu"] = time.perf_counter() - t0, time.process_time() - c0
+            t["helper_cpu"] = execution.FINISH_STATS["cpu_s"] - h0["cpu_s"]
+            t["process_cpu"] += t["helper_cpu"]  # all the CPU time of the chain
             w = SequenceWriter(Path(tmp) / "s", array_specs(scn), frames + 1, store_record(scn))
             t0 = time.perf_counter()
             for i in idx:
@@ -99,12 +125,29 @@ def pipeline_rows(frames: int = 40, scene: str = "elf4_hover_100m", repeats: int
             t["reconstruct"] = time.perf_counter() - t0
             done = [fs.finish(r.index, r) for r in rendered]
             w = SequenceWriter(Path(tmp) / "w", array_specs(scn), frames + 1, store_record(scn))
+            enc = w.encoder()
+            t0 = time.perf_counter()
+            encoded = [enc.encode(r.index, data, ev) for r, (data, ev) in zip(rendered, done)]
+            t["encode"] = time.perf_counter() - t0
+            for e in encoded:
+                w.write_frame(e.index, e)
+            t["store"] = time.perf_counter() - t0
+            t["write"] = t["store"] - t["encode"]
+            # the store's former write path: zarr's own array[i] = value (for the record)
+            from sim.store import _checked_arrays, _write_all
+
+            w = SequenceWriter(Path(tmp) / "z", array_specs(scn), frames + 1, store_record(scn))
             t0 = time.perf_counter()
             for r, (data, ev) in zip(rendered, done):
-                w.write_frame(r.index, data, ev)
-            t["store"] = time.perf_counter() - t0
+                arrays = _checked_arrays(w.specs, data)
+                _write_all([(w._arrays[k], r.index, a) for k, a in arrays.items()])
+                w._finish_frame(r.index, arrays, ev)
+            t["store_zarr"] = time.perf_counter() - t0
+            del encoded
         del rendered, outs, done
         t["pipeline_over_render"] = t["pipeline"] / t["render"]
+        t["process_over_render"] = t["process"] / t["render"]
+        t["process_cpu_over_render"] = t["process_cpu"] / t["render_cpu"]
         t["serial_over_render"] = t["serial"] / t["render"]
         t["cpu_over_render"] = t["pipeline_cpu"] / t["render_cpu"]
         t["pipeline_over_render_pt"] = t["pipeline"] / t["render_pt"]
@@ -116,7 +159,9 @@ def pipeline_rows(frames: int = 40, scene: str = "elf4_hover_100m", repeats: int
 
     row = {"benchmark": "pipeline", "scene": scene, "frames": frames, "repeats": repeats,
            "pipeline_fps": frames / med("pipeline"), "render_alone_fps": frames / med("render"),
-           "serial_fps": frames / med("serial"),
+           "serial_fps": frames / med("serial"), "process_pipeline_fps": frames / med("process"),
+           "process_over_render": med("process_over_render"), "process_cpu_over_render": med("process_cpu_over_render"),
+           "helper_cpu_ms_per_frame": 1e3 * med("helper_cpu") / frames,
            "pipeline_over_render": med("pipeline_over_render"), "serial_over_render": med("serial_over_render"),
            "cpu_over_render": med("cpu_over_render"),
            "drjit_threads": dr.thread_count(), "pipeline_drjit_threads": pipe_threads,
@@ -125,14 +170,15 @@ def pipeline_rows(frames: int = 40, scene: str = "elf4_hover_100m", repeats: int
            "cpu_over_render_pipeline_threads": med("cpu_over_render_pt"),
            "render_cpu_ms_per_frame": 1e3 * med("render_cpu") / frames,
            "pipeline_cpu_ms_per_frame": 1e3 * med("pipeline_cpu") / frames,
-           **{f"{k}_ms_per_frame": 1e3 * med(k) / frames for k in ("render", "detector", "reconstruct", "store")},
+           **{f"{k}_ms_per_frame": 1e3 * med(k) / frames
+              for k in ("render", "detector", "reconstruct", "store", "encode", "write", "store_zarr")},
            "goal_over_render": GOAL_PIPELINE_OVER_RENDER, "goal_fps": GOAL_PIPELINE_FPS}
     row["over_render_met"] = row["pipeline_over_render"] <= GOAL_PIPELINE_OVER_RENDER
     row["fps_met"] = row["pipeline_fps"] >= GOAL_PIPELINE_FPS
     return [row]
 
 
-def scale_rows(frames: int = 24, scene: str = "elf4_hover_100m", chunk_size: int = 2) -> list[dict]:
+def scale_rows(frames: int = 24, scene: str = "elf4_hover_100m", chunk_size: int = 2, encoded: bool = True) -> list[dict]:
     """Dataset generation with 1 and 2 local Dask workers.
 
     ``wall_*`` is what a user sees (cluster start and each worker's scene build and
@@ -145,7 +191,11 @@ def scale_rows(frames: int = 24, scene: str = "elf4_hover_100m", chunk_size: int
     scheduling); ``worker_cpu_ms_per_frame`` / ``driver_cpu_ms_per_frame`` the CPU time per
     frame of the workers (all together) and of the driver (receiving, writing the store,
     as ``sim.simulate`` does), and ``cpu_speedup_bound_2_over_1`` the speed-up they allow
-    on 2 free cores, ``2 max(w1, d1) / (w2 + d2)``.
+    on 2 free cores, ``2 max(w1, d1) / (w2 + d2)``. ``encoded`` (default, as
+    ``sim.simulate``): workers return frames compressed and hashed
+    (:class:`sim.store.EncodedFrame`), so the driver only writes bytes: driver CPU 17 ms
+    per frame under load average 9 (28-39 ms before, arrays received and written), the
+    CPU bound 1.61 x; the wall ratio is set by the CPU share the machine leaves.
     """
     import sim
     from sim import execution
@@ -170,7 +220,7 @@ def scale_rows(frames: int = 24, scene: str = "elf4_hover_100m", chunk_size: int
                 arrivals = []
                 cpu0, t1, d0 = client.run(time.process_time), time.perf_counter(), time.process_time()
                 for i, data, ev in execution.run(scenario_json, scn.run.seed, list(range(frames)), client=client,
-                                                 chunk_size=chunk_size):
+                                                 chunk_size=chunk_size, encoder=w.encoder() if encoded else None):
                     w.write_frame(i, data, ev)
                     arrivals.append(time.perf_counter())
                 cpu1, t2, d1 = client.run(time.process_time), time.perf_counter(), time.process_time()
@@ -181,7 +231,7 @@ def scale_rows(frames: int = 24, scene: str = "elf4_hover_100m", chunk_size: int
             cpu = sum(cpu1[k] - cpu0[k] for k in cpu1)  # all workers' CPU time over the frames
             out[n] = (wall, steady, max(rss.values()) / 1024, cpu / len(cpu1) / (t2 - t1), cpu / frames,
                       (d1 - d0) / frames)
-    return [{"benchmark": "scale", "scene": scene, "frames": frames, "chunk_size": chunk_size,
+    return [{"benchmark": "scale", "scene": scene, "frames": frames, "chunk_size": chunk_size, "encoded_on_workers": encoded,
              "wall_1_worker_s": out[1][0], "wall_2_workers_s": out[2][0], "speedup_2_over_1": out[1][0] / out[2][0],
              "steady_fps_1_worker": out[1][1], "steady_fps_2_workers": out[2][1],
              "steady_speedup_2_over_1": out[2][1] / out[1][1],
@@ -209,26 +259,42 @@ def peak_rss_kib() -> int:
 
 
 _CHILD = """
-import resource, sys, tempfile, sim
+import json, resource, sys, tempfile, time, sim
 scn = sim.catalog.load(sys.argv[1])
+over = json.loads(sys.argv[3])
+if over:
+    scn = sim.with_overrides(scn, **over)
+t0 = time.perf_counter()
 with tempfile.TemporaryDirectory() as tmp:
     sim.simulate(scn, tmp + "/s", frames=int(sys.argv[2]), progress=False)
+wall = time.perf_counter() - t0
 try:  # VmHWM: ru_maxrss would keep the parent's high-water mark across fork and exec
-    print(next(int(l.split()[1]) for l in open("/proc/self/status") if l.startswith("VmHWM:")))
+    peak = next(int(l.split()[1]) for l in open("/proc/self/status") if l.startswith("VmHWM:"))
 except (OSError, StopIteration):
-    print(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss)
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+# the finishing helper process (sim.execution.pipelined_process), waited for: its peak
+print(json.dumps({"peak_kib": peak, "child_peak_kib": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss,
+                  "wall_s": wall}))
 """
 
 
-def memory_rows(counts=(100, 400), scene: str = "elf4_recede_100m_1500m") -> list[dict]:
-    """Peak RSS [MiB] of a fresh process simulating N frames, for each N."""
-    peaks = {}
+def memory_rows(counts=(100, 400), scene: str = "elf4_recede_100m_1500m", overrides: dict | None = None) -> list[dict]:
+    """Peak RSS [MiB] of a fresh process simulating N frames, for each N, as ``sim.simulate``
+    runs it in-process (with its finishing helper process, whose peak is reported apart:
+    ``helper_peak_rss_mib_*``). ``overrides``: scenario overrides (e.g. ``{"render.spp":
+    4}`` for a cheaper render of a long sequence; the arrays per frame are the same)."""
+    peaks, helper, walls = {}, {}, {}
     for n in counts:
-        out = subprocess.run([sys.executable, "-c", _CHILD, scene, str(n)], capture_output=True, text=True, check=True)
-        peaks[n] = int(out.stdout.strip().splitlines()[-1]) / 1024
+        out = subprocess.run([sys.executable, "-c", _CHILD, scene, str(n), json.dumps(overrides or {})],
+                             capture_output=True, text=True, check=True)
+        r = json.loads(out.stdout.strip().splitlines()[-1])
+        peaks[n], helper[n], walls[n] = r["peak_kib"] / 1024, r["child_peak_kib"] / 1024, r["wall_s"]
     a, b = counts
-    return [{"benchmark": "memory", "scene": scene, **{f"peak_rss_mib_{n}_frames": v for n, v in peaks.items()},
-             "peak_ratio": peaks[b] / peaks[a]}]
+    return [{"benchmark": "memory", "scene": scene, "overrides": json.dumps(overrides or {}),
+             **{f"peak_rss_mib_{n}_frames": v for n, v in peaks.items()},
+             **{f"helper_peak_rss_mib_{n}_frames": v for n, v in helper.items()},
+             **{f"wall_s_{n}_frames": v for n, v in walls.items()},
+             "peak_ratio": peaks[b] / peaks[a], "helper_peak_ratio": helper[b] / max(helper[a], 1e-9)}]
 
 
 def format_table(rows: list[dict]) -> str:

@@ -1,7 +1,7 @@
 """Every performance benchmark in one run: ``gmapd perf [--out FILE.json]``.
 
 :func:`run_all` runs the modules of :mod:`benchmarks.perf` (detector, trackers, render,
-pipeline with Dask scaling and memory) and returns their rows; :func:`summary_rows` keeps
+pipeline with Dask scaling and memory, harness) and returns their rows; :func:`summary_rows` keeps
 the figure that each goal of the performance issue is about, with its goal and whether
 it is met here; :func:`format_table` prints those as one plain table. Every ratio is
 measured side by side in one process (or one parent process), so it holds on a shared
@@ -25,7 +25,7 @@ GOALS = {  # name: (goal, "min" = at least / "max" = at most)
 
 
 def run_all(*, quick: bool = False, memory: tuple[int, int] | None = None, scale: bool = True,
-            progress=None) -> dict[str, list[dict]]:
+            harness: bool = True, memory_overrides: dict | None = None, progress=None) -> dict[str, list[dict]]:
     """Run every benchmark module; ``{module: rows}``.
 
     Parameters
@@ -35,13 +35,19 @@ def run_all(*, quick: bool = False, memory: tuple[int, int] | None = None, scale
     memory : (int, int), optional
         Frame counts of the recede sequence for the peak-memory rows (default (100, 400),
         (20, 80) when quick). The issue's 1,000 against 4,000 frames takes an hour here:
-        pass them explicitly.
+        pass them explicitly (with ``memory_overrides={"render.spp": 4}``, ~10 min).
     scale : bool
         Also 1 against 2 local Dask workers.
+    harness : bool
+        Also the benchmark harness end to end and on cached sequences (default suite;
+        the smoke suite when quick).
+    memory_overrides : dict, optional
+        Scenario overrides of the memory rows' recede sequence.
     progress : callable, optional
         Called with a line of text before each module.
     """
     from . import detector, pipeline, render, trackers
+    from . import harness as harness_mod
 
     say = progress or (lambda line: None)
     out: dict[str, list[dict]] = {}
@@ -59,7 +65,11 @@ def run_all(*, quick: bool = False, memory: tuple[int, int] | None = None, scale
         out["scale"] = pipeline.scale_rows(frames=8 if quick else 24)
     counts = memory or ((20, 80) if quick else (100, 400))
     say(f"memory: recede sequence, {counts[0]} against {counts[1]} frames")
-    out["memory"] = pipeline.memory_rows(tuple(counts))
+    out["memory"] = pipeline.memory_rows(tuple(counts), overrides=memory_overrides)
+    if harness:
+        suite = "smoke" if quick else "default"
+        say(f"harness: suite {suite} end to end, then on cached sequences")
+        out["harness"] = harness_mod.run(suite)
     out["meta"] = [{"cpu_count": os.cpu_count(), "load_avg_1min": _load(), "quick": quick,
                     "seconds": time.perf_counter() - t0}]
     return out
@@ -93,10 +103,13 @@ def summary_rows(results: dict[str, list[dict]]) -> list[dict]:
         add("pipeline_over_render", r["pipeline_over_render"], "x",
             f"wall, render at {r['drjit_threads']} Dr.Jit threads; serial chain {r['serial_over_render']:.2f} x; "
             f"against the render at the pipeline's {r['pipeline_drjit_threads']} thread(s): wall "
-            f"{r['pipeline_over_render_pipeline_threads']:.2f} x, CPU time {r['cpu_over_render_pipeline_threads']:.2f} x")
+            f"{r['pipeline_over_render_pipeline_threads']:.2f} x, CPU time {r['cpu_over_render_pipeline_threads']:.2f} x; "
+            f"helper process (opt-in) {r['process_over_render']:.2f} x wall, {r['process_cpu_over_render']:.2f} x CPU")
         add("pipeline_fps", r["pipeline_fps"], "frames/s", f"render alone {r['render_alone_fps']:.1f} frames/s; "
             f"per frame: render {r['render_ms_per_frame']:.0f} ms, detector {r['detector_ms_per_frame']:.0f}, "
-            f"reconstruct {r['reconstruct_ms_per_frame']:.0f}, store {r['store_ms_per_frame']:.0f}")
+            f"reconstruct {r['reconstruct_ms_per_frame']:.0f}, store {r['store_ms_per_frame']:.0f} "
+            f"(encode {r['encode_ms_per_frame']:.0f} + write {r['write_ms_per_frame']:.0f}; zarr setitem "
+            f"{r['store_zarr_ms_per_frame']:.0f})")
     tr = {r["tracker"]: r for r in results.get("trackers", [])}
     if "improved-meanshift" in tr:
         r = tr["improved-meanshift"]
@@ -117,6 +130,13 @@ def summary_rows(results: dict[str, list[dict]]) -> list[dict]:
         peaks = {k: v for k, v in r.items() if k.startswith("peak_rss_mib_")}
         add("memory_peak_ratio", r["peak_ratio"], "x",
             ", ".join(f"{k[len('peak_rss_mib_'):].replace('_', ' ')}: {v:.0f} MiB" for k, v in peaks.items()))
+    for r in results.get("harness", []):
+        add("harness_end_to_end", r["end_to_end_s"], "s",
+            f"suite {r['suite']}: {r['sequences']} sequences, {r['pairs']} (tracker, sequence) pairs; simulate "
+            f"{r['simulate_s']:.0f} s, track + leaderboard {r['track_board_s']:.0f} s")
+        add("harness_cached", r["leaderboard_cached_s"], "s",
+            f"stores and results cached: leaderboard, plots, report; without plots/report "
+            f"{r['leaderboard_only_s']:.1f} s; every tracker rerun on cached stores {r['track_cached_s']:.0f} s")
     for r in results.get("render", []):
         if r["mode"] == "crop":
             add(f"render_{r['target']}_steady", 1e3 * r["steady_frame_s"], "ms",
@@ -144,10 +164,13 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default=None, help="write every row as JSON to this file")
     ap.add_argument("--quick", action="store_true")
     ap.add_argument("--memory", default=None, help="N1,N2 frames of the recede sequence")
+    ap.add_argument("--memory-spp", type=int, default=None, help="render.spp of the memory rows (cheaper long runs)")
     ap.add_argument("--no-scale", action="store_true")
+    ap.add_argument("--no-harness", action="store_true")
     a = ap.parse_args(argv)
     mem = tuple(int(x) for x in a.memory.split(",")) if a.memory else None
-    res = run_all(quick=a.quick, memory=mem, scale=not a.no_scale, progress=print)
+    res = run_all(quick=a.quick, memory=mem, scale=not a.no_scale, harness=not a.no_harness,
+                  memory_overrides={"render.spp": a.memory_spp} if a.memory_spp else None, progress=print)
     rows = summary_rows(res)
     print(format_table(rows, res["meta"][0]))
     if a.out:

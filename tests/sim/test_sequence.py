@@ -164,3 +164,18 @@ def test_dataset_spec_draws_validates_and_writes_a_card(tmp_path, cli):
     bad.write_text('sequences = 2\nframes = 2\nscenes = ["elf4_hover_100m"]\n[draw]\n"atmosphere.visibility_km" = { uniform = [-3.0, -1.0] }\n')
     r = cli("dataset", bad, "--out", tmp_path / "bad")
     assert r.returncode == 2 and "atmosphere.visibility_km: must be > 0" in r.stderr and not (tmp_path / "bad").exists()
+
+
+def test_frames_finished_in_the_helper_process_give_the_same_bytes(hover_seq, tmp_path, monkeypatch):
+    """With GMAPD_FINISH_PROCESS=1, in-process runs from FINISH_PROCESS_MIN_FRAMES frames on
+    finish and encode their frames in a helper process (sim.execution.pipelined_process): same manifest and
+    histogram as the in-thread pipeline that made hover_seq (3 frames, under the limit)."""
+    from sim import execution
+
+    monkeypatch.setattr(execution, "FINISH_PROCESS_MIN_FRAMES", 2)
+    monkeypatch.setenv("GMAPD_FINISH_PROCESS", "1")
+    n0 = execution.FINISH_STATS["frames"]
+    seq = simulate(hover(), tmp_path / "p", frames=3, progress=False)
+    assert execution.FINISH_STATS["frames"] == n0 + 3  # all three went through the helper
+    assert manifest(seq.path) == manifest(hover_seq.path)
+    np.testing.assert_array_equal(seq.array("histogram"), hover_seq.array("histogram"))

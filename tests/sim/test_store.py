@@ -80,3 +80,54 @@ def test_write_frame_rejects_wrong_arrays(tmp_path):
         w.write_frame(0, {"a": frame(0)["a"]})
     with pytest.raises(ValueError, match=r"data\['a'\]: shape"):
         w.write_frame(0, {"a": np.zeros((5, 4)), "h": frame(0)["h"]})
+
+
+ALL_KINDS = [  # one array per codec chain of the store: blosc (histogram), zstd (image), raw (few numbers)
+    ArraySpec("hist", (6, 7, 50), "u2", 0), ArraySpec("img", (6, 7), "f4", np.nan), ArraySpec("center", (2,), "f8", np.nan),
+    ArraySpec("flag", (), "u1", 0), ArraySpec("t", (), "f8", np.nan),
+]
+
+
+def kinds_frame(i):
+    rng = np.random.default_rng(100 + i)
+    h = np.where(rng.random((6, 7, 50)) < 0.05, rng.integers(0, 40, (6, 7, 50)), 0).astype(np.uint16)
+    return {"hist": h, "img": rng.random((6, 7), dtype=np.float32), "center": rng.random(2), "flag": np.uint8(i % 2),
+            "t": np.float64(0.01 * i)}
+
+
+def _files(root):
+    return {p.relative_to(root).as_posix(): p.read_bytes() for p in sorted(root.rglob("*"))
+            if p.is_file() and p.name != "zarr.json"}
+
+
+def test_encoded_frames_write_the_bytes_zarr_writes(tmp_path):
+    """The frame encoder (compression and hash off the writer, e.g. on a Dask worker)
+    writes chunk files byte-identical to zarr's own ``array[i] = value``, and the same
+    manifest; a resumed store takes encoded frames too; a foreign layout is refused."""
+    from sim.store import _write_all
+
+    ref = SequenceWriter(tmp_path / "ref", ALL_KINDS, 3, {"fingerprint": "x"})
+    for i in range(3):  # zarr's own write path
+        arrays = {k: np.ascontiguousarray(np.asarray(v).astype(ref.specs[k].dtype)) for k, v in kinds_frame(i).items()}
+        _write_all([(ref._arrays[k], i, a) for k, a in arrays.items()])
+        ref._checksum[i] = np.frombuffer(frame_checksum(arrays), dtype="u1")
+    ref.finish()
+    w = SequenceWriter(tmp_path / "enc", ALL_KINDS, 3, {"fingerprint": "x"})
+    enc = w.encoder()
+    assert enc is not None
+    import pickle
+
+    enc = pickle.loads(pickle.dumps(enc))  # as sent to a worker
+    w.write_frame(0, enc.encode(0, kinds_frame(0)))
+    w.write_frame(2, kinds_frame(2))  # arrays: encoded by the writer itself
+    w = SequenceWriter(tmp_path / "enc", ALL_KINDS, 3, {"fingerprint": "x"}, resume=True)
+    assert w.done_frames().tolist() == [True, False, True]
+    w.write_frame(1, enc.encode(1, kinds_frame(1)))
+    w.finish()
+    assert _files(tmp_path / "enc") == _files(tmp_path / "ref")
+    assert verify(tmp_path / "enc") == [] and manifest(tmp_path / "enc") == manifest(tmp_path / "ref")
+    other = SequenceWriter(tmp_path / "other", SPECS, 3, {"fingerprint": "x"})
+    with pytest.raises(StoreError, match="another store layout"):
+        other.write_frame(0, enc.encode(0, kinds_frame(0)))
+    with pytest.raises(ValueError, match="not 1"):
+        w.write_frame(1, enc.encode(0, kinds_frame(0)))

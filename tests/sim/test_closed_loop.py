@@ -1,0 +1,120 @@
+"""The closed loop (sim.closed_loop): the steered sensor keeps a crossing drone nearer the
+centre than a fixed one; same seed, same bytes; resume replays; no Dask."""
+import numpy as np
+import pytest
+
+import sim
+from sim.scenario import scenario_from_dict
+from sim.store import manifest
+
+# Elf 4 at 60 m crossing at 5 m/s: 1.7 px per frame, out of a fixed 1.8 deg field
+# (0.94 m either side, the drone 0.49 m wide) after ~24 frames
+SCENE = {
+    "name": "cross60",
+    "sensor": {"position_m": [0.0, 0.0, 50.0], "look_at_m": [0.0, 51.0, 50.0]},
+    "laser": {}, "detector": {"gate_tracking": True}, "atmosphere": {},
+    "target": {"model": "elf4"},
+    "render": {"spp": 4},
+    "flight": {"kind": "waypoints", "waypoints_m": [[0.0, 60.0, 50.0], [3.0, 60.0, 50.5]], "speed_m_s": 5.0},
+    "run": {"frames": 30, "seed": 3},
+}
+SERVO = {"tracker": "improved-meanshift", "max_rate_deg_s": 20.0, "max_accel_deg_s2": 200.0, "latency_s": 0.015}
+
+
+def scene(servo: bool, **run):
+    d = {**SCENE, "run": {**SCENE["run"], **run}}
+    if servo:
+        d["servo"] = SERVO
+    return scenario_from_dict(d)
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+    root = tmp_path_factory.mktemp("closed_loop")
+    steered = sim.simulate(scene(True), root / "steered", progress=False)
+    fixed = sim.simulate(scene(False), root / "fixed", progress=False)
+    return root, steered, fixed
+
+
+def test_steered_sensor_keeps_the_target_near_the_centre(runs):
+    _, steered, fixed = runs
+    c = (64 - 1) / 2
+    vs, vf = steered.array("visible").astype(bool), fixed.array("visible").astype(bool)
+    assert vs.all()
+    assert not vf[-5:].any()  # the fixed mount has lost it by the end
+    # true centre's distance from the image centre [px] (projected, in view or not)
+    ds = np.hypot(*(steered.array("center_px") - c).T)
+    df = np.hypot(*(fixed.array("center_px") - c).T)
+    late = slice(15, None)  # after the servo has learned the rate (measured: 2.2 px at most)
+    assert ds.max() < 10.0  # measured 7.9 px while it learns (the drone starts at 5 m/s)
+    assert ds[late].max() < 3.0
+    assert ds[10:].mean() + 15.0 < df[10:].mean()  # measured 1.6 against 34 px
+    # the in-loop tracker had the target the whole time, the servo tracked (mode 1)
+    assert not steered.array("servo_track_lost")[1:].any()
+    assert (steered.array("servo_mode")[1:] == 1).all()
+    # the gimbal turned east (az > 0) by about the drone's bearing, ~1.4 deg at the end
+    az = steered.array("servo_az_el_deg")[:, 0]
+    truth_az = np.degrees(np.arctan2(5.0 * steered.array("time_s")[-1] * 3 / np.hypot(3, 0.5), 60.0))
+    assert az[-1] == pytest.approx(truth_az, abs=0.2)
+    assert steered.array("servo_offaxis_deg")[late].max() < 0.1  # measured 0.062 deg
+    # a steered store is a normal store for the harness
+    from benchmarks import harness
+
+    rec = harness.track_sequence(harness.resolve_trackers(["improved-meanshift"])[0],
+                                 harness.load_sequence(steered.path))
+    assert rec["status"] == "ok" and rec["summary"]["in_view_fraction"] == 1.0
+
+
+def test_same_seed_same_bytes_and_resume_replays(runs, monkeypatch):
+    import sim.closed_loop as cl
+
+    root, _, _ = runs
+    scn = scene(True, frames=8)
+    sim.simulate(scn, root / "a", progress=False)
+    orig = cl._run
+
+    def interrupted(writer, loop, scn, todo, progress):
+        orig(writer, loop, scn, range(todo.start, 4), progress)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(cl, "_run", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        sim.simulate(scn, root / "b", progress=False)
+    monkeypatch.setattr(cl, "_run", orig)
+    assert sum(bool(h) for h in manifest(root / "b")) == 4
+    sim.simulate(scn, root / "b", resume=True, progress=False)
+    assert manifest(root / "b") == manifest(root / "a")
+    # the first 8 frames of the 30-frame run are those too (frames depend on the past only)
+    # (a different frame count is a different store: compare the frame arrays)
+    long, short = sim.open_sequence(root / "steered"), sim.open_sequence(root / "a")
+    for name in ("intensity", "servo_look_at_m", "servo_track_center_px"):
+        assert np.array_equal(long.array(name)[:8], short.array(name), equal_nan=True)
+
+
+def test_resume_refuses_a_store_whose_replay_differs(runs):
+    import zarr
+
+    from sim.store import StoreError
+
+    root, _, _ = runs
+    scn = scene(True, frames=3)
+    sim.simulate(scn, root / "c", progress=False)
+    g = zarr.open_group(str(root / "c"), mode="r+")
+    g["servo_look_at_m"][1] = np.array([0.0, 51.0, 50.5])
+    g["checksum"][2] = np.zeros(32, np.uint8)  # frame 2 "not written": resume replays 0, 1
+    with pytest.raises(StoreError, match="frame 1: replaying the closed loop to resume gives a different servo_look_at_m"):
+        sim.simulate(scn, root / "c", resume=True, progress=False)
+
+
+def test_servo_scenario_refuses_dask(tmp_path):
+    with pytest.raises(ValueError, match="servo: a closed-loop scenario runs in order in one process"):
+        sim.simulate(scene(True, frames=2), tmp_path / "x", workers=2, progress=False)
+    assert not (tmp_path / "x").exists()
+
+
+def test_cli_workers_with_servo_exits_2(tmp_path, cli):
+    r = cli("simulate", "elf4_cross_sky_servo", "--out", tmp_path / "out", "--workers", "2", "--frames", "2")
+    assert r.returncode == 2
+    assert len(r.stderr.strip().splitlines()) == 1
+    assert r.stderr.startswith("error: elf4_cross_sky_servo: servo: a closed-loop scenario runs in order")
+    assert not (tmp_path / "out").exists()
