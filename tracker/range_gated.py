@@ -503,11 +503,14 @@ class RangeGatedTracker(Tracker):
         tails, the pile-up-distorted leading edge, a target's depth).
     range_search_m : float [2.5]
         Least half-width of the interval around the predicted range searched for the gate [m].
-    decay : float [0.9]
+    decay : float [0.95]
         Accumulation weight lambda per frame, in [0, 1) (memory ~ 1 / (1 - lambda)
         frames); 0: no accumulation. The accumulated test gains sqrt((1 + lambda) /
-        (1 - lambda)) in significance over one frame: 4.4x at 0.9 (3x at 0.8, which lost
-        ``elf4_long_range_10kw`` at 1349 m instead of 1466 m).
+        (1 - lambda)) in significance over one frame: 6.2x at 0.95, 4.4x at 0.9, 3x at
+        0.8. Measured lock range on ``elf4_long_range_10kw`` seed 0: 1349 m at 0.8, 1466 m
+        at 0.9 (range noise 0.001), 1500 m (the whole flight) at 0.95 (range noise 1e-4).
+        The accumulation is tested only when the current frame alone does not detect the
+        target, so a bright target is measured without its lag.
     alpha : float [1e-3]
         False-alarm probability per test family (detection, range, acquisition, consistency).
     k : float [3.0]
@@ -528,10 +531,13 @@ class RangeGatedTracker(Tracker):
         target or a detection on the accumulation.
     init_velocity_std : float [1.0]
         Initial image-plane velocity std [px/frame].
-    range_process_noise : float [0.001]
-        Range acceleration noise [m^2/frame^3] (0.03 m/frame^2 rms: 13 m/s^2 at 20
-        frames/s). At 0.01 the range rate of a faint receding target was so noisy that a
-        20-frame coast left the gate 1.7 m off the target.
+    range_process_noise : float [1e-4]
+        Range acceleration noise [m^2/frame^3] (0.01 m/frame^2 rms: 4 m/s^2 at 20
+        frames/s, 100 m/s^2 at 100 frames/s). At 0.01 the range rate of a faint receding
+        target was so noisy that a 20-frame coast left the gate 1.7 m off the target; at
+        0.001 a coast still drifted 1.3 m in 20 frames (``elf4_recede_100m_1500m_10kw``,
+        lost at 1447 m; 1498 m at 1e-4). A faster range change is re-found by the range
+        search (``range_search_m``) when the target is bright enough.
     range_measurement_noise_m : float [0.3]
         Range measurement std [m].
     init_range_velocity_std : float [1.0]
@@ -552,11 +558,11 @@ class RangeGatedTracker(Tracker):
     """
 
     def __init__(self, *, gate_halfwidth_m: float = 0.75, guard_m: float = 1.5,
-                 range_search_m: float = 2.5, decay: float = 0.9, alpha: float = 1e-3,
+                 range_search_m: float = 2.5, decay: float = 0.95, alpha: float = 1e-3,
                  k: float = 3.0, search_radius_px: float = 5.0, max_search_px: float = 16.0,
                  min_resolved_px: int = 6, pad_px: float = 2.0, process_noise: float = 0.1,
                  measurement_noise_px: float = 0.5, init_velocity_std: float = 1.0,
-                 range_process_noise: float = 0.001, range_measurement_noise_m: float = 0.3,
+                 range_process_noise: float = 0.0001, range_measurement_noise_m: float = 0.3,
                  init_range_velocity_std: float = 1.0, gate_chi2: float = 13.8,
                  max_misses: int = 5, max_misses_unresolved: int = 20):
         self.gate_halfwidth_m = check_param("gate_halfwidth_m", gate_halfwidth_m)
