@@ -430,7 +430,15 @@ def _grow(sl: tuple[slice, slice], n: int, shape) -> tuple[slice, slice]:
 
 
 UNRESOLVED_RUN_FOR_LONG_COAST = 10
+CLUTTER_RING_PX = 3
+CLUTTER_RING_RATIO = 0.5
+"""A designated search skips range windows whose excess per pixel in a ring of
+``CLUTTER_RING_PX`` around the first box is at least ``CLUTTER_RING_RATIO`` of that
+inside it (:meth:`RangeGatedTracker._compact_windows`)."""
 """Consecutive unresolved detections after which a track coasts ``max_misses_unresolved``."""
+INTENSITY_AREA_RATIO = 3.0
+"""The intensity measurement of a resolved target is used when its region is at most this
+many times the gated region (+ 4 px): a larger one is a wall or trees behind the target."""
 
 
 def _on_border(reg, shape) -> bool:
@@ -856,6 +864,8 @@ class RangeGatedTracker(Tracker):
                             within=within, max_regions=1)
         if not regs or not (regs[0].mask & reg.mask).any():
             return None
+        if regs[0].mask.sum() > INTENSITY_AREA_RATIO * reg.mask.sum() + 4:
+            return None  # the intensity region is a surface behind the gated target
         c = weighted_centroid(f.intensity, regs[0])
         if c is None:
             return None
@@ -949,6 +959,25 @@ class RangeGatedTracker(Tracker):
         centres = j * s + wb * s / 2.0 - 0.5  # fractional bin at the window's centre
         return c_win, mu, var, centres, s
 
+    def _compact_windows(self, c_win, mu, sel) -> np.ndarray:
+        """(H, W, J) cells of a designated search (``sel``, the first box's pixels) whose
+        range window holds a compact return: a window whose mean excess per pixel in a
+        ring of ``CLUTTER_RING_PX`` around the box is at least ``CLUTTER_RING_RATIO`` of
+        that inside it is an extended surface around the target (a wall, a tree line)
+        and is not searched; the target in front of it returns at its own range."""
+        shape = sel.shape
+        rows, cols = np.nonzero(sel)
+        box = (slice(rows.min(), rows.max() + 1), slice(cols.min(), cols.max() + 1))
+        ring = np.zeros(shape, bool)
+        ring[_grow(box, CLUTTER_RING_PX, shape)] = True
+        ring &= ~sel
+        ok = np.ones(c_win.shape[-1], bool)
+        if ring.any():
+            e = c_win - mu
+            e_in, e_ring = e[sel].mean(axis=0), e[ring].mean(axis=0)
+            ok = ~((e_in > 0) & (e_ring >= CLUTTER_RING_RATIO * e_in))
+        return sel[..., None] & ok[None, None, :]
+
     def _search(self, f, gh: GatedHistogram, within) -> TrackState:
         """Full-frame (or ``within`` the first box) search over position and range."""
         self._drop_track()
@@ -992,7 +1021,7 @@ class RangeGatedTracker(Tracker):
         n_sel = int(sel.sum())
         trials = 2.0 * n_sel * c_win.shape[-1] * len(cubes)
         best = None
-        cell_mask = None if self._within is None else np.broadcast_to(sel[..., None], c_win.shape)
+        cell_mask = None if self._within is None else self._compact_windows(c_win, mu, sel)
         for ci, cube in enumerate(cubes):
             n1, m1, n3, m3 = effective_counts(*cube)
             for n, m in ((n1, m1), (n3, m3)):

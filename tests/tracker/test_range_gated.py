@@ -31,13 +31,17 @@ SHAPE = (32, 32)
 
 
 def draw_frame(rng, signal, *, bg=1.0, k_target=K_TARGET, gate_start_m=700.0, index=0,
-               n_bins=K, pulses=M):
-    """One frame: ``signal`` (H, W) primary events per pulse, ``bg`` background events per gate."""
+               n_bins=K, pulses=M, clutter=None):
+    """One frame: ``signal`` (H, W) primary events per pulse, ``bg`` background events per
+    gate; ``clutter`` optional (flux (H, W), bin) of a second surface."""
     H, W = signal.shape
     edges = np.arange(n_bins + 1) - (k_target + 0.5)
     pulse = np.diff(ndtr(edges / SIGMA_BINS))
     b = np.asarray(bg, dtype=np.float64)
     N = (b[..., None] if b.ndim == 2 else b) / n_bins + signal[..., None] * pulse
+    if clutter is not None:
+        flux, k_c = clutter
+        N = N + flux[..., None] * np.diff(ndtr((np.arange(n_bins + 1) - (k_c + 0.5)) / SIGMA_BINS))
     before = np.cumsum(N, -1) - N
     P = np.exp(-before) * -np.expm1(-N)
     pv = np.concatenate([P, np.exp(-N.sum(-1, keepdims=True))], -1).reshape(-1, n_bins + 1)
@@ -350,3 +354,24 @@ def test_a_target_leaving_the_field_is_let_go():
     assert np.abs(cle[both] - cle_ims[both]).max() < 0.1
     assert np.sum(~np.isnan(cle) & np.isnan(cle_ims)) <= 1
     assert not np.isnan(cle[:12]).any()  # whole in view: never lost
+
+
+
+def test_designated_drone_in_front_of_a_building(tmp_path):
+    """scenes/hard/elf4_building, 6 frames: the drone at 100 m, the facade 6 m behind it
+    filling the frame and inside the gate. Given the first true box (as the harness does
+    where other objects are in view), range-gated locks on the drone at its own range,
+    not on the facade's stronger, extended return (it did before the clutter rules: frame
+    0 at 8.5 px on the facade at 106 m, then lost), and keeps it within 1.5 px."""
+    pytest.importorskip("mitsuba")
+    import sim
+    from benchmarks.harness import TrackerSpec, load_sequence, track_sequence
+    from sim import catalog
+
+    sim.simulate(catalog.load("hard/elf4_building"), out=tmp_path / "b", frames=6, seed=0, progress=False)
+    d = load_sequence(tmp_path / "b")
+    assert d.designated
+    rec = track_sequence(TrackerSpec("range-gated", lambda: tracker.create("range-gated")), d)
+    assert rec["init"] == "designated" and rec["status"] == "ok"
+    for i, c in enumerate(rec["frames"]["center_px"]):
+        assert c is not None and np.hypot(*(np.asarray(c) - d.center_px[i])) < 1.5, i
