@@ -8,9 +8,11 @@ For frame k, in order (``T`` the frame time, ``t_k = (k + 0.5) T`` its mid-time)
    with ``look_at_m``), so the stored truth is in the steered sensor's image, as the
    tracker sees it;
 3. the in-loop tracker (``servo.tracker``) gets the frame as a :class:`sim.frame.Frame`
-   built from the arrays cast to the store's dtypes (the bytes a reader of the store
-   gets); a tracker that needs a first box gets the true box of the first frame where
-   the target is visible (an operator's designation) and is not run before it;
+   built from the arrays cast to the store's dtypes by :func:`sim.sequence.frame_from_arrays`,
+   as :func:`sim.sequence.open_sequence` builds it (the same Frame, ``extras`` included,
+   that a reader of the store gets); a tracker that needs a first box gets the true box
+   of the first frame where the target is visible (an operator's designation) and is not
+   run before it;
 4. its centre (x, y) [px] becomes the target's absolute (az, el) through the camera model
    (:func:`sim.servo.pixel_az_el`), the servo's measurement at ``t_k``; the command is
    issued at the frame's end and applied ``latency_s`` later. A frame where the tracker
@@ -41,8 +43,8 @@ from pathlib import Path
 
 import numpy as np
 
-from .frame import Frame, Truth
 from .scenario import Scenario
+from .sequence import frame_from_arrays  # the Frame a reader of the store gets (re-exported)
 from .store import ArraySpec, SequenceWriter, StoreError
 
 NAN = float("nan")
@@ -78,23 +80,6 @@ def _cast(specs: dict[str, ArraySpec], data: dict) -> dict[str, np.ndarray]:
         a = np.asarray(v).astype(specs[k].dtype, copy=False) if k in specs else v
         out[k] = a.copy() if isinstance(a, np.ndarray) and not a.flags.c_contiguous else a
     return out
-
-
-def frame_from_arrays(scn: Scenario, index: int, data: dict[str, np.ndarray]) -> Frame:
-    """The :class:`sim.frame.Frame` of frame ``index`` from its store arrays (names of
-    :func:`sim.pipeline.array_specs`), as :func:`sim.sequence.open_sequence` builds it."""
-    from .constants import C_M_PER_S
-
-    coverage = data["coverage"]
-    truth = Truth(center_px=data["center_px"], corners_px=data["corners_px"], range_m=float(data["true_range_m"]),
-                  size_body_m=data["size_body_m"], size_deployed_m=data["size_deployed_m"],
-                  visible=bool(data["visible"]), mask=coverage > 0, coverage=coverage,
-                  range_map_m=data["range_map_m"])
-    return Frame(index=int(index), time_s=float(data["time_s"]), intensity=data["intensity"], range_m=data["range_m"],
-                 signal_photons=data["signal_photons"], background_pe=data["background_pe"],
-                 histogram=data["histogram"], truth=truth, ifov_deg=scn.sensor.fov_deg / scn.sensor.pixels,
-                 pulses=scn.detector.pulses_per_frame, gate_start_m=float(data["gate_start_m"]),
-                 bin_width_m=C_M_PER_S * scn.detector.tdc_bin_s / 2)
 
 
 class ClosedLoop:

@@ -119,6 +119,12 @@ def make_dataset(spec_path, out, *, workers: int | None = None, scheduler: str |
 
     Finished sequences are kept on ``resume``; a partial one is resumed. Without
     ``resume`` or ``force`` an existing ``out`` is an error.
+
+    Raises
+    ------
+    ValueError
+        ``workers`` or ``scheduler`` with a ``[servo]`` (closed-loop) scene among the
+        drawn sequences, before anything is written (such a sequence runs in-process).
     """
     from . import execution
     from .simulate import simulate
@@ -127,6 +133,12 @@ def make_dataset(spec_path, out, *, workers: int | None = None, scheduler: str |
 
     spec = load_spec(spec_path)
     drawn = draw(spec)  # validates every scenario before anything is written
+    if workers or scheduler:  # a closed-loop sequence cannot run on Dask: say so before writing any
+        for k, (name, values, scn) in enumerate(drawn):
+            if scn.servo is not None:
+                raise ValueError(f"dataset {spec['name']}, sequence {k} (scene {values['scene']}): servo: a closed-loop "
+                                 f"scene runs in order in one process (each frame's pointing depends on the tracker's "
+                                 f"output on the frames before it); drop --workers/--scheduler")
     out = Path(out)
     if out.exists() and any(out.iterdir()) and not (resume or force):
         raise StoreError(f"{out}: already exists; pass --resume to continue it or --force to overwrite it")

@@ -76,13 +76,18 @@ def object_seed(seed: int, k: int) -> int:
     return int(np.random.SeedSequence(int(seed), spawn_key=(OBJECT_STREAM, int(k))).generate_state(1)[0])
 
 
-def object_trajectories(scn: Scenario, seed: int) -> list:
-    """The :class:`sim.flight.Trajectory` of each of ``scn.objects`` (static ones too)."""
+def object_trajectory(scn: Scenario, seed: int, k: int):
+    """The :class:`sim.flight.Trajectory` of ``scn.objects[k]`` (a static one too)."""
     from .flight import Trajectory
 
-    return [Trajectory(o.flight, sensor=scn.sensor, position_m=o.target.position_m,
-                       orientation_deg=o.target.orientation_deg, seed=object_seed(seed, k))
-            for k, o in enumerate(scn.objects)]
+    o = scn.objects[k]
+    return Trajectory(o.flight, sensor=scn.sensor, position_m=o.target.position_m,
+                      orientation_deg=o.target.orientation_deg, seed=object_seed(seed, k))
+
+
+def object_trajectories(scn: Scenario, seed: int) -> list:
+    """The :class:`sim.flight.Trajectory` of each of ``scn.objects`` (static ones too)."""
+    return [object_trajectory(scn, seed, k) for k in range(len(scn.objects))]
 
 
 def preflight(scn: Scenario) -> None:
@@ -96,10 +101,10 @@ def preflight(scn: Scenario) -> None:
         for k, o in enumerate(scn.objects):
             try:
                 targets.from_config(o.target)
-                flight.Trajectory(o.flight, sensor=scn.sensor, position_m=o.target.position_m,
-                                  orientation_deg=o.target.orientation_deg).pose(0.0)
-            except ValueError as exc:
-                raise ValueError(f"objects[{k}].{exc}") from None
+                object_trajectory(scn, scn.run.seed, k).pose(0.0)
+            except (ValueError, OSError) as exc:  # an OSError: the object's mesh could not be read
+                msg = str(exc) if isinstance(exc, ValueError) else f"target: {exc}"
+                raise ValueError(f"objects[{k}].{msg}") from None
     except (ValueError, OSError) as exc:
         from .scenario import ScenarioError
 

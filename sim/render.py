@@ -24,7 +24,10 @@ Several objects (``scenario.objects``: distractors and clutter)
     off (moving the camera would move the static objects too): each render writes the
     vertices of every object (the primary included) whose part-to-world transforms changed
     since they were last written (an acceleration-structure rebuild); a static object is
-    written once. The crop window covers the projected vertices of every object (in
+    written once only while the pointing stays put: a pointing change (``[servo]``,
+    ``flight.look_at_schedule`` or ``follow_lag_s``) is rendered by rotating every object
+    about the sensor (:class:`sim.pipeline.FrameSimulator`), so each frame whose pointing
+    moved rewrites the vertices of every object, static ones included. The crop window covers the projected vertices of every object (in
     practice the full frame whenever a building or a tree line is in the scene), so every
     surface that can return light or background into a pixel is rendered. ``visible``
     then counts the signal of the primary's pixels within the pulse support of its true

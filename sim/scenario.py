@@ -181,6 +181,9 @@ class TargetConfig(_Section):
     layout_seed: int | None = Field(None, ge=0, lt=2**32, description="tree-line: seed of the trees' sizes and spacing; unset: 0")
 
     _omit_if_default: ClassVar[frozenset[str]] = frozenset({"width_m", "height_m", "layout_seed"})
+    # the clutter's fields and the models that use them (any other model or a mesh: an error)
+    _CLUTTER_FIELDS: ClassVar[dict[str, tuple[str, ...]]] = {
+        "width_m": ("building", "tree-line"), "height_m": ("building", "tree-line"), "layout_seed": ("tree-line",)}
 
     @model_validator(mode="after")
     def _one_source(self):
@@ -193,6 +196,10 @@ class TargetConfig(_Section):
                 raise ValueError(f"model: unknown target model {self.model!r}; known: {', '.join(names())}")
         if self.mesh is not None and not Path(self.mesh).is_file():
             raise ValueError(f"mesh: file does not exist: {self.mesh}")
+        for name, models in self._CLUTTER_FIELDS.items():
+            if getattr(self, name) is not None and self.model not in models:
+                got = f"model {self.model!r}" if self.model is not None else "a mesh"
+                raise ValueError(f"{name}: only used by model{'s' if len(models) > 1 else ''} {', '.join(models)}, got {got}")
         return self
 
 
@@ -209,6 +216,17 @@ class RunConfig(_Section):
     seed: int = Field(0, ge=0, lt=2**63)
 
 
+def _pointing_field(flight: FlightConfig | None) -> str | None:
+    """The first set field of ``flight`` that moves the sensor's pointing (``follow_lag_s``,
+    ``look_at_schedule``), or None (no flight, or one that leaves the pointing alone)."""
+    if flight is None:
+        return None
+    for name in ("follow_lag_s", "look_at_schedule"):
+        if getattr(flight, name) is not None:
+            return name
+    return None
+
+
 class SceneObject(_Section):
     """One more object in the scene (TOML ``[[objects]]``): a distractor or clutter that
     returns light and occludes, but is not the tracked target (``Scenario.target``).
@@ -223,9 +241,8 @@ class SceneObject(_Section):
 
     @model_validator(mode="after")
     def _no_pointing(self):
-        f = self.flight
-        if f is not None and (f.follow_lag_s is not None or f.look_at_schedule is not None):
-            name = "follow_lag_s" if f.follow_lag_s is not None else "look_at_schedule"
+        name = _pointing_field(self.flight)
+        if name is not None:
             raise ValueError(f"flight.{name}: the sensor pointing follows the primary target's [flight] only")
         return self
 
@@ -243,7 +260,7 @@ class ServoConfig(_Section):
     kp_per_s: float = Field(20.0, gt=0, le=1000, description="proportional gain of the position loop [1/s]")
     alpha: Frac = Field(0.5, description="alpha-beta filter position gain on the measured target angles")
     beta: float = Field(0.15, ge=0, lt=2, description="alpha-beta filter rate gain (stable for beta < 4 - 2 alpha, which alpha <= 1 and beta < 2 ensure)")
-    feedforward: bool = Field(True, description="feed the filtered target rate forward and extrapolate the reference over the latency; false: position loop on the last measurement")
+    feedforward: bool = Field(True, description="feed the filtered target rate forward and extrapolate the reference over the latency; false: position loop on the last measured angle (no rate, no extrapolation), held while coasting")
     coast_s: float = Field(0.5, ge=0, le=60, description="after the tracker loses the target, follow the predicted motion this long [s], then brake and hold")
     substep_s: float = Field(1e-3, gt=0, le=0.1, description="integration step of the gimbal [s]")
 
@@ -285,9 +302,8 @@ class Scenario(_Section):
         gate_end = self.detector.gate_start_m + self.detector.gate_width_m
         if gate_end > period_m:
             raise ValueError(f"detector.gate_width_m: gate ends at {gate_end:.1f} m, beyond the unambiguous range {period_m:.1f} m of laser.repetition_hz")
-        f = self.flight
-        if self.servo is not None and f is not None and (f.follow_lag_s is not None or f.look_at_schedule is not None):
-            name = "follow_lag_s" if f.follow_lag_s is not None else "look_at_schedule"
+        name = _pointing_field(self.flight)
+        if self.servo is not None and name is not None:
             raise ValueError(f"servo: cannot be combined with flight.{name} (the servo steers the sensor); remove one of them")
         return self
 

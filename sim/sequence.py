@@ -3,11 +3,11 @@
 ``len(seq)``, ``seq[i]`` (a :class:`sim.frame.Frame`), iteration, ``seq.scenario``,
 ``seq.seed``, ``seq.meta``. Frames are read lazily, one chunk per array. A scene with
 ``[[objects]]`` puts their truth in ``frame.extras`` (``objects_center_px``,
-``objects_range_m``, see :func:`sim.pipeline.array_specs`).
+``objects_range_m``, see :func:`sim.pipeline.array_specs`). :func:`frame_from_arrays`
+builds a Frame from one frame's arrays (the closed loop's in-loop tracker uses it too).
 """
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np
@@ -16,6 +16,46 @@ from .constants import C_M_PER_S
 from .frame import Frame, Truth
 from .scenario import Scenario, scenario_from_dict
 from .store import StoreError, open_group
+
+
+EXTRAS = ("objects_center_px", "objects_range_m")  # per-frame arrays that go to Frame.extras
+
+
+def frame_from_arrays(scn: Scenario, index: int, data) -> Frame:
+    """The :class:`sim.frame.Frame` of frame ``index`` from its store arrays (names of
+    :func:`sim.pipeline.array_specs`): ``data`` maps a name to the frame's array and
+    answers ``name in data`` (a dict, or a lazy view of the store). Both
+    :class:`Sequence` (reading a store) and the closed loop's in-loop tracker
+    (:mod:`sim.closed_loop`) build their frames here, so they see the same Frame.
+    ``gate_start_m`` missing (older stores): ``scn.detector.gate_start_m``."""
+    det = scn.detector
+    coverage = data["coverage"]
+    truth = Truth(
+        center_px=data["center_px"], corners_px=data["corners_px"], range_m=float(data["true_range_m"]),
+        size_body_m=data["size_body_m"], size_deployed_m=data["size_deployed_m"],
+        visible=bool(data["visible"]), mask=coverage > 0, coverage=coverage, range_map_m=data["range_map_m"],
+    )
+    gate_start = float(data["gate_start_m"]) if "gate_start_m" in data else det.gate_start_m
+    return Frame(
+        index=int(index), time_s=float(data["time_s"]), intensity=data["intensity"], range_m=data["range_m"],
+        signal_photons=data["signal_photons"], background_pe=data["background_pe"], histogram=data["histogram"],
+        truth=truth, ifov_deg=scn.sensor.fov_deg / scn.sensor.pixels, pulses=det.pulses_per_frame,
+        gate_start_m=gate_start, bin_width_m=C_M_PER_S * det.tdc_bin_s / 2,
+        extras={k: data[k] for k in EXTRAS if k in data},
+    )
+
+
+class _FrameView:
+    """Frame ``i`` of a store group as a lazy mapping (name -> array), for :func:`frame_from_arrays`."""
+
+    def __init__(self, group, names: set, i: int):
+        self._g, self._names, self._i = group, names, i
+
+    def __getitem__(self, name: str) -> np.ndarray:
+        return np.asarray(self._g[name][self._i])
+
+    def __contains__(self, name: str) -> bool:
+        return name in self._names
 
 
 class Sequence:
@@ -68,22 +108,7 @@ class Sequence:
             i += self._n
         if not 0 <= i < self._n:
             raise IndexError(f"index: {index} out of range for {self._n} frames")
-        g = self._g
-        rd = lambda k: np.asarray(g[k][i])  # noqa: E731
-        coverage = rd("coverage")
-        truth = Truth(
-            center_px=rd("center_px"), corners_px=rd("corners_px"), range_m=float(rd("true_range_m")),
-            size_body_m=rd("size_body_m"), size_deployed_m=rd("size_deployed_m"),
-            visible=bool(rd("visible")), mask=coverage > 0, coverage=coverage, range_map_m=rd("range_map_m"),
-        )
-        gate_start = float(rd("gate_start_m")) if "gate_start_m" in self._names else self.scenario.detector.gate_start_m
-        return Frame(
-            index=i, time_s=float(rd("time_s")), intensity=rd("intensity"), range_m=rd("range_m"),
-            signal_photons=rd("signal_photons"), background_pe=rd("background_pe"), histogram=rd("histogram"),
-            truth=truth, ifov_deg=self.ifov_deg, pulses=self.scenario.detector.pulses_per_frame,
-            gate_start_m=gate_start, bin_width_m=self.bin_width_m,
-            extras={k: rd(k) for k in ("objects_center_px", "objects_range_m") if k in self._names},
-        )
+        return frame_from_arrays(self.scenario, i, _FrameView(self._g, self._names, i))
 
     def __repr__(self) -> str:
         return f"Sequence({str(self.path)!r}, frames={self._n}, scenario={self.name!r}, seed={self.seed})"

@@ -36,7 +36,10 @@ The square-root term is the braking curve of a time-optimal (bang-bang) move: fa
 the reference the gimbal accelerates at ``a_max`` up to ``omega_max`` and decelerates
 at ``a_max`` to arrive without overshoot; within ``|e| < 2 a_max / kp^2`` it is the
 proportional loop ``omega = kp e`` (first order, time constant ``1 / kp``). The elevation
-reference is clipped to +-``el_limit_deg`` (85: the az/el mount's zenith singularity).
+reference is clipped to +-``el_limit_deg`` (85: the az/el mount's zenith singularity), and
+while it is clipped its rate feed-forward is zero (the reference is the limit, at rest);
+the integrated elevation is clamped to the limit as well (a mechanical stop: the rate
+outwards drops to 0), so the gimbal never passes it.
 
 Latency
 -------
@@ -58,7 +61,9 @@ predicted motion) for up to ``coast_s``; after that the servo *holds*: it brakes
 (``omega_r`` = 0, ``theta_r`` = where the gimbal stops braking at ``a_max`` once the
 command applies, ``theta + omega (T/2 + latency) + omega |omega| / (2 a_max)``) and the
 filter is reset, so a later detection starts it afresh. With ``feedforward = False`` the command is
-the measured angle alone (``omega_r`` = 0, no extrapolation): a plain position loop.
+the last measured angle alone (``theta_r = z``, ``omega_r`` = 0, no extrapolation): a plain
+position loop on the last measurement; while coasting it holds the last measured ``z``
+(the filter still runs, only to decide coast / hold).
 """
 from __future__ import annotations
 
@@ -147,7 +152,8 @@ class Gimbal:
     kp_per_s : proportional gain of the position loop [1/s], > 0.
     substep_s : integration step [s], > 0.
     t0_s : time of the initial state [s].
-    el_limit_deg : the elevation reference is clipped to +- this [deg].
+    el_limit_deg : the elevation reference is clipped to +- this [deg] (no feed-forward
+        while clipped) and the elevation clamped to it.
 
     Attributes
     ----------
@@ -203,22 +209,32 @@ class Gimbal:
         ``sqrt(2 a |e|)`` as ``h -> 0``."""
         c = self._active
         ref = c.angle_deg + c.rate_deg_s * (t_s - c.t_ref_s)
-        ref[1] = min(max(ref[1], -self.el_limit_deg), self.el_limit_deg)
+        rate = c.rate_deg_s.copy()
+        lim = self.el_limit_deg
+        if abs(ref[1]) > lim:  # clipped reference: a fixed angle, no feed-forward past the limit
+            ref[1] = math.copysign(lim, ref[1])
+            rate[1] = 0.0
         e = ref - self.angle_deg
         e[0] = float(wrap_deg(e[0]))
         a, h = self.max_accel_deg_s2, float(h_s)
-        u = np.sign(e) * (self.rate_deg_s - c.rate_deg_s)  # closing rate
+        u = np.sign(e) * (self.rate_deg_s - rate)  # closing rate
         disc = (a * h) ** 2 + 8.0 * a * np.maximum(np.abs(e) - u * h / 2, 0.0)
         brake = np.maximum((np.sqrt(disc) - a * h) / 2, 0.0)
         mag = np.minimum(self.kp_per_s * np.abs(e), brake)
-        return np.clip(c.rate_deg_s + np.sign(e) * mag, -self.max_rate_deg_s, self.max_rate_deg_s)
+        return np.clip(rate + np.sign(e) * mag, -self.max_rate_deg_s, self.max_rate_deg_s)
 
     def _step(self, h: float) -> None:
         w_c = self.rate_command(self.t_s, h)
         a = np.clip((w_c - self.rate_deg_s) / h, -self.max_accel_deg_s2, self.max_accel_deg_s2)
         w1 = np.clip(self.rate_deg_s + a * h, -self.max_rate_deg_s, self.max_rate_deg_s)
+        th1 = self.angle_deg + 0.5 * (self.rate_deg_s + w1) * h
+        lim = self.el_limit_deg
+        if abs(th1[1]) > lim:  # the elevation stop: held at the limit, no rate outwards
+            th1[1] = math.copysign(lim, th1[1])
+            if w1[1] * th1[1] > 0:
+                w1[1] = 0.0
         self.accel_deg_s2 = (w1 - self.rate_deg_s) / h
-        self.angle_deg = self.angle_deg + 0.5 * (self.rate_deg_s + w1) * h
+        self.angle_deg = th1
         self.rate_deg_s = w1
 
     def _activate_due(self, eps: float) -> None:
@@ -306,6 +322,7 @@ class Servo:
                              latency_s=cfg.latency_s, kp_per_s=cfg.kp_per_s, substep_s=cfg.substep_s, t0_s=t0_s)
         self.filter = AngleFilter(alpha=cfg.alpha, beta=cfg.beta, period_s=self.frame_time_s)
         self.last_seen_s: float | None = None
+        self.last_z_deg: np.ndarray | None = None  # the last measurement (feedforward = False)
         self.mode = "hold"  # "track", "coast" or "hold": what the last command did
 
     def measure(self, t_frame_s: float, z_deg) -> str:
@@ -316,6 +333,7 @@ class Servo:
         issued = float(t_frame_s) + self.frame_time_s / 2
         if z_deg is not None:
             f.update(t_frame_s, z_deg)
+            self.last_z_deg = np.array(z_deg, float)
             self.last_seen_s = float(t_frame_s)
             self.mode = "track"
         elif f.x_deg is not None and t_frame_s - self.last_seen_s <= cfg.coast_s + 1e-12:
@@ -324,6 +342,7 @@ class Servo:
         else:
             if f.x_deg is not None or self.mode != "hold":
                 f.reset()
+                self.last_z_deg = None
                 g = self.gimbal
                 w = g.rate_deg_s
                 stop = g.angle_deg + w * (issued - t_frame_s + g.latency_s) + w * np.abs(w) / (2 * g.max_accel_deg_s2)
@@ -332,6 +351,6 @@ class Servo:
             return self.mode
         if cfg.feedforward:
             self.gimbal.command(f.x_deg, f.v_deg_s, t_ref_s=t_frame_s, issued_s=issued)
-        else:
-            self.gimbal.command(f.x_deg, (0.0, 0.0), t_ref_s=t_frame_s, issued_s=issued)
+        else:  # position loop on the last measurement: z on track, the same z while coasting
+            self.gimbal.command(self.last_z_deg, (0.0, 0.0), t_ref_s=t_frame_s, issued_s=issued)
         return self.mode

@@ -66,8 +66,11 @@ def simulate(scn: Scenario, out, *, frames: int | None = None, seed: int | None 
                                               encoder=writer.encoder()),
                    len(todo), progress)
     else:
+        # with a Dask client the frames are compressed and hashed on the workers; in-process
+        # (client None) on this thread as each is finished, while the next one renders in a
+        # background thread (or in the helper process with GMAPD_FINISH_PROCESS=1)
         _write(writer, scn, execution.run(scenario_json, scn.run.seed, todo, client=client, chunk_size=chunk_size,
-                                          encoder=writer.encoder()),  # frames compressed and hashed off this thread
+                                          encoder=writer.encoder()),
                len(todo), progress)
     writer.finish()
     return open_sequence(Path(out))

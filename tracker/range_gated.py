@@ -885,11 +885,14 @@ class RangeGatedTracker(Tracker):
                           float(y1 - y0 + 1), 0.0)
 
     def _state(self, center, score: float, *, sized: bool = False) -> TrackState:
-        """The reported state at ``center``; a size (Eq. 28) only when ``sized``: the
-        frame's target was measured on the intensity image (resolved, its Canny + PCA
-        rectangle). A gated box, a coasted one or an unresolved target's pixel extent is
-        no size measurement (measured on ``elf4_hover_100m``: reporting them raised the
-        mean H error above ``improved-meanshift``'s, 64 against 57 mm)."""
+        """The reported state at ``center``; a size (Eq. 28) only when ``sized``: a
+        resolved target detected in this frame alone, measured by its intensity
+        rectangle (Canny + PCA) or, where the intensity image does not show it, by the
+        rectangle of its gated excess. A coasted box, one from the accumulation or an
+        unresolved target's pixel extent is no size measurement: reporting them raised
+        the mean H error on ``elf4_hover_100m`` from 60 to 64 mm (``improved-meanshift``
+        57 mm over the frames it reports; fraction of frames under 25 mm: 0.090 against
+        0.080, seed 0)."""
         c = np.asarray(center, dtype=np.float64)
         if self.box is not None:
             box = RotatedBox(c, self.box.w, self.box.h, self.box.theta)
@@ -1072,7 +1075,7 @@ class RangeGatedTracker(Tracker):
         self.rf = self._new_range(gh.range_of(k_meas))
         self._acc = single
         self._remember(reg, box, resolved, per_frame)
-        return self._state(center, 1.0 - p, sized=im is not None)
+        return self._state(center, 1.0 - p, sized=im is not None or (resolved and det is not None))
 
     # -- tracking ------------------------------------------------------------------------
     def _track(self, f, gh: GatedHistogram) -> TrackState:
@@ -1173,7 +1176,7 @@ class RangeGatedTracker(Tracker):
                                                           resolved and single_det)
         self._remember(reg, box, resolved, per_frame)
         report = center if (resolved and single_det) else kf.position
-        return self._state(report, 1.0 - det[2], sized=im is not None)
+        return self._state(report, 1.0 - det[2], sized=im is not None or (resolved and single_det))
 
     def _consistent(self, single: _Maps, pos, shape) -> bool:
         """False when the frame's aperture counts are too few for the track's signal."""

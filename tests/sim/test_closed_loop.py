@@ -118,3 +118,40 @@ def test_cli_workers_with_servo_exits_2(tmp_path, cli):
     assert len(r.stderr.strip().splitlines()) == 1
     assert r.stderr.startswith("error: elf4_cross_sky_servo: servo: a closed-loop scenario runs in order")
     assert not (tmp_path / "out").exists()
+
+
+def test_in_loop_tracker_sees_the_frame_a_reader_of_the_store_gets(tmp_path, monkeypatch):
+    # one Frame builder (sim.sequence.frame_from_arrays) for the loop and the reader: with
+    # [[objects]] the in-loop frame carries their truth in extras as the stored frame does
+    import dataclasses
+
+    import sim.closed_loop as cl
+    from sim.sequence import frame_from_arrays
+
+    assert cl.frame_from_arrays is frame_from_arrays
+    seen = []
+
+    def capture(scn, index, data):
+        f = frame_from_arrays(scn, index, data)
+        seen.append(f)
+        return f
+
+    monkeypatch.setattr(cl, "frame_from_arrays", capture)
+    d = {**SCENE, "servo": SERVO, "run": {"frames": 2, "seed": 0},
+         "objects": [{"name": "b", "target": {"model": "elf4", "position_m": [0.6, 62.0, 50.0]}}]}
+    seq = sim.simulate(scenario_from_dict(d), tmp_path / "o", progress=False)
+    assert len(seen) == 2
+    for k, live in enumerate(seen):
+        stored = seq[k]
+        assert set(live.extras) == set(stored.extras) == {"objects_center_px", "objects_range_m"}
+        for fld in dataclasses.fields(live):
+            a, b = getattr(live, fld.name), getattr(stored, fld.name)
+            if fld.name == "truth":
+                for tf in dataclasses.fields(a):
+                    np.testing.assert_array_equal(getattr(a, tf.name), getattr(b, tf.name), err_msg=tf.name)
+            elif fld.name == "extras":
+                for key in a:
+                    np.testing.assert_array_equal(a[key], b[key], err_msg=key)
+            else:
+                np.testing.assert_array_equal(a, b, err_msg=fld.name)
+                assert np.asarray(a).dtype == np.asarray(b).dtype, fld.name

@@ -58,13 +58,22 @@ def test_crossing_drones_end_to_end(tmp_path):
         np.testing.assert_array_equal(data[k], seq.array(k)[2], err_msg=k)
 
 
-def test_a_hard_scene_is_scored_by_every_tracker(tmp_path):
+def test_smoke_every_tracker_runs_on_a_hard_scene_scored_against_the_drone(tmp_path):
+    """Smoke test of the pipeline (simulate -> harness -> every tracker -> score) on a scene
+    with clutter; the one claim checked beyond "it runs" is that the truth the trackers are
+    scored against is the drone's alone, with the facade returning light around it."""
     import math
 
     from benchmarks import harness
 
     sim.simulate(catalog.load("hard/elf4_building"), out=tmp_path / "b", frames=3, seed=1, progress=False)
     data = harness.load_sequence(tmp_path / "b")
+    for f in data.frames:
+        t = f.truth
+        # the Elf 4 alone is covered (measured 11.5 px at 100 m), not the 40 m facade behind
+        # it, which returns signal into nearly every pixel (measured 99.9 %)
+        assert t.visible and 5.0 < t.coverage.sum() < 30.0
+        assert (f.signal_photons > 0).mean() > 0.5 and (f.signal_photons[~t.mask] > 0).sum() > 1000
     for spec in harness.resolve_trackers(None):
         s = harness.score(harness.track_sequence(spec, data), data)
         assert {"success_auc", "precision_2px"} <= set(s), spec.name

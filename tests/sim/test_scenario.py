@@ -1,6 +1,5 @@
 """Scenario schema: defaults, and every malformed input names its field."""
 import math
-import textwrap
 
 import pytest
 
@@ -50,6 +49,9 @@ BAD = [
     (make(target={}), "target.model: give exactly one of"),
     (make(target={"mesh": "/nonexistent/drone.stl"}), "target.mesh: file does not exist"),
     (make(target={"model": "plate", "colour": "red"}), "target.colour: unknown key"),
+    (make(target={"model": "elf4", "width_m": 3.0}), "target.width_m: only used by models building, tree-line, got model 'elf4'"),
+    (make(target={"model": "plate", "height_m": 2.0}), "target.height_m: only used by models building, tree-line, got model 'plate'"),
+    (make(target={"model": "building", "layout_seed": 1}), "target.layout_seed: only used by model tree-line, got model 'building'"),
     (make(atmosphere={"sky": "stormy"}), "atmosphere.sky"),
     (make(atmosphere={"visibility_km": 0}), "atmosphere.visibility_km: must be > 0"),
     (make(sensor={"look_at_m": [0, 0, 50]}), "sensor.look_at_m: must differ from position_m"),
@@ -74,19 +76,11 @@ def test_toml_file_errors(tmp_path):
         sim.load_scenario(tmp_path / "missing.toml")
 
 
-def test_relative_mesh_path_resolves_against_scenario_dir(tmp_path):
-    import trimesh
-
-    trimesh.creation.box(extents=(1, 1, 1)).export(tmp_path / "box.stl")
-    p = tmp_path / "s.toml"
-    p.write_text(textwrap.dedent("""
-        [sensor]
-        [laser]
-        [detector]
-        [atmosphere]
+def test_relative_mesh_path_resolves_against_scenario_dir(tmp_path, scene_file):
+    p = scene_file("s.toml", """
         [target]
         mesh = "box.stl"
-    """))
+    """)
     scn = sim.load_scenario(p)
     assert scn.target.mesh == tmp_path / "box.stl"
     assert scn.name == "s"

@@ -1,6 +1,5 @@
 """Scenario ``[[objects]]`` (distractors, clutter): validation names the field path, and
 scenarios without objects dump (and fingerprint) as before."""
-import textwrap
 
 import pytest
 
@@ -46,8 +45,14 @@ BAD = [
     ([DRONE, {"target": {"model": "elf4"}, "colour": "red"}], "objects[1].colour: unknown key"),
     ([{"target": {"model": "elf4"}, "role": "friend"}], "objects[0].role"),
     ([{"target": {"model": "building", "width_m": -3}}], "objects[0].target.width_m: must be > 0, got -3"),
+    ([DRONE, {"target": {"model": "elf4", "width_m": 3.0}}],
+     "objects[1].target.width_m: only used by models building, tree-line, got model 'elf4'"),
+    ([{"target": {"model": "building", "layout_seed": 2}}],
+     "objects[0].target.layout_seed: only used by model tree-line, got model 'building'"),
     ([{"target": {"model": "elf4"}, "flight": {"kind": "hover", "follow_lag_s": 0.1}}],
      "objects[0].flight.follow_lag_s: the sensor pointing follows the primary target's [flight] only"),
+    ([{"target": {"model": "elf4"}, "flight": {"kind": "hover", "look_at_schedule": [[0, 0, 51, 50]]}}],
+     "objects[0].flight.look_at_schedule: the sensor pointing follows the primary target's [flight] only"),
     ("elf4", "objects: input should be a valid tuple"),
 ]
 
@@ -59,14 +64,8 @@ def test_malformed_objects_name_the_field(objects, message):
     assert message in str(exc.value)
 
 
-def test_toml_objects_and_relative_mesh(tmp_path):
-    (tmp_path / "box.stl").write_bytes(_stl_box())
-    p = tmp_path / "two.toml"
-    p.write_text(textwrap.dedent("""
-        [sensor]
-        [laser]
-        [detector]
-        [atmosphere]
+def test_toml_objects_and_relative_mesh(tmp_path, scene_file):
+    p = scene_file("two.toml", """
         [target]
         model = "elf4"
         [[objects]]
@@ -78,7 +77,7 @@ def test_toml_objects_and_relative_mesh(tmp_path):
         [objects.target]
         mesh = "box.stl"
         position_m = [0.0, 110.0, 50.0]
-    """))
+    """)
     scn = sim.load_scenario(p)
     assert scn.objects[0].name == "other" and scn.objects[0].flight.kind == "drift"
     assert scn.objects[1].target.mesh == tmp_path / "box.stl"
@@ -93,7 +92,26 @@ def test_preflight_names_the_object():
         preflight(scn)
 
 
-def _stl_box() -> bytes:
-    import trimesh
+def test_preflight_names_the_object_whose_mesh_cannot_be_read(tmp_path, scene_file, monkeypatch):
+    # an OSError building an object's target (a mesh gone or unreadable after validation)
+    # names the object too, not only a ValueError
+    from sim import targets
+    from sim.pipeline import preflight
 
-    return trimesh.creation.box(extents=(1.0, 1.0, 1.0)).export(file_type="stl")
+    scn = sim.load_scenario(scene_file("m.toml", """
+        [target]
+        model = "elf4"
+        [[objects]]
+        target = { mesh = "box.stl", position_m = [0.0, 110.0, 50.0] }
+    """))
+    real = targets.from_config
+
+    def from_config(cfg):
+        if cfg.mesh is not None:
+            raise FileNotFoundError(2, "No such file or directory", str(cfg.mesh))
+        return real(cfg)
+
+    monkeypatch.setattr(targets, "from_config", from_config)
+    with pytest.raises(sim.ScenarioError, match=r"^m: objects\[0\]\.target: \[Errno 2\] No such file or directory: .*box\.stl"):
+        preflight(scn)
+

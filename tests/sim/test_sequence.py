@@ -166,6 +166,7 @@ def test_dataset_spec_draws_validates_and_writes_a_card(tmp_path, cli):
     assert r.returncode == 2 and "atmosphere.visibility_km: must be > 0" in r.stderr and not (tmp_path / "bad").exists()
 
 
+@pytest.mark.timeout(180, func_only=True)  # a deadlock between the parent and the helper fails, not hangs
 def test_frames_finished_in_the_helper_process_give_the_same_bytes(hover_seq, tmp_path, monkeypatch):
     """With GMAPD_FINISH_PROCESS=1, in-process runs from FINISH_PROCESS_MIN_FRAMES frames on
     finish and encode their frames in a helper process (sim.execution.pipelined_process): same manifest and
@@ -179,3 +180,43 @@ def test_frames_finished_in_the_helper_process_give_the_same_bytes(hover_seq, tm
     assert execution.FINISH_STATS["frames"] == n0 + 3  # all three went through the helper
     assert manifest(seq.path) == manifest(hover_seq.path)
     np.testing.assert_array_equal(seq.array("histogram"), hover_seq.array("histogram"))
+
+
+class _NoFinish:
+    """A stand-in simulator for :func:`sim.execution.pipelined_process`: renders nothing;
+    its state lacks what ``FrameSimulator.finish`` needs, so the finish in the helper raises."""
+
+    def render(self, i):
+        from sim.pipeline import RenderedFrame
+
+        return RenderedFrame(int(i), 0.0, 0.0, None)
+
+
+class _ExitOnLoad:
+    """Unpickled in the helper process, ends it at once (os._exit(3)): the helper dies with
+    a frame in flight and the parent reads EOF."""
+
+    def __reduce__(self):
+        return (os._exit, (3,))
+
+
+@pytest.mark.timeout(60)
+def test_an_error_in_the_helper_process_finish_propagates():
+    from sim import execution
+
+    with pytest.raises(AttributeError, match="scn") as exc:
+        list(execution.pipelined_process(_NoFinish(), [0, 1, 2]))
+    assert "in the finishing process" in str(exc.value.__cause__)
+
+
+@pytest.mark.timeout(60)
+def test_a_helper_process_that_dies_is_an_error_not_a_hang():
+    from sim import execution
+    from sim.pipeline import RenderedFrame
+
+    class Dies(_NoFinish):
+        def render(self, i):
+            return RenderedFrame(int(i), 0.0, 0.0, _ExitOnLoad())
+
+    with pytest.raises(RuntimeError, match="the finishing process exited"):
+        list(execution.pipelined_process(Dies(), [0]))

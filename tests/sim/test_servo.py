@@ -151,6 +151,61 @@ def test_servo_coasts_then_holds():
     assert sv.gimbal.rate_deg_s == pytest.approx([0.0, 0.0], abs=1e-9)  # braked to rest
 
 
+def test_without_feedforward_the_command_is_the_last_measurement():
+    # feedforward = false: a position loop on the last measured angle z (rate 0), and the
+    # same z held while coasting -- not the alpha-beta estimate, which learns the rate and
+    # keeps moving on a coast
+    from sim.scenario import ServoConfig
+
+    cfg = ServoConfig(feedforward=False, coast_s=0.05, latency_s=0.0)
+    sv = Servo(cfg, (0.0, 0.0), frame_time_s=0.01, t0_s=0.005)
+
+    def last_command():
+        return sv.gimbal._pending[-1][1]
+
+    z = None
+    for k in range(30):
+        t = 0.005 + 0.01 * k
+        sv.gimbal.advance(t)
+        meas = (3.0 * t + 0.1 * (-1) ** k, -2.0 * t) if k < 20 else None  # moving, with noise
+        mode = sv.measure(t, meas)
+        c = last_command()
+        if k < 20:
+            z = np.array(meas)
+            assert mode == "track"
+            np.testing.assert_array_equal(c.angle_deg, z)
+            if k > 0:
+                assert np.any(sv.filter.x_deg != z)  # the filter's estimate is not what is commanded ...
+        elif mode == "coast":
+            np.testing.assert_array_equal(c.angle_deg, z)  # ... and the last z is held, while the
+            assert np.any(sv.filter.x_deg != z)  # filter's prediction moves on
+        else:
+            break
+        np.testing.assert_array_equal(c.rate_deg_s, [0.0, 0.0])
+    assert mode == "hold" and sv.filter.v_deg_s is None
+
+
+def test_elevation_limit_stops_the_feed_forward():
+    # el 80 at +10 deg/s: the reference reaches the 85 deg limit after 0.5 s; before the
+    # fix the rate feed-forward kept driving the gimbal to ~94 deg (past the zenith)
+    g = Gimbal((0.0, 80.0), max_rate_deg_s=20.0, max_accel_deg_s2=60.0, kp_per_s=2.0)
+    g.command((0.0, 80.0), (0.0, 10.0), t_ref_s=0.0, issued_s=0.0)
+    tr = Trace([], [], [], [])
+    g.advance(8.0, trace=tr)
+    el = tr.arrays()["angle_deg"][:, 1]
+    assert el.max() <= 85.0
+    assert el[-1] == pytest.approx(85.0, abs=1e-3) and abs(g.rate_deg_s[1]) < 1e-2  # at rest on the limit
+    # the mirror image below the horizon, and a gimbal driven hard at the limit is clamped
+    g = Gimbal((0.0, -84.0), max_rate_deg_s=200.0, max_accel_deg_s2=1e5, kp_per_s=500.0)
+    g.command((0.0, -84.0), (0.0, -200.0), t_ref_s=0.0, issued_s=0.0)
+    tr = Trace([], [], [], [])
+    g.advance(1.0, trace=tr)
+    assert tr.arrays()["angle_deg"][:, 1].min() >= -85.0
+    from sim.pose import camera_basis  # a pointing the renderer accepts (it raises at el 90)
+
+    camera_basis((0.0, 0.0, 0.0), direction(*g.angle_deg), (0.0, 0.0, 1.0))
+
+
 # --- schema ------------------------------------------------------------------------------
 
 BASE = {"sensor": {}, "laser": {}, "detector": {}, "atmosphere": {}, "target": {"model": "elf4"}}
@@ -185,3 +240,21 @@ def test_servo_absent_leaves_the_dump_and_fingerprint_unchanged():
     steered = scenario_from_dict({**BASE, "servo": {"tracker": "improved-meanshift"}})
     assert steered.model_dump(mode="json")["servo"]["tracker"] == "improved-meanshift"
     assert store_record(plain)["fingerprint"] != store_record(steered)["fingerprint"]
+    # an existing scene's store fingerprint, pinned: the schema changes left it unchanged
+    from sim import catalog
+
+    assert store_record(catalog.load("elf4_hover_100m"))["fingerprint"] == "021df88a20b09831"
+
+
+def test_dataset_with_workers_refuses_a_servo_scene_before_writing(tmp_path, cli):
+    from sim.dataset import make_dataset
+
+    spec = tmp_path / "ds.toml"
+    # seed 6 draws hover, hover, then the servo scene: nothing of the first two is written either
+    spec.write_text('sequences = 3\nframes = 2\nseed = 6\nscenes = ["elf4_hover_100m", "elf4_weave_servo"]\n')
+    with pytest.raises(ValueError, match=r"sequence 2 \(scene elf4_weave_servo\): servo: a closed-loop scene runs "
+                                         r"in order in one process.*drop --workers/--scheduler"):
+        make_dataset(spec, tmp_path / "out", workers=2, progress=False)
+    assert not (tmp_path / "out").exists()
+    r = cli("dataset", spec, "--out", tmp_path / "out", "--workers", "2", "--quiet")
+    assert r.returncode == 2 and "scene elf4_weave_servo" in r.stderr and not (tmp_path / "out").exists()
