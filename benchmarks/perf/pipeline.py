@@ -10,7 +10,9 @@ Rows (no asserts; ratios measured side by side in one process):
 * ``scale``: wall time of the same frames with 1 and with 2 local Dask workers, the
   steady-state rate once every worker runs, and the peak memory per worker.
 * ``memory``: peak RSS of a child process simulating N frames of the recede sequence,
-  for two N (flat memory means the ratio stays near 1).
+  for two N (flat memory means the ratio stays near 1). Measured (2026-12-13,
+  ``memory_rows((1000, 4000), overrides={"render.spp": 4})``, 2 busy cores): 323 MiB at
+  1000 frames, 319 MiB at 4000 (ratio 0.99; goal <= 1.1), 520 s and 1019 s.
 
 ``python -m benchmarks.perf.pipeline [--frames N] [--repeats R] [--scale] [--memory N1,N2]``.
 
