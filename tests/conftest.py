@@ -20,7 +20,7 @@ def run_cli(*args, cwd=None, timeout=600, env=None):
     e = dict(os.environ)
     if env:
         e.update(env)
-    return subprocess.run([sys.executable, "-c", "import sys; from sim.cli import main; sys.exit(main())", *map(str, args)],
+    return subprocess.run([sys.executable, "-c", "import sys; from benchmarks.app.cli import main; sys.exit(main())", *map(str, args)],
                           cwd=cwd, capture_output=True, text=True, timeout=timeout, env=e)
 
 

@@ -2,7 +2,7 @@
 import typer
 
 from sim import catalog
-from sim.cli import app
+from benchmarks.app.cli import app
 
 
 def _option_help(command: str, option: str) -> str:

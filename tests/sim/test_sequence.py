@@ -84,7 +84,7 @@ def _written(path):
 
 def test_killed_run_resumes_to_the_uninterrupted_result(hover_seq, tmp_path):
     out = tmp_path / "killed"
-    cmd = [sys.executable, "-c", "import sys; from sim.cli import main; sys.exit(main())",
+    cmd = [sys.executable, "-c", "import sys; from benchmarks.app.cli import main; sys.exit(main())",
            "simulate", "elf4_hover_100m", "--frames", "12", "--out", str(out), "--quiet"]
     p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     deadline = time.time() + 300

@@ -17,9 +17,9 @@ class InputError(Exception):
 
 
 def _input_errors():
-    from .backend import BackendError
-    from .scenario import ScenarioError
-    from .store import StoreError
+    from sim.backend import BackendError
+    from sim.scenario import ScenarioError
+    from sim.store import StoreError
 
     return (ScenarioError, StoreError, BackendError, InputError, FileNotFoundError)
 
@@ -70,8 +70,8 @@ def simulate(
     quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
 ):
     """Simulate a scenario into a sequence store."""
-    from . import catalog
-    from .simulate import simulate as run_sim
+    from sim import catalog
+    from sim.simulate import simulate as run_sim
 
     scn = catalog.load(scenario)
     out = out or Path("runs") / scn.name
@@ -84,13 +84,13 @@ def simulate(
 def inspect(directory: Path = typer.Argument(..., help="sequence store"),
             as_json: bool = typer.Option(False, "--json", help="machine-readable summary with per-frame totals")):
     """Summary of a sequence store; verifies every frame against the checksum manifest."""
-    from .summary import summary
+    from sim.summary import summary
 
     info = summary(directory)
     if as_json:
         print(json.dumps(info, indent=1))
     else:
-        from .summary import render_text
+        from sim.summary import render_text
 
         print(render_text(info))
     if info["problems"]:
@@ -100,7 +100,7 @@ def inspect(directory: Path = typer.Argument(..., help="sequence store"),
 @app.command()
 def scenes():
     """List the scenarios and suites under scenes/."""
-    from . import catalog
+    from sim import catalog
 
     for n in catalog.scene_names():
         print(n)
@@ -122,7 +122,7 @@ def demo(out: Path = typer.Option(Path("gmapd-out"), "--out", help="output direc
          suite: str = typer.Option("default", "--suite", help="suite under scenes/suites/ (smoke: a CI-sized run)")):
     """The main job: simulate the default suite, run every tracker, write the leaderboard,
     figures and HTML report under ./gmapd-out/, print the leaderboard."""
-    from .demo import run_demo
+    from benchmarks.app.demo import run_demo
 
     run_demo(out, suite=suite)
 
@@ -241,7 +241,7 @@ def export(directory: Path = typer.Argument(..., help="sequence store"),
     if fmt not in ("otb", "got10k", "exr"):
         raise InputError(f"--format: must be otb, got10k or exr, got {fmt!r}")
     if fmt == "exr":
-        from .export_exr import export_exr
+        from sim.export_exr import export_exr
 
         files = export_exr(directory, out)
         print(f"wrote {len(files)} EXR files to {out}")
@@ -261,7 +261,7 @@ def dataset(spec: Path = typer.Argument(..., help="dataset spec TOML (see scenes
             force: bool = typer.Option(False, "--force", help="overwrite an existing dataset"),
             quiet: bool = typer.Option(False, "--quiet", help="no progress bars")):
     """Draw N sequences from the spec's distributions and simulate them, with a dataset card."""
-    from .dataset import make_dataset
+    from sim.dataset import make_dataset
 
     card = make_dataset(spec, out, workers=workers, scheduler=scheduler, resume=resume, force=force, progress=not quiet)
     print(f"wrote {len(card['sequences'])} sequences and {out / 'dataset.md'}")
