@@ -31,7 +31,8 @@ def array_specs(scn: Scenario) -> list[ArraySpec]:
     ``[[objects]]`` (distractors, clutter; the arrays above are the primary target's) add
     ``objects_center_px`` (n_objects, 2) projected origin of each object [px] and
     ``objects_range_m`` (n_objects,) its distance from the sensor [m], in ``[[objects]]``
-    order.
+    order. With ``atmosphere.backscatter`` a store adds ``backscatter_pe`` (n, n): expected
+    haze-backscatter photoelectrons per pulse in the gate (truth; not in ``signal_photons``).
     """
     n = scn.sensor.pixels
     k = scn.detector.n_bins
@@ -52,7 +53,8 @@ def array_specs(scn: Scenario) -> list[ArraySpec]:
         ArraySpec("time_s", (), "f8", NAN),
         ArraySpec("gate_start_m", (), "f8", NAN),
     ] + ([ArraySpec("objects_center_px", (len(scn.objects), 2), "f8", NAN),
-          ArraySpec("objects_range_m", (len(scn.objects),), "f8", NAN)] if scn.objects else [])
+          ArraySpec("objects_range_m", (len(scn.objects),), "f8", NAN)] if scn.objects else []) \
+        + ([ArraySpec("backscatter_pe", (n, n), "f4", 0)] if scn.atmosphere.backscatter else [])
 
 
 FRAME_STREAM = 0x46524D45  # "FRME": spawn key of the per-frame detector streams
@@ -219,7 +221,9 @@ class FrameSimulator:
             raise ValueError(f"rendered: holds frame {rendered.index}, not frame {index}")
         scn, det = self.scn, self.scn.detector
         t, gate, res = rendered.time_s, rendered.gate_start_m, rendered.result
-        out = self.detector.sample(res.signal_photons, res.background_rate_hz, frame_rng(self.seed, index))
+        bs = getattr(res, "backscatter", None)
+        flux = res.signal_photons if bs is None else res.signal_photons + bs.dense()
+        out = self.detector.sample(flux, res.background_rate_hz, frame_rng(self.seed, index))
         hist = out.histogram
         gate_start_s = 2 * gate / C_M_PER_S
         rng_img = reconstruct.range_image(hist, pulses=det.pulses_per_frame, bin_width_s=det.tdc_bin_s,
@@ -243,6 +247,8 @@ class FrameSimulator:
             "time_s": np.asarray(t, float),
             "gate_start_m": np.asarray(gate, float),
         }
+        if bs is not None:
+            data["backscatter_pe"] = self.detector.expected_signal_pe(bs.dense())
         if res.objects_center_px is not None:
             data["objects_center_px"] = np.asarray(res.objects_center_px, float)
             data["objects_range_m"] = np.asarray(res.objects_range_m, float)

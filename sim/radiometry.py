@@ -237,7 +237,7 @@ def scenario_photons_per_exposure(scn) -> float:
     s = scn.sensor
     return photons_per_exposure(aperture_area_m2=s.aperture_area_m2,
                                 pixel_solid_angle_sr=pixel_solid_angle_sr(s.fov_deg, s.pixels),
-                                optics_transmission=s.optics_transmission,
+                                optics_transmission=s.receiver_transmission,
                                 wavelength_nm=scn.laser.wavelength_nm)
 
 

@@ -103,7 +103,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import radiometry
+from . import backscatter as haze
+from . import optics, radiometry
 from .atmosphere import extinction_per_m
 from .backend import set_variant
 from .constants import C_M_PER_S
@@ -140,6 +141,9 @@ class RenderResult:
         Projection (x, y) of each scene object's origin [px] (None without objects).
     objects_range_m : (n_objects,) float64 or None
         Distance from the sensor to each object's origin [m].
+    backscatter : sim.backscatter.BackscatterCube or None
+        Haze backscatter photons per pulse per TDC bin (``atmosphere.backscatter``; None
+        when off). Not part of ``signal_photons``: the detector gets their sum.
     """
 
     signal_photons: np.ndarray
@@ -149,6 +153,7 @@ class RenderResult:
     render_time_s: float
     objects_center_px: np.ndarray | None = None
     objects_range_m: np.ndarray | None = None
+    backscatter: haze.BackscatterCube | None = None
 
 
 def scenario_target(scenario):
@@ -254,6 +259,18 @@ class Renderer:
         self.photons_per_exposure = radiometry.scenario_photons_per_exposure(scenario)
         self.intensity_j_per_sr = radiometry.scenario_intensity_j_per_sr(scenario)
         self.sky_rate_hz = float(radiometry.scenario_background_rate_hz(scenario, self.sky.sky_radiance))
+        # angular sky (atmosphere.sky_distribution = "cie"): per-pixel sky radiance map
+        self.sky_distribution = None
+        self._sky_map = None
+        if atm.sky_distribution == "cie":
+            from .sky import scenario_sky_distribution
+
+            self.sky_distribution = scenario_sky_distribution(scenario)
+            self._sky_map = self._pixel_sky_map()
+        self.backscatter_on = bool(atm.backscatter)
+        self.blur_on = optics.blur_enabled(scenario)
+        if self.backscatter_on:
+            self._bs_overlap = self._pixel_overlap()
 
         # fine time grid: gate widened by the pulse support on each side
         ovs = self.time_oversample
@@ -276,11 +293,71 @@ class Renderer:
         self._build_scene()
 
     def _set_gate_opl(self, gate_start_m: float) -> None:
-        """Fine-grid start OPL and per-bin two-way transmission for a gate at ``gate_start_m``."""
+        """Fine-grid start OPL and per-bin two-way transmission for a gate at ``gate_start_m``
+        (and the haze backscatter profile of that gate when it is on)."""
         self.gate_start_m = float(gate_start_m)
         self._start_opl = 2 * self.gate_start_m - self._margin_bins * self._bin_opl
         fine_range = (self._start_opl + (np.arange(self._fine_bins) + 0.5) * self._fine_opl) / 2
         self._t2_fine = np.exp(-2 * self.sigma_ext_per_m * fine_range)
+        if getattr(self, "backscatter_on", False):
+            atm = self.scenario.atmosphere
+            self._bs_fine_lo = self._start_opl / 2 + np.arange(self._fine_bins) * (self._fine_opl / 2)
+            self._bs_fine = haze.fine_profile(
+                self._bs_fine_lo, self._fine_opl / 2, intensity_j_per_sr=self.intensity_j_per_sr,
+                extinction_per_m=self.sigma_ext_per_m, lidar_ratio_sr=atm.lidar_ratio_sr,
+                photons_per_exposure=self.photons_per_exposure)
+            self._bs_profile = self._fine_to_bins(self._bs_fine[None, :])[0]
+
+    def _fine_to_bins(self, y: np.ndarray) -> np.ndarray:
+        """(n, fine bins) photons on the fine grid -> (n, K): convolved with the pulse,
+        summed into TDC bins and cut to the gate."""
+        if len(self._kernel) > 1:
+            from scipy.signal import fftconvolve
+
+            y = fftconvolve(y, self._kernel[None, :], mode="same", axes=-1)
+            y[y < 1e-12 * y.max(axis=1, keepdims=True)] = 0.0  # FFT round-off
+        y = y.reshape(len(y), -1, self.time_oversample).sum(axis=-1)
+        return y[:, self._margin_bins:self._margin_bins + self.n_bins]
+
+    def _subpixel_directions(self, n: int = 4) -> np.ndarray:
+        """(H, W, n*n, 3) unit ray directions at n x n stratified points of every pixel."""
+        H = W = self.pixels
+        off = (np.arange(n) + 0.5) / n - 0.5
+        yy, xx = np.mgrid[0:H, 0:W]
+        oy, ox = np.meshgrid(off, off, indexing="ij")
+        px = np.stack([(xx[..., None] + ox.ravel()).ravel(), (yy[..., None] + oy.ravel()).ravel()], -1)
+        return self.camera.ray_direction(px).reshape(H, W, n * n, 3)
+
+    def _pixel_sky_map(self) -> np.ndarray:
+        """(H, W) float64 radiance of the CIE sky (or the ground) over each pixel."""
+        from .sky import horizon_sun_cosine
+
+        d = self._subpixel_directions()
+        sun = np.asarray(self.sky_distribution.sun_direction, float)
+        lum = self.sky_distribution.radiance(d[..., 2], d @ sun, horizon_sun_cosine(d, sun))
+        return lum.mean(axis=-1)
+
+    def _pixel_overlap(self) -> np.ndarray:
+        """(H, W) float64 beam-profile overlap of each pixel's field of view (the laser
+        shares the receiver's axis)."""
+        las = self.scenario.laser
+        d = self._subpixel_directions()
+        theta = np.arccos(np.clip(d @ np.asarray(self.camera.forward, float), -1.0, 1.0))
+        return radiometry.beam_profile(theta, las.divergence_deg, las.profile).mean(axis=-1)
+
+    def _backscatter(self, coverage: np.ndarray, distance_m: np.ndarray) -> haze.BackscatterCube:
+        """The haze backscatter of the current gate; pixels that a surface covers to the
+        fraction ``coverage`` at ``distance_m`` (H, W; NaN: none) get the air in front of it
+        and ``1 - coverage`` of the air behind."""
+        cov = np.nan_to_num(np.asarray(coverage, float))
+        rows = np.flatnonzero((cov.ravel() > 0) & np.isfinite(np.asarray(distance_m, float).ravel()))
+        vals = np.zeros((0, self.n_bins))
+        if len(rows):
+            hidden = haze.hidden_fraction(self._bs_fine_lo, self._fine_opl / 2, cov.ravel()[rows],
+                                          np.asarray(distance_m, float).ravel()[rows])
+            vals = self._fine_to_bins(self._bs_fine[None, :] * (1.0 - hidden))
+            vals *= self._bs_overlap.ravel()[rows, None]
+        return haze.BackscatterCube(self._bs_profile.copy(), self._bs_overlap, rows, vals)
 
     def set_gate(self, gate_start_m: float) -> None:
         """Move the range gate to start at ``gate_start_m`` [m] (a range-gate servo).
@@ -546,7 +623,9 @@ class Renderer:
         signal = np.zeros((H, W, K), np.float32)
         coverage = np.zeros((H, W), np.float32)
         range_map = np.full((H, W), np.nan, np.float32)
-        radiance = np.full((H, W), self.sky.sky_radiance, np.float64)
+        radiance = (np.full((H, W), self.sky.sky_radiance, np.float64) if self._sky_map is None
+                    else self._sky_map.copy())
+        any_cov = any_rng = None
         if window is None:
             self.params.update()
             win = (0, 0, 0, 0)
@@ -563,14 +642,25 @@ class Renderer:
                     self._move_endpoint(key, motion)
             self.params.update()
             sig_w = self._transient(sid, seed)
-            cov_w, rng_w, rad_w = self._truth_pass(sid, w, seed)
+            cov_w, rng_w, rad_w, *any_w = self._truth_pass(sid, w, seed)
             # paste the part of the window inside the frame
             ys, xs = slice(oy, oy + w), slice(ox, ox + w)
             signal[ys, xs] = sig_w
             coverage[ys, xs] = cov_w
             range_map[ys, xs] = rng_w
             radiance[ys, xs] = rad_w
+            if any_w:  # every surface's coverage and distance (objects + backscatter)
+                any_cov, any_rng = np.zeros((H, W), np.float32), np.full((H, W), np.nan, np.float32)
+                any_cov[ys, xs], any_rng[ys, xs] = any_w
             win = (ox, oy, w, w)
+        if self.blur_on:  # receiver defocus and diffraction, per bin at its range
+            r_bins = self.gate_start_m + (np.arange(K) + 0.5) * self.bin_width_m
+            blur_px, airy_px = optics.scenario_blur_px(self.scenario, r_bins)
+            signal = optics.blur_cube(signal, blur_px, airy_px)
+        bs = None
+        if self.backscatter_on:
+            bs = self._backscatter(coverage if any_cov is None else any_cov,
+                                   range_map if any_rng is None else any_rng)
 
         background = radiometry.scenario_background_rate_hz(self.scenario, radiance).astype(np.float32)
         det = self.scenario.detector
@@ -588,7 +678,7 @@ class Renderer:
             origins = np.array([p[:3, 3] for p in self._object_poses], float)
             obj_xy = self.camera.project(origins)[0]
             obj_rng = np.linalg.norm(origins - self.camera.position_m, axis=1)
-        return RenderResult(signal, background, truth, win, time.perf_counter() - t0, obj_xy, obj_rng)
+        return RenderResult(signal, background, truth, win, time.perf_counter() - t0, obj_xy, obj_rng, bs)
 
     def _primary_signal(self, signal: np.ndarray, range_map: np.ndarray) -> float:
         """Signal photons per pulse of the primary target's pixels within the pulse support
@@ -635,15 +725,8 @@ class Renderer:
         out = np.zeros((h * w, self.n_bins), np.float64)
         rows = np.flatnonzero(x.any(axis=1))
         if len(rows):
-            from scipy.signal import fftconvolve
-
             # two-way transmission per fine bin: exp(-sigma OPL), exact for any path
-            y = x[rows] * self._t2_fine[None, :]
-            if len(self._kernel) > 1:
-                y = fftconvolve(y, self._kernel[None, :], mode="same", axes=-1)
-                y[y < 1e-12 * y.max(axis=1, keepdims=True)] = 0.0  # FFT round-off
-            y = y.reshape(len(rows), -1, self.time_oversample).sum(axis=-1)
-            out[rows] = y[:, self._margin_bins:self._margin_bins + self.n_bins]
+            out[rows] = self._fine_to_bins(x[rows] * self._t2_fine[None, :])
         out *= self.photons_per_exposure
         return out.reshape(h, w, self.n_bins).astype(np.float32)
 
@@ -695,10 +778,27 @@ class Renderer:
             cam = mi.Point3f(*(dr.opaque(mi.Float, float(c)) for c in cam_m))
             dist = dr.select(hit, dr.norm(si.p - cam), 0.0)
             t = dr.exp(-dr.opaque(mi.Float, self.sigma_ext_per_m) * dist)  # Koschmieder airlight
-            l_sky = dr.opaque(mi.Float, self.sky.sky_radiance)
-            l_tgt = rho * l_sky  # uniform dome over the sphere: rho / pi * (pi L_sky)
-            if sun:
+            n = None
+            if self.sky_distribution is None:
+                l_sky = dr.opaque(mi.Float, self.sky.sky_radiance)
+                l_tgt = rho * l_sky  # uniform dome over the sphere: rho / pi * (pi L_sky)
+            else:  # CIE sky + ground, in the frame the sensor moved into (inv)
+                from .sky import drjit_ops
+
+                ops = drjit_ops()
                 n = dr.select(dr.dot(si.n, ray.d) > 0, -si.n, si.n)  # normal towards the viewer
+                dist_sky = self.sky_distribution.opaque(lambda v: dr.opaque(mi.Float, v))
+                up = mi.Vector3f(*(dr.opaque(mi.Float, float(c)) for c in inv[:3, :3] @ np.array([0.0, 0.0, 1.0])))
+                sun_v = mi.Vector3f(*(dr.opaque(mi.Float, float(c)) for c in inv[:3, :3] @ np.asarray(self.sky.sun_direction, float)))
+                d_up = dr.dot(ray.d, up)
+                hz = ray.d - d_up * up
+                hz_n = dr.norm(hz)
+                d_sun_hz = dr.select(hz_n > 0, dr.dot(hz, sun_v) / dr.maximum(hz_n, 1e-12), 0.0)
+                l_sky = dist_sky.radiance(d_up, dr.dot(ray.d, sun_v), d_sun_hz, ops)
+                l_tgt = rho / math.pi * dist_sky.tilted_irradiance(dr.clip(dr.dot(n, up), -1.0, 1.0), ops)
+            if sun:
+                if n is None:
+                    n = dr.select(dr.dot(si.n, ray.d) > 0, -si.n, si.n)  # normal towards the viewer
                 s = mi.Vector3f(*(dr.opaque(mi.Float, float(c)) for c in inv[:3, :3] @ np.asarray(self.sky.sun_direction, float)))
                 cos_s = dr.maximum(dr.dot(n, s), 0.0)
                 lit = hit & (cos_s > 0)
@@ -708,16 +808,25 @@ class Renderer:
             # a translucent part lets (1 - opacity) of the sky behind it through
             seen = dr.select(hit, t * (l_tgt + (1 - opacity) * l_sky) + (1 - t) * l_sky, l_sky)
             weighted = cover * dist
+            extra = ()
+            if self.objects and self.backscatter_on:  # every surface hides the haze behind it
+                extra = (opacity, opacity * dist)
             # one ray-casting kernel for the three sums (each block_sum evaluates its
             # input on its own, which would trace every ray three times)
-            dr.eval(cover, weighted, seen)
+            dr.eval(cover, weighted, seen, *extra)
             n_hit = dr.block_sum(cover, n_s)
             sum_dist = dr.block_sum(weighted, n_s)
             sum_seen = dr.block_sum(seen, n_s)
-            dr.eval(n_hit, sum_dist, sum_seen)
+            sums_extra = [dr.block_sum(e, n_s) for e in extra]
+            dr.eval(n_hit, sum_dist, sum_seen, *sums_extra)
         nh = np.asarray(n_hit, np.float64).reshape(w, w)
         with np.errstate(invalid="ignore", divide="ignore"):
             rng_map = np.where(nh > 0, np.asarray(sum_dist, np.float64).reshape(w, w) / nh, np.nan)
         coverage = (nh / n_s).astype(np.float32)
         radiance = np.asarray(sum_seen, np.float64).reshape(w, w) / n_s
-        return coverage, rng_map.astype(np.float32), radiance
+        if not extra:
+            return coverage, rng_map.astype(np.float32), radiance
+        na = np.asarray(sums_extra[0], np.float64).reshape(w, w)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            rng_any = np.where(na > 0, np.asarray(sums_extra[1], np.float64).reshape(w, w) / na, np.nan)
+        return coverage, rng_map.astype(np.float32), radiance, (na / n_s).astype(np.float32), rng_any.astype(np.float32)

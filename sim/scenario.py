@@ -71,9 +71,20 @@ class SensorConfig(_Section):
     aperture_diameter_m: float = Field(0.1, gt=0, le=2, description="receiver aperture diameter [m] (assumption)")
     optics_transmission: Frac = Field(0.8, description="receiver optics transmission, filter excluded (assumption)")
     filter_bandwidth_nm: float = Field(0.5, gt=0, le=200, description="band-pass filter FWHM [nm] (assumption)")
+    filter_transmission: Frac = Field(1.0, description="peak transmission of the band-pass filter, on signal, haze backscatter and background alike (1: an ideal filter, the default; 0.5-0.9 for 0.5-1 nm interference filters)")
+    focus_distance_m: float | None = Field(None, gt=0, description="range the receiver is focused at [m] (inf: focused at infinity); a return from range R is blurred by a disc of angular diameter D |1/R - 1/R_focus| (geometric optics); unset: ideal imaging, no defocus")
+    diffraction: bool = Field(False, description="blur the signal image with the Airy pattern of the aperture (first zero at 1.22 lambda / D; 13 urad for 100 mm at 1064 nm, 0.03 px); false: no diffraction")
     position_m: Vec3 = (0.0, 0.0, 50.0)
     look_at_m: Vec3 = (0.0, 51.0, 50.0)
     up: Vec3 = (0.0, 0.0, 1.0)
+
+    _omit_if_default: ClassVar[frozenset[str]] = frozenset({"filter_transmission", "focus_distance_m", "diffraction"})
+
+    @property
+    def receiver_transmission(self) -> float:
+        """eta_rx = optics_transmission * filter_transmission: the receiver's transmission
+        at the laser line, for signal, backscatter and background alike."""
+        return self.optics_transmission * self.filter_transmission
 
     @property
     def ifov_rad(self) -> float:
@@ -96,19 +107,62 @@ class SensorConfig(_Section):
         return self
 
 
+_POWER_FIELDS = ("peak_power_w", "pulse_energy_j", "average_power_w")
+PULSE_ENERGY_PER_PEAK_POWER_FWHM = math.sqrt(math.pi / (4 * math.log(2)))  # E_p = 1.0645 P tau (Gaussian pulse)
+
+
 class LaserConfig(_Section):
+    """The ``[laser]`` table. The pulse is given by exactly one of ``peak_power_w``
+    (default 10 W, the paper's "< 10 W peak"), ``pulse_energy_j`` or ``average_power_w``
+    (= E_p * repetition_hz); the latter two are converted to the peak power of the
+    Gaussian pulse (``P = E_p / (1.0645 tau)``), which is what the scenario stores, so a
+    scenario's dump and fingerprint hold one canonical field and ``pulse_energy_j`` is
+    always derived from it."""
+
     wavelength_nm: float = Field(1064.0, ge=200, le=20000, description="laser wavelength [nm] (paper: 1064)")
-    peak_power_w: float = Field(10.0, gt=0, description="peak power [W] (paper: < 10 W)")
+    peak_power_w: float = Field(10.0, gt=0, description="peak power [W] (paper: < 10 W); or give pulse_energy_j [J] or average_power_w [W] instead (exactly one of the three)")
     pulse_width_ns: float = Field(5.0, gt=0, le=1000, description="Gaussian pulse FWHM [ns] (assumption; paper gives none)")
     repetition_hz: float = Field(20_000.0, gt=0, description="pulse repetition frequency [Hz] (paper: 20 kHz)")
     divergence_deg: float = Field(2.6, gt=0, lt=180, description="full angle of the flood-illumination cone [deg] (assumption: 2.6 deg covers the diagonal of the 1.8 deg square FOV)")
     transmission: Frac = Field(0.9, description="transmitter optics transmission (assumption)")
     profile: Literal["tophat", "gaussian"] = Field("tophat", description="beam profile: top-hat cone, or Gaussian with 1/e^2 full angle = divergence")
 
+    @model_validator(mode="before")
+    @classmethod
+    def _one_power(cls, data):
+        """Accept ``pulse_energy_j`` or ``average_power_w`` in place of ``peak_power_w``."""
+        if not isinstance(data, dict):
+            return data
+        given = [k for k in _POWER_FIELDS if k in data]
+        if len(given) > 1:
+            raise ValueError(f"{given[1]}: give only one of laser.peak_power_w, laser.pulse_energy_j, "
+                             f"laser.average_power_w (got {' and '.join(given)})")
+        if not given or given[0] == "peak_power_w":
+            return data
+        name = given[0]
+        data = dict(data)
+        value = data.pop(name)
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ValueError(f"{name}: must be a number, got {value!r}")
+        if not (math.isfinite(value) and value > 0):
+            raise ValueError(f"{name}: must be finite and > 0, got {value!r}")
+        width, rep = data.get("pulse_width_ns", 5.0), data.get("repetition_hz", 20_000.0)
+        if (isinstance(width, bool) or not isinstance(width, (int, float)) or not width > 0
+                or isinstance(rep, bool) or not isinstance(rep, (int, float)) or not rep > 0):
+            return {**data, "peak_power_w": value}  # the field validators name the bad width / rate
+        energy = value if name == "pulse_energy_j" else value / rep
+        data["peak_power_w"] = energy / (width * 1e-9 * PULSE_ENERGY_PER_PEAK_POWER_FWHM)
+        return data
+
     @property
     def pulse_energy_j(self) -> float:
         """E_p = P tau sqrt(pi / (4 ln 2)) for a Gaussian pulse of FWHM tau [J]."""
         return self.peak_power_w * self.pulse_width_ns * 1e-9 * math.sqrt(math.pi / (4 * math.log(2)))
+
+    @property
+    def average_power_w(self) -> float:
+        """Mean optical power E_p * repetition_hz [W]."""
+        return self.pulse_energy_j * self.repetition_hz
 
     @property
     def pulse_sigma_s(self) -> float:
@@ -160,6 +214,12 @@ class AtmosphereConfig(_Section):
     sky: Literal["overcast", "clear"] = "overcast"
     sun_elevation_deg: float = Field(45.0, ge=-90, le=90, description="sun elevation for a clear sky [deg]")
     sun_azimuth_deg: float = Field(180.0, ge=-360, le=360, description="sun azimuth from north towards east [deg]")
+    sky_distribution: Literal["uniform", "cie"] = Field("uniform", description="angular distribution of the ambient light: 'uniform' (default) a uniform dome over the whole sphere that lights every surface alike; 'cie' the CIE standard overcast sky (Moon-Spencer, horizon a third of the zenith) or CIE standard clear sky with the sun, seen per pixel direction, a flat ground of ground_albedo below the horizon (z = 0), and surfaces lit by the sky above and the ground below them")
+    ground_albedo: float = Field(0.3, ge=0, le=1, description="Lambertian albedo of the ground at the laser wavelength (sky_distribution = 'cie' only; assumption: 0.3, between soil ~0.25 and grass ~0.45 at 1064 nm)")
+    backscatter: bool = Field(False, description="add the single-scatter return of the haze between the sensor and the end of the gate (volume backscatter = extinction / lidar_ratio_sr) to the flux per TDC bin; false: no backscatter")
+    lidar_ratio_sr: float = Field(50.0, gt=0, le=200, description="extinction-to-backscatter (lidar) ratio S [sr] of the haze (default 50 sr: continental aerosol at 1064 nm, 30-70 sr; fog ~20 sr; Ansmann and Muller, Lidar, Springer 2005, ch. 4)")
+
+    _omit_if_default: ClassVar[frozenset[str]] = frozenset({"sky_distribution", "ground_albedo", "backscatter", "lidar_ratio_sr"})
 
 
 class TargetConfig(_Section):
@@ -394,6 +454,9 @@ def _set_dotted(data: dict, key: str, value) -> None:
     node = data
     for p in parts[:-1]:
         node = node.setdefault(p, {})
+    if parts[-2:-1] == ["laser"] and parts[-1] in _POWER_FIELDS:
+        for other in _POWER_FIELDS:  # a new pulse power replaces the one given before
+            node.pop(other, None)
     node[parts[-1]] = value
 
 
