@@ -9,7 +9,7 @@ Defocus (geometric optics, thin lens)
 Diffraction
     The Airy pattern ``(2 J1(v) / v)^2``, ``v = pi D theta / lambda``, first zero at
     ``1.22 lambda / D`` (13 urad = 0.026 px for 100 mm at 1064 nm), truncated at
-    :data:`AIRY_TRUNCATION` first-zero radii (97.6 % of its energy) and renormalised.
+    :data:`AIRY_TRUNCATION` first-zero radii (97.9 % of its energy) and renormalised.
 Pixel kernel
     The renderer gives each pixel its area-averaged signal. Taking the radiance uniform
     within a pixel, the fraction of pixel 0's light that lands in pixel d is

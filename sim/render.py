@@ -350,7 +350,10 @@ class Renderer:
         fraction ``coverage`` at ``distance_m`` (H, W; NaN: none) get the air in front of it
         and ``1 - coverage`` of the air behind."""
         cov = np.nan_to_num(np.asarray(coverage, float))
-        rows = np.flatnonzero((cov.ravel() > 0) & np.isfinite(np.asarray(distance_m, float).ravel()))
+        dist = np.asarray(distance_m, float).ravel()
+        end = self._bs_fine_lo[-1] + self._fine_opl / 2  # a surface beyond the fine grid hides nothing in it
+        with np.errstate(invalid="ignore"):
+            rows = np.flatnonzero((cov.ravel() > 0) & (dist < end))
         vals = np.zeros((0, self.n_bins))
         if len(rows):
             hidden = haze.hidden_fraction(self._bs_fine_lo, self._fine_opl / 2, cov.ravel()[rows],
