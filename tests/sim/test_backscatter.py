@@ -116,3 +116,18 @@ def test_pipeline_adds_backscatter_to_the_detector_flux_and_it_piles_up():
     assert (expect[0] / expect[-1]) > (n_k[0] / n_k[-1])
     assert data["backscatter_pe"][32, 32] == pytest.approx(det.efficiency * res.backscatter.per_pulse()[32, 32], rel=1e-5)
     assert with_overrides(scn, **{"atmosphere.backscatter": False}).model_dump()["atmosphere"].get("backscatter") is None
+
+
+def test_gaussian_beam_overlap_is_the_profile_over_each_pixel():
+    from sim import radiometry
+
+    r = _renderer(**{"laser.profile": "gaussian", "laser.divergence_deg": 1.8})
+    bs = r.render(seed=2).backscatter
+    yy, xx = np.mgrid[0:64, 0:64]
+    d = r.camera.ray_direction(np.stack([xx.ravel(), yy.ravel()], -1)).reshape(64, 64, 3)
+    theta = np.arccos(np.clip(d @ r.camera.forward, -1, 1))
+    f = radiometry.beam_profile(theta, 1.8, "gaussian")
+    assert bs.overlap.max() <= 1.0 and bs.overlap[0, 0] < 0.2  # corners far out in the beam's wing
+    assert bs.overlap == pytest.approx(f, rel=3e-3)  # smooth over a pixel: the centre's value
+    dense = bs.dense()
+    assert dense[0, 0] == pytest.approx(bs.overlap[0, 0] * bs.profile, rel=1e-6)
