@@ -6,7 +6,7 @@ Protocol (got-10k / OTB one-pass evaluation, OPE)
 * It is initialised on the *initialisation frame* ``f0``: the first frame where the
   target is present (``visible`` in the store), frame 0 when it never is. A tracker
   whose class sets ``needs_box = True`` gets the true box of ``f0`` (its four corners,
-  MODEL.md §1 coordinates); one that does not (``improved-meanshift``) gets no box and
+  docs/architecture.md#image-coordinates); one that does not (``improved-meanshift``) gets no box and
   must find the target itself. The oracle (below) is handed the truth of every frame.
   In a sequence with other objects in the scene (a second drone, a bird, a building:
   the store holds ``objects_center_px``) *every* tracker gets the true box of ``f0``

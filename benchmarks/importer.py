@@ -2,7 +2,7 @@
 
 Box conventions
 ---------------
-This project (MODEL.md §1) uses continuous image coordinates with x = column, y = row and
+This project (docs/architecture.md#image-coordinates) uses continuous image coordinates with x = column, y = row and
 *pixel centres at integers*: pixel (row i, col j) covers ``[j - 0.5, j + 0.5] x
 [i - 0.5, i + 0.5]``. The toolkits' text files hold axis-aligned boxes ``x,y,w,h`` whose
 ``(x, y)`` is the top-left corner given as a *pixel index*:

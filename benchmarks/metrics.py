@@ -3,7 +3,7 @@
 Plain functions on numpy arrays, following the conventions of the standard toolkits
 (OTB: Wu et al., TPAMI 2015 and its ``calcSeqErrRobust.m``; GOT-10k: Huang et al., TPAMI
 2021 and the ``got10k`` toolkit; TrackingNet: Müller et al., ECCV 2018; Anti-UAV: Jiang
-et al., IEEE TMM 2021 and its ``evaluate`` script) as summarised in MODEL.md §9. The rules
+et al., IEEE TMM 2021 and its ``evaluate`` script) as summarised in docs/metrics.md. The rules
 the numbers follow, including the absent-frame rule, are in :data:`RULES`; print it with
 the results.
 
@@ -27,7 +27,7 @@ NORM_PRECISION_THRESHOLDS = np.linspace(0.0, 0.5, 51)
 SUCCESS_THRESHOLDS = np.linspace(0.0, 1.0, 21)
 SIZE_BOUND_MM = 25.0  # the paper's size-error bound, 2.5 cm
 # Track loss: CLE above 3 px (the paper's acceptable centre error, "one-fifth of the target
-# size ... about 3 pixels", Sec. 4.2) for 5 consecutive present frames. A project choice.
+# size ... about 3 pixels", Sec. 4.1) for 5 consecutive present frames. A project choice.
 LOSS_THRESHOLD_PX = 3.0
 LOSS_MIN_FRAMES = 5
 

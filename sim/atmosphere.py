@@ -1,4 +1,4 @@
-"""Atmospheric extinction: Kim model (MODEL.md §4).
+"""Atmospheric extinction: Kim model (docs/physics.md#atmosphere).
 
 Kim, McArthur, Korevaar, "Comparison of laser beam propagation at 785 nm and 1550 nm in
 fog and haze for optical wireless communications", Proc. SPIE 4214 (2001):

@@ -83,7 +83,7 @@ def set_variant(variant: str | None = None):
     variant : str, optional
         ``"llvm_ad_mono"`` (default, from ``GMAPD_VARIANT`` when set) or
         ``"cuda_ad_mono"``. Only monochromatic variants are allowed: the simulator works
-        at the single laser wavelength (MODEL.md §2).
+        at the single laser wavelength (docs/physics.md#transient-rendering).
     """
     global _active
     variant = variant or os.environ.get("GMAPD_VARIANT") or DEFAULT_VARIANT

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 C_M_PER_S = 299_792_458.0  # speed of light in vacuum [m/s]
 H_J_S = 6.626_070_15e-34  # Planck constant [J s]
-LUMINOUS_EFFICACY_LM_PER_W = 110.0  # daylight, MODEL.md §3 (E = E_v / 110 lm/W)
+LUMINOUS_EFFICACY_LM_PER_W = 110.0  # daylight, docs/physics.md#background-light (E = E_v / 110 lm/W)
 FWHM_PER_SIGMA = 2.354_820_045  # 2 sqrt(2 ln 2)
 
 

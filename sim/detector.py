@@ -1,4 +1,4 @@
-"""Gm-APD array detector: first-photon law, defects, timing jitter, crosstalk (MODEL.md §5).
+"""Gm-APD array detector: first-photon law, defects, timing jitter, crosstalk (docs/physics.md#gm-apd-detector).
 
 Input per frame (from the renderer), for a detector of ``H x W`` pixels and ``K`` TDC bins:
 

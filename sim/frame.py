@@ -1,4 +1,4 @@
-"""The frame and ground-truth types of the public contract (ARCHITECTURE.md).
+"""The frame and ground-truth types of the public contract (docs/architecture.md#frames-and-truth).
 
 Image arrays are indexed ``[row, col]`` = ``[y, x]``; image coordinates follow OpenCV
 (x = column, y = row, origin top-left, pixel centres at integer coordinates).

@@ -1,4 +1,4 @@
-"""Closed-form radiometry of the 1064 nm Gm-APD lidar (MODEL.md §2-3), shared by the
+"""Closed-form radiometry of the 1064 nm Gm-APD lidar (docs/physics.md#lidar-equation), shared by the
 renderer and the tests.
 
 Every photon count here is *at the pixel*, before the detector's photon detection
@@ -15,13 +15,13 @@ Laser (one pulse)
       ``theta_e = divergence / 2``, truncated at ``2 theta_e`` (f = 3.4e-4 there), and
       ``Omega_beam = integral of f over the sphere`` (about ``pi theta_e^2 / 2``).
 
-Return from an extended Lambertian surface that fills a pixel (MODEL.md §2)
+Return from an extended Lambertian surface that fills a pixel (docs/physics.md#lidar-equation)
     ``N_sig = (I / R^2) cos(theta_i) (rho / pi) A_rx Omega_pix eta_rx T^2 / (h nu)``,
     ``Omega_pix = ifov^2``. The renderer's mapping from a mitransient bin (radiant
     exposure per steradian, J m^-2 sr^-1, when the emitter intensity is in J/sr) is
     ``photons = L_bin A_rx Omega_pix eta_rx / (h nu)`` (:func:`photons_per_exposure`).
 
-Background (MODEL.md §3)
+Background (docs/physics.md#background-light)
     ``E = E_v / 110 lm/W``; ``E_lambda = 0.632 E / 1000`` [W m^-2 nm^-1] (ASTM G173 global
     tilt at 1064 nm). Overcast: a uniform dome of radiance ``E_lambda / pi``. Clear:
     diffuse sky ``0.05 W m^-2 sr^-1 nm^-1`` (Xian et al., Opt. Express 28, 23829, 2020)
@@ -120,7 +120,7 @@ def lidar_signal_photons(*, intensity_j_per_sr, range_m, incidence_rad, reflecta
                          aperture_area_m2: float, pixel_solid_angle_sr: float,
                          optics_transmission: float, wavelength_nm: float,
                          transmission_one_way=1.0):
-    """Signal photons per pulse at one pixel filled by a Lambertian surface (MODEL.md §2).
+    """Signal photons per pulse at one pixel filled by a Lambertian surface (docs/physics.md#lidar-equation).
 
     ``N_sig = (I / R^2) cos(theta_i) (rho / pi) A_rx Omega_pix eta_rx T^2 / (h nu)``.
 
@@ -155,7 +155,7 @@ def _check_solar_wavelength(wavelength_nm: float) -> None:
 
 def solar_spectral_irradiance(illuminance_lux: float, wavelength_nm: float = 1064.0) -> float:
     """Global spectral irradiance ``E_lambda = 0.632 (E_v / 110) / 1000`` [W m^-2 nm^-1]
-    from the illuminance ``E_v`` [lux] (MODEL.md §3)."""
+    from the illuminance ``E_v`` [lux] (docs/physics.md#background-light)."""
     if illuminance_lux < 0:
         raise ValueError(f"atmosphere.illuminance_lux: must be >= 0, got {illuminance_lux!r}")
     _check_solar_wavelength(wavelength_nm)
@@ -191,7 +191,7 @@ def sun_direction(elevation_deg: float, azimuth_deg: float) -> np.ndarray:
 
 def sky_model(illuminance_lux: float, sky: str = "overcast", *, sun_elevation_deg: float = 45.0,
               sun_azimuth_deg: float = 180.0, wavelength_nm: float = 1064.0) -> SkyModel:
-    """Sky radiance and sun irradiance from the illuminance (MODEL.md §3).
+    """Sky radiance and sun irradiance from the illuminance (docs/physics.md#background-light).
 
     * ``"overcast"``: uniform dome ``L = E_lambda / pi``, no sun.
     * ``"clear"``: diffuse sky ``L = min(0.05, E_lambda / pi)`` W m^-2 sr^-1 nm^-1 and a

@@ -1,4 +1,4 @@
-"""Per-frame reconstruction from a Gm-APD histogram (MODEL.md §6): intensity, flux,
+"""Per-frame reconstruction from a Gm-APD histogram (docs/physics.md#reconstruction): intensity, flux,
 Coates pile-up correction, range by matched filter with a significance test, and plain
 peak picking.
 
@@ -408,7 +408,7 @@ def _ml_location(h: np.ndarray, tau0: np.ndarray, *, pulses: int, sigma_bins: fl
                  background: np.ndarray, iterations: int = 12) -> np.ndarray:
     """Maximum-likelihood return location under the jittered first-photon law, per row.
 
-    Model (the detector's, MODEL.md §5): pre-jitter hazard per bin ``lam_j = A g_j(tau) + b``
+    Model (the detector's, docs/physics.md#first-photon-law): pre-jitter hazard per bin ``lam_j = A g_j(tau) + b``
     (g: bin-integrated Gaussian of ``sigma_bins`` centred at tau + 0.5, b: background
     events per bin), first detection ``P_j = exp(-sum_{i<j} lam_i)(1 - exp(-lam_j))``,
     recorded law ``P_k = sum_d w_d P_{k-d}`` (jitter; outside the gate: lost). Categories:

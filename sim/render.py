@@ -89,7 +89,7 @@ rays per pixel, ``g = max(coverage_grid, sqrt(sample_budget) / w)``: 16 for the 
 64 for an 8 x 8 window)
     coverage = fraction of a pixel's rays that hit the target; range map = mean
     Euclidean distance from the sensor of the hits. Background: a sky ray sees the sky
-    radiance of MODEL.md §3 exactly; a target hit sees the Lambertian target lit by the
+    radiance of docs/physics.md#background-light exactly; a target hit sees the Lambertian target lit by the
     uniform sky dome over the whole sphere (``rho L_sky``; for an overcast sky this is the
     documented analytic ``rho E_lambda / pi``) plus, for a clear sky, the sun
     (``rho / pi E_sun max(n.s, 0)``, shadow ray towards the sun), seen through the

@@ -6,7 +6,7 @@ Defaults are the paper's system (Guo et al., Drones 2025, 9, 85: 64 x 64 Gm-APD,
 1.8 deg FOV, 1064 nm, 20 kHz) where it gives them; everything else is a documented
 assumption (see each field's ``description``). The paper's laser is
 "peak power less than 10 W"; with 10 W x 5 ns (53 nJ per pulse) and a 100 mm aperture
-the lidar equation (MODEL.md §2) gives ~4 signal photoelectrons per pulse in a pixel
+the lidar equation (docs/physics.md#lidar-equation) gives ~4 signal photoelectrons per pulse in a pixel
 filled by the drone's body at 51 m (saturating the Gm-APD) and ~5e-3 at 700 m in the
 single pixel the drone then covers, against ~0.7 (2219 lux) to ~1.1 (3600 lux)
 background events per 200 ns gate.

@@ -447,7 +447,7 @@ def _check_frac(name: str, value: float) -> None:
 
 # --------------------------------------------------------------------------- elf4
 
-ELF4_BODY_SIDE_M = (0.2895, 0.180)  # paper Sec. 4 / MODEL.md §8: fuselage, side view
+ELF4_BODY_SIDE_M = (0.2895, 0.180)  # paper Sec. 2 / docs/physics.md#targets-and-reflectance: fuselage, side view
 ELF4_DEPLOYED_SIDE_M = (0.490, 0.194)  # with propellers
 _MM = 1e-3
 # DJI 9450 propeller: 9.4 in = 240 mm diameter. Rotor axes at (+-a, +-a) with
@@ -468,7 +468,7 @@ _ELF4_PHASE_DEG = (0.0, 45.0, 90.0, 135.0)
 def elf4(*, body_reflectance: float = 0.55, propeller_reflectance: float = 0.40, propeller_rpm: float = 5500.0,
          propeller_blur: str = "disc", motor_reflectance: float = 0.30, camera_reflectance: float = 0.10,
          **_) -> Target:
-    """DJI Phantom 4 ("Elf 4") class quadcopter, the paper's target (MODEL.md §8).
+    """DJI Phantom 4 ("Elf 4") class quadcopter, the paper's target (docs/physics.md#targets-and-reflectance).
 
     Geometry (target frame, see the module docstring): X layout, rotor axes at
     (+-125, +-125) mm; side view of the body (shell, arms, motor pods, motors, landing

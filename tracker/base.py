@@ -20,7 +20,7 @@ Boxes
   in order around it (either winding); or
 * ``(x, y, w, h)``, array-like (4,): an axis-aligned rectangle whose top-left corner is
   (x, y) and whose sides are w, h [px], in the same continuous coordinates as the
-  corners. Pixel centres are at integers (MODEL.md §1), so a box that exactly covers
+  corners. Pixel centres are at integers (docs/architecture.md#image-coordinates), so a box that exactly covers
   pixel columns i0..i1 has ``x = i0 - 0.5`` and ``w = i1 - i0 + 1``; its centre is
   ``(x + w / 2, y + h / 2)``.
 """
@@ -37,7 +37,7 @@ __all__ = [
 ]
 
 DEFAULT_IFOV_DEG = 1.8 / 64
-"""The paper's pixel field of view: 1.8 deg over 64 pixels (MODEL.md §1)."""
+"""The paper's pixel field of view: 1.8 deg over 64 pixels (docs/physics.md#geometry-and-units)."""
 
 
 @dataclass

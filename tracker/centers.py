@@ -14,7 +14,7 @@ method                 what it computes                         failure mode (te
                                                                 (an appendage, partly covered edge
                                                                 pixels, noise the threshold attaches)
 ``weighted_centroid``  sum x_i I_i / sum I_i over the region    (paper's choice) biased only by what the
-                       (paper Eq. 9, MODEL.md §7)               region holds; fails when the region does
+                       (paper Eq. 9, docs/trackers.md)          region holds; fails when the region does
 ``hough_circle``       strongest circle of cv2.HoughCircles     needs a contour of some pixels: None, or a
                        (HOUGH_GRADIENT) on the whole image      spurious circle elsewhere, on small
                        normalised to 8 bits; 0.5 px accumulator (r < ~4 px) noisy targets; None on an

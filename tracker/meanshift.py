@@ -1,4 +1,4 @@
-"""Mean-Shift (paper Sec. 3.1, MODEL.md §7) and the classical ``meanshift`` tracker.
+"""Mean-Shift (paper Sec. 3.1, docs/trackers.md#mean-shift) and the classical ``meanshift`` tracker.
 
 Algorithm (Comaniciu, Ramesh & Meer, CVPR 2000, as the paper writes it):
 

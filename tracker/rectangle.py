@@ -1,4 +1,4 @@
-"""Rotated target rectangle from edge points by PCA (paper Sec. 3.2.2, MODEL.md §7).
+"""Rotated target rectangle from edge points by PCA (paper Sec. 3.2.2, docs/trackers.md#rotated-rectangle).
 
 Given edge points (x_i, y_i) and the weighted centroid (x0, y0):
 

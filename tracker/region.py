@@ -1,6 +1,6 @@
 """Target region extraction: the one threshold + connected-component step every method shares.
 
-Method (documented choice; MODEL.md §7 leaves it open)
+Method (documented choice; the paper leaves it open, docs/trackers.md#target-region)
 -------------------------------------------------------
 1. **Background** (:func:`background`): level ``b`` and noise ``sigma`` of the image by
    iterated sigma clipping (mean and standard deviation of the pixels at or below

@@ -4,7 +4,7 @@ Independent of the simulator: a target is a filled ellipse or rectangle drawn by
 pixel coverage (polygon intersection areas), so its centre, axes and angle are exact,
 plus Poisson or Gaussian noise from a caller-supplied ``numpy.random.Generator``.
 
-Coordinates follow MODEL.md §1: x = column, y = row, pixel centres at integers; a pixel
+Coordinates follow docs/architecture.md#image-coordinates: x = column, y = row, pixel centres at integers; a pixel
 (row i, col j) covers ``[j - 0.5, j + 0.5] x [i - 0.5, i + 0.5]``. Angles are in degrees,
 measured from +x towards +y (clockwise on screen, as OpenCV draws).
 """

@@ -3,7 +3,7 @@ does, the five centre methods over frames, tracker results, frame selection by r
 
 Drawing conventions (every figure)
 ----------------------------------
-* Images in image coordinates (MODEL.md §1): origin top-left, x = column to the right,
+* Images in image coordinates (docs/architecture.md#image-coordinates): origin top-left, x = column to the right,
   y = row downwards, pixel centres at integers (``imshow`` extent -0.5 .. W - 0.5).
 * Intensity (detections per pixel and frame) in false colour (``jet``, as the paper
   draws its intensity images) with a colour bar; range in ``turbo`` with "no return"
@@ -329,8 +329,8 @@ def rectangle_steps(intensity, *, tracker_params=None) -> dict | None:
 
 
 def return_budget(frame, pulses: int) -> dict:
-    """Expected detections of the target's brightest pixel against the background (MODEL.md
-    §5, one pixel, ``pulses`` pulses): ``signal_pe`` [pe/pulse] (truth), ``background_pe``
+    """Expected detections of the target's brightest pixel against the background
+    (docs/physics.md#first-photon-law, one pixel, ``pulses`` pulses): ``signal_pe`` [pe/pulse] (truth), ``background_pe``
     [primary events/gate] at that pixel, ``excess`` = M e^-b (1 - e^-s) [detections/frame],
     ``noise`` = sqrt(M p (1 - p)) with p = 1 - e^-b, ``snr`` = excess / noise, ``pixel``
     (x, y). NaN when the frame holds no signal."""

@@ -1,6 +1,6 @@
 """Gm-APD detector (sim/detector.py): both sampling modes against an independent
 per-pulse Bernoulli reference written here, the first-photon law, jitter, gate edges,
-crosstalk, defects, determinism and input validation (MODEL.md §5)."""
+crosstalk, defects, determinism and input validation (docs/physics.md#gm-apd-detector)."""
 import math
 
 import numpy as np

@@ -1,4 +1,4 @@
-"""Closed-form radiometry and the Kim atmosphere against hand-worked values (MODEL.md §2-4)."""
+"""Closed-form radiometry and the Kim atmosphere against hand-worked values (docs/physics.md#lidar-equation, #atmosphere)."""
 import math
 
 import numpy as np

@@ -1,5 +1,5 @@
 """Reconstruction (sim/reconstruct.py): hand-worked values, Coates correction, matched
-filter, range accuracy and false returns at the paper's operating point (MODEL.md §6)."""
+filter, range accuracy and false returns at the paper's operating point (docs/physics.md#reconstruction)."""
 import math
 
 import numpy as np

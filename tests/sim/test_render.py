@@ -1,4 +1,4 @@
-"""The transient renderer against the closed-form lidar equation (MODEL.md §2-4).
+"""The transient renderer against the closed-form lidar equation (docs/physics.md#lidar-equation).
 
 Validation scenes live in scenes/validation/. Renderers are shared per configuration
 (module-scoped cache) to pay Mitsuba's scene build and JIT compile once.
@@ -197,7 +197,7 @@ def test_sphere_total_return():
 def test_sky_background_2219_lux_overcast():
     r = plate("plate_100m")
     res = r.render(seed=7)
-    # MODEL.md §3 by hand: E_lambda = 0.632 * (2219 / 110) / 1000; L = E_lambda / pi;
+    # docs/physics.md#background-light by hand: E_lambda = 0.632 * (2219 / 110) / 1000; L = E_lambda / pi;
     # rate = L * 0.5 nm * pi (0.05 m)^2 * (1.8 deg / 64)^2 * 0.8 / (h c / 1064 nm)
     l_sky = 0.632 * 2219.0 / 110.0 / 1000.0 / math.pi
     h_nu = 6.62607015e-34 * 299792458.0 / 1064e-9

@@ -26,7 +26,7 @@ def test_defaults_are_the_papers_system():
     assert scn.sensor.ifov_rad == pytest.approx(0.4909e-3, rel=1e-3)
     assert scn.laser.wavelength_nm == 1064 and scn.laser.repetition_hz == 20e3
     assert scn.detector.n_bins == 400
-    # E_p = 1.0645 P tau (MODEL.md §2)
+    # E_p = 1.0645 P tau (docs/physics.md#laser-pulse)
     assert scn.laser.peak_power_w == 10.0
     assert scn.laser.pulse_energy_j == pytest.approx(1.0645 * 10 * 5e-9, rel=1e-4)
     assert scn.frame_time_s == pytest.approx(200 / 20e3)

@@ -11,7 +11,7 @@ from sim.pose import apply, rotation_ypr, transform, world_to_pixel
 from sim.scenario import SensorConfig, TargetConfig
 from sim.targets import ELF4_BODY_SIDE_M, ELF4_DEPLOYED_SIDE_M, side_extent_m
 
-IRIS = Path(__file__).resolve().parents[2].parent / "shared" / "meshes" / "iris.stl"
+IRIS = Path(__file__).resolve().parents[2] / "meshes" / "iris.stl"
 SIDE_ON = rotation_ypr(-90.0, 0.0, 0.0)  # nose east: the default sensor (looking north) sees the right side
 
 
@@ -27,7 +27,7 @@ def test_registry_lists_the_vehicles():
 
 
 def test_elf4_side_view_is_the_papers_size(elf4):
-    # MODEL.md §8: body 289.5 x 180 mm, with propellers 490 x 194 mm, seen from the side
+    # docs/physics.md#targets-and-reflectance: body 289.5 x 180 mm, with propellers 490 x 194 mm, seen from the side
     W, H = side_extent_m(elf4.points(0.0, which="body"))
     assert (W, H) == pytest.approx(ELF4_BODY_SIDE_M, abs=1e-3)
     assert (W, H) == pytest.approx((0.2895, 0.180), abs=1e-3)
@@ -235,7 +235,7 @@ def test_from_config_applies_the_target_fields():
     assert plate.parts[0].reflectance == 0.8 and plate.extent_body_m == pytest.approx((0.0, 0.5))
 
 
-@pytest.mark.skipif(not IRIS.is_file(), reason="../shared/meshes/iris.stl not present")
+@pytest.mark.skipif(not IRIS.is_file(), reason="meshes/iris.stl not present")
 def test_iris_mesh_loads_in_metres():
     (part,) = targets.load_mesh(IRIS)
     ext = np.sort(np.ptp(part.mesh.vertices, axis=0))

@@ -36,7 +36,7 @@ def test_isolated_blob_same_mode_as_cv2_meanshift(np_rng):
     ``x + w/2`` (its window "centre", in the corner convention) is within half a pixel
     of the centroid. Ours is subpixel and converges on the centroid itself. So the
     windows agree to +-0.5 px in OpenCV's convention, and in pixel-centre coordinates
-    (MODEL.md §1) OpenCV's window centre ``x + (w - 1)/2`` sits half a pixel up-left of
+    (docs/architecture.md#image-coordinates) OpenCV's window centre ``x + (w - 1)/2`` sits half a pixel up-left of
     the mode on average.
     """
     biases = []

@@ -1,6 +1,6 @@
 """``range-gated``: drawn Gm-APD histograms whose answer is known (fixed seeds).
 
-Frames are drawn from the detector law of MODEL.md §5: per pixel and bin the mean primary
+Frames are drawn from the detector law of docs/physics.md#first-photon-law: per pixel and bin the mean primary
 events ``N_k = b / K + s * pulse_k`` (background ``b`` per gate spread uniformly, signal
 ``s`` per pulse times a bin-integrated Gaussian pulse of ``SIGMA_BINS`` at a known bin),
 first-photon probabilities ``P_k = exp(-sum_{j<k} N_j) (1 - exp(-N_k))`` and the frame
