@@ -3,7 +3,8 @@
 The air between the sensor and the end of the range gate scatters part of every pulse
 back. For the co-located (monostatic, co-axial) flood beam of :mod:`sim.render`, the
 expected photons per pulse at a pixel from the range shell ``[r, r + dr]`` are
-(MODEL.md §4; Measures, Laser Remote Sensing, 1984, eq. 7.2)::
+(docs/physics_added.md#atmospheric-backscatter;
+Measures, Laser Remote Sensing, 1984, eq. 7.2)::
 
     dN = I_0 f(theta_pix) beta_pi O(pixel) Omega_pix A_rx eta_rx T(r)^2 / (h nu r^2) dr
 

@@ -1,5 +1,5 @@
 """Receiver optics: geometric defocus and diffraction blur of the signal image
-(``sensor.focus_distance_m``, ``sensor.diffraction``; docs/physics_added.md).
+(``sensor.focus_distance_m``, ``sensor.diffraction``; docs/physics_added.md#filter-and-receiver-optics).
 
 Defocus (geometric optics, thin lens)
     A lens of aperture D focused at ``R_f`` images a point at range R as a uniform disc

@@ -1,6 +1,6 @@
 """Angular distribution of the ambient light at the laser wavelength: the CIE standard
 skies, a Lambertian ground, and the irradiance they give a tilted surface
-(``atmosphere.sky_distribution = "cie"``; docs/physics_added.md).
+(``atmosphere.sky_distribution = "cie"``; docs/physics_added.md#sky-radiance-by-direction-and-the-ground).
 
 The total levels are those of :func:`sim.radiometry.sky_model` (global horizontal
 spectral irradiance ``E_h`` from the illuminance; for a clear sky the diffuse horizontal

@@ -1,6 +1,6 @@
 """Haze backscatter (sim.backscatter) against the single-scatter lidar equation: the
 1/r^2 T^2 shape, the absolute level, the surfaces that hide the air behind them, and
-its pile-up in the detector (MODEL.md §4)."""
+its pile-up in the detector (docs/physics_added.md)."""
 import math
 from pathlib import Path
 
@@ -63,7 +63,7 @@ def test_renderer_backscatter_matches_the_lidar_equation():
     rc = lo + dr / 2
     flat = bs.profile[inner] * rc[inner] ** 2 * np.exp(2 * sigma * rc[inner])
     assert flat.std() / flat.mean() < 1e-3
-    # absolute level (MODEL.md §4): ~55 photoelectrons per pulse per pixel in the gate
+    # absolute level (the hand-worked 0.5 mJ example of docs/physics_added.md): ~55 photoelectrons per pulse per pixel in the gate
     pe = bs.per_pulse()[32, 32] * scn.detector.pde * scn.detector.fill_factor
     assert pe == pytest.approx(55.0, rel=0.05)
     assert pe == pytest.approx(k * haze.shell_integral(36.0, 51.0, sigma) * 0.21, rel=2e-3)

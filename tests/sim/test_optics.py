@@ -1,5 +1,5 @@
 """Receiver optics (sim.optics): defocus disc and Airy pattern against their closed
-forms, photons conserved, and the blur the renderer applies (MODEL.md §4)."""
+forms, photons conserved, and the blur the renderer applies (docs/physics_added.md)."""
 import math
 
 import numpy as np

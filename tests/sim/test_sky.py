@@ -1,5 +1,5 @@
 """CIE skies and the ground (sim.sky, atmosphere.sky_distribution = "cie") against their
-closed forms, and the background the renderer then sees per pixel direction (MODEL.md §3)."""
+closed forms, and the background the renderer then sees per pixel direction (docs/physics_added.md)."""
 import math
 from pathlib import Path
 
