@@ -107,6 +107,7 @@ from . import radiometry
 from .atmosphere import extinction_per_m
 from .backend import set_variant
 from .constants import C_M_PER_S
+from . import targets
 from .frame import Truth
 from .targets import Part, Target
 from .truth import Camera, make_truth, pose_matrix, transform_points
@@ -153,8 +154,6 @@ class RenderResult:
 
 def scenario_target(scenario):
     """The :class:`sim.targets.Target` of ``scenario.target`` (built-in model or mesh)."""
-    from . import targets
-
     return targets.from_config(scenario.target)
 
 
@@ -176,6 +175,13 @@ def gaussian_kernel(sigma_bins: float, support_sigma: float = PULSE_SUPPORT_SIGM
     d = np.arange(-m, m + 1, dtype=float)
     k = ndtr((d + 0.5) / sigma_bins) - ndtr((d - 0.5) / sigma_bins)
     return k / k.sum()
+
+
+def signal_sampler(spp: int) -> dict:
+    """Mitsuba sampler of the signal pass: ``stratified`` when ``spp`` is a power of 4
+    (1, 4, 16, 64, 256, ...), ``independent`` otherwise."""
+    pow4 = spp > 0 and (spp & (spp - 1)) == 0 and (spp.bit_length() - 1) % 2 == 0
+    return {"type": "stratified" if pow4 else "independent", "sample_count": spp}
 
 
 class Renderer:
@@ -224,8 +230,6 @@ class Renderer:
             self.target = Target("parts", tuple(parts), tuple(True for _ in parts))
         self.parts = list(self.target.parts)
         if objects is None:
-            from . import targets
-
             objects = [targets.from_config(o.target) for o in getattr(scenario, "objects", ())]
             self._object_poses = [pose_matrix(o.target.position_m, o.target.orientation_deg)
                                   for o in getattr(scenario, "objects", ())]
@@ -255,7 +259,18 @@ class Renderer:
         self.intensity_j_per_sr = radiometry.scenario_intensity_j_per_sr(scenario)
         self.sky_rate_hz = float(radiometry.scenario_background_rate_hz(scenario, self.sky.sky_radiance))
 
-        # fine time grid: gate widened by the pulse support on each side
+        self._init_time_grid()
+        spp = scenario.render.spp
+        self._sampler = signal_sampler(spp)
+        self.spp = spp
+
+        self._windows = [w for w in WINDOW_SIZES_PX if w < self.pixels] + [self.pixels]
+        self._build_scene()
+
+    def _init_time_grid(self) -> None:
+        """The fine time grid: the gate widened by the pulse support on each side, in
+        ``time_oversample`` sub-bins per TDC bin, and the pulse kernel on it."""
+        las, det = self.scenario.laser, self.scenario.detector
         ovs = self.time_oversample
         sigma_fine = las.pulse_sigma_s / (det.tdc_bin_s / ovs)
         self._kernel = gaussian_kernel(sigma_fine)
@@ -266,14 +281,6 @@ class Renderer:
         self._fine_opl = bin_opl / ovs
         self._bin_opl = bin_opl
         self._set_gate_opl(det.gate_start_m)
-
-        spp = scenario.render.spp
-        pow4 = spp > 0 and (spp & (spp - 1)) == 0 and (spp.bit_length() - 1) % 2 == 0
-        self._sampler = {"type": "stratified" if pow4 else "independent", "sample_count": spp}
-        self.spp = spp
-
-        self._windows = [w for w in WINDOW_SIZES_PX if w < self.pixels] + [self.pixels]
-        self._build_scene()
 
     def _set_gate_opl(self, gate_start_m: float) -> None:
         """Fine-grid start OPL and per-bin two-way transmission for a gate at ``gate_start_m``."""
@@ -350,6 +357,15 @@ class Renderer:
             sid = f"sensor_{w}"
             self._sensor_ids[w] = sid
             scene[sid] = self._sensor_dict(w, to_world)
+        self._add_meshes(scene)
+        self.scene = mi.load_dict(scene)
+        self.params = mi.traverse(self.scene)
+        self._sensors = {s.id(): s for s in self.scene.sensors()}
+        self.integrator = self.scene.integrator()
+        self._init_parameters(to_world)
+
+    def _add_meshes(self, scene: dict) -> None:
+        """Add a mesh per part of the target and of every object to the scene dict."""
         self._part_ids, self._meshes = [], []
         for i, part in enumerate(self.parts):
             pid = f"part{i}"
@@ -372,10 +388,10 @@ class Renderer:
         # every part and mesh in the scene (translucency of whatever a truth ray hits)
         self._all_parts = self.parts + [p for obj in self.objects for p in obj.parts]
         self._all_meshes = self._meshes + [m for ms in self._obj_meshes for m in ms]
-        self.scene = mi.load_dict(scene)
-        self.params = mi.traverse(self.scene)
-        self._sensors = {s.id(): s for s in self.scene.sensors()}
-        self.integrator = self.scene.integrator()
+
+    def _init_parameters(self, to_world) -> None:
+        """Write every per-frame parameter of the loaded scene once, and the geometry."""
+        mi = self.mi
         # Write every per-frame parameter once now: Mitsuba turns a parameter into an
         # opaque kernel input when it is first updated, so later frames reuse the kernels.
         for sid in self._sensor_ids.values():
@@ -515,12 +531,32 @@ class Renderer:
             configured poses).
         """
         t0 = time.perf_counter()
-        mi = self.mi
         if gate_start_m is not None:
             self.set_gate(gate_start_m)
         pose = target_pose(self.scenario) if pose is None else np.asarray(pose, float)
         transforms = self._placed_transforms(self.placed(pose, t_s) if placed is None else placed)
         verts = self._world_vertices(None, transforms)
+        motion, obj_verts = self._write_geometry(transforms, verts, t_s, object_poses)
+        crop = self.scenario.render.crop if crop is None else bool(crop)
+        all_verts = np.concatenate(verts)
+        window = self._window(np.concatenate([all_verts, *obj_verts]), crop)
+        signal, coverage, range_map, radiance, win = self._render_window(window, motion, seed)
+        background = radiometry.scenario_background_rate_hz(self.scenario, radiance).astype(np.float32)
+        truth = self._frame_truth(pose, t_s, all_verts, signal, coverage, range_map)
+        obj_xy = obj_rng = None
+        if self.objects:
+            origins = np.array([p[:3, 3] for p in self._object_poses], float)
+            obj_xy = self.camera.project(origins)[0]
+            obj_rng = np.linalg.norm(origins - self.camera.position_m, axis=1)
+        return RenderResult(signal, background, truth, win, time.perf_counter() - t0, obj_xy, obj_rng)
+
+    def _write_geometry(self, transforms: list[np.ndarray], verts: list[np.ndarray], t_s: float,
+                        object_poses) -> tuple[np.ndarray, list[np.ndarray]]:
+        """Bring the Mitsuba scene to the parts' ``transforms`` (world vertices ``verts``)
+        and the objects to ``object_poses`` at ``t_s``: a rigid motion of the target moves
+        the endpoints instead (returned as the (4, 4) ``motion``, identity when the
+        vertices were written); returns ``(motion, object world vertices (N_k, 3) each)``."""
+        mi = self.mi
         if self.objects:  # no rigid shortcut: moving the camera would move the objects
             motion = None if any(not np.array_equal(a, b) for a, b in zip(transforms, self._bvh_transforms)) else np.eye(4)
             if object_poses is None:
@@ -537,10 +573,13 @@ class Renderer:
                 self.params[f"{pid}.vertex_positions"] = mi.Float(v.astype(np.float32).ravel())
             self._bvh_transforms = transforms
             motion = np.eye(4)
-        crop = self.scenario.render.crop if crop is None else bool(crop)
-        all_verts = np.concatenate(verts)
-        window = self._window(np.concatenate([all_verts, *obj_verts]), crop)
+        return motion, obj_verts
 
+    def _render_window(self, window, motion: np.ndarray, seed: int):
+        """Render the crop ``window`` ((x0, y0, w) or None: out of view) with the endpoints
+        at ``motion^-1`` and paste it into full frames: signal (H, W, K) photons per pulse,
+        coverage (H, W), range map (H, W) [m], seen ambient radiance (H, W)
+        [W m^-2 sr^-1 nm^-1], and the window (x0, y0, w, h)."""
         H = W = self.pixels
         K = self.n_bins
         signal = np.zeros((H, W, K), np.float32)
@@ -571,8 +610,12 @@ class Renderer:
             range_map[ys, xs] = rng_w
             radiance[ys, xs] = rad_w
             win = (ox, oy, w, w)
+        return signal, coverage, range_map, radiance, win
 
-        background = radiometry.scenario_background_rate_hz(self.scenario, radiance).astype(np.float32)
+    def _frame_truth(self, pose: np.ndarray, t_s: float, all_verts: np.ndarray, signal: np.ndarray,
+                     coverage: np.ndarray, range_map: np.ndarray) -> Truth:
+        """The primary target's :class:`Truth` of a rendered frame (``visible``: it
+        covers a pixel and returns >= 1 expected signal photoelectron per frame)."""
         det = self.scenario.detector
         total = self._primary_signal(signal, range_map) if self.objects else float(signal.sum(dtype=np.float64))
         pe_per_frame = total * det.pde * det.fill_factor * det.pulses_per_frame
@@ -580,15 +623,9 @@ class Renderer:
         sen = self.scenario.sensor
         size_body = self.target.image_extent_m(t_s, pose, sen.position_m, which="body", up=sen.up)[:2]
         size_deployed = self.target.image_extent_m(t_s, pose, sen.position_m, which="deployed", up=sen.up)[:2]
-        truth = make_truth(self.camera, origin_m=pose[:3, 3], vertices_m=all_verts, size_body_m=size_body,
-                           size_deployed_m=size_deployed, coverage=coverage, range_map_m=range_map,
-                           visible=visible)
-        obj_xy = obj_rng = None
-        if self.objects:
-            origins = np.array([p[:3, 3] for p in self._object_poses], float)
-            obj_xy = self.camera.project(origins)[0]
-            obj_rng = np.linalg.norm(origins - self.camera.position_m, axis=1)
-        return RenderResult(signal, background, truth, win, time.perf_counter() - t0, obj_xy, obj_rng)
+        return make_truth(self.camera, origin_m=pose[:3, 3], vertices_m=all_verts, size_body_m=size_body,
+                          size_deployed_m=size_deployed, coverage=coverage, range_map_m=range_map,
+                          visible=visible)
 
     def _primary_signal(self, signal: np.ndarray, range_map: np.ndarray) -> float:
         """Signal photons per pulse of the primary target's pixels within the pulse support
@@ -656,57 +693,13 @@ class Renderer:
         mi, dr = self.mi, self._dr
         g = self.grid_for_window(w)
         n_s = g * g
-        sensor = self._sensors[sid]
-        sun = self.sky.sun_irradiance > 0
         with dr.suspend_grad():
-            idx = dr.arange(mi.UInt32, w * w * n_s)  # pixel-major: (row, col, sub-row, sub-col)
-            pix = idx // n_s
-            sub = idx - pix * n_s
-            iy = pix // w
-            ix = pix - iy * w
-            sy = sub // g
-            sx = sub - sy * g
-            pcg = mi.PCG32(size=w * w * n_s, initstate=dr.opaque(mi.UInt64, (int(seed) * 0x9E3779B97F4A7C15 + 0x7275) % 2**64),
-                           initseq=mi.UInt64(idx))
-            jx, jy = pcg.next_float32(), pcg.next_float32()
-            inv_g, inv_w = dr.opaque(mi.Float, 1.0 / g), dr.opaque(mi.Float, 1.0 / w)
-            u = (mi.Float(ix) + (mi.Float(sx) + jx) * inv_g) * inv_w
-            v = (mi.Float(iy) + (mi.Float(sy) + jy) * inv_g) * inv_w
-            ray, _ = sensor.sample_ray(0.0, 0.5, mi.Point2f(u, v), mi.Point2f(0.5, 0.5))
+            ray = self._truth_rays(sid, w, g, seed)
             si = self.scene.ray_intersect(ray)
             hit = si.is_valid()
             rho = mi.Float(si.bsdf().eval_diffuse_reflectance(si, hit)[0])  # reflectance * opacity
-            opacity = mi.Float(1.0)
-            for part, mesh in zip(self._all_parts, self._all_meshes):
-                o = float(getattr(part, "opacity", 1.0))
-                if o < 1.0:
-                    opacity = dr.select(si.shape == mi.ShapePtr(mesh), dr.opaque(mi.Float, o), opacity)
-            opacity = dr.select(hit, opacity, 0.0)
-            cover = opacity  # the truth counts the primary target's surfaces only
-            if self.objects:
-                mine = si.shape == mi.ShapePtr(self._meshes[0])
-                for mesh in self._meshes[1:]:
-                    mine |= si.shape == mi.ShapePtr(mesh)
-                cover = dr.select(mine, opacity, 0.0)
-            # the sensor carries the inverse of the target's rigid motion (render): so do the
-            # camera position and the sun direction here
-            inv = np.linalg.inv(self._endpoint_motion[f"{sid}.to_world"])
-            cam_m = inv[:3, :3] @ np.asarray(self.camera.position_m, float) + inv[:3, 3]
-            cam = mi.Point3f(*(dr.opaque(mi.Float, float(c)) for c in cam_m))
-            dist = dr.select(hit, dr.norm(si.p - cam), 0.0)
-            t = dr.exp(-dr.opaque(mi.Float, self.sigma_ext_per_m) * dist)  # Koschmieder airlight
-            l_sky = dr.opaque(mi.Float, self.sky.sky_radiance)
-            l_tgt = rho * l_sky  # uniform dome over the sphere: rho / pi * (pi L_sky)
-            if sun:
-                n = dr.select(dr.dot(si.n, ray.d) > 0, -si.n, si.n)  # normal towards the viewer
-                s = mi.Vector3f(*(dr.opaque(mi.Float, float(c)) for c in inv[:3, :3] @ np.asarray(self.sky.sun_direction, float)))
-                cos_s = dr.maximum(dr.dot(n, s), 0.0)
-                lit = hit & (cos_s > 0)
-                shadowed = self.scene.ray_test(si.spawn_ray(s), lit)
-                e_sun = dr.opaque(mi.Float, self.sky.sun_irradiance / math.pi)
-                l_tgt += dr.select(lit & ~shadowed, rho * e_sun * cos_s, 0.0)
-            # a translucent part lets (1 - opacity) of the sky behind it through
-            seen = dr.select(hit, t * (l_tgt + (1 - opacity) * l_sky) + (1 - t) * l_sky, l_sky)
+            opacity, cover = self._hit_opacity(si, hit)
+            dist, seen = self._seen_radiance(sid, ray, si, hit, rho, opacity)
             weighted = cover * dist
             # one ray-casting kernel for the three sums (each block_sum evaluates its
             # input on its own, which would trace every ray three times)
@@ -721,3 +714,71 @@ class Renderer:
         coverage = (nh / n_s).astype(np.float32)
         radiance = np.asarray(sum_seen, np.float64).reshape(w, w) / n_s
         return coverage, rng_map.astype(np.float32), radiance
+
+    def _truth_rays(self, sid: str, w: int, g: int, seed: int):
+        """Dr.Jit rays of the truth pass through the ``w`` x ``w`` window sensor ``sid``:
+        ``g x g`` jittered-stratified rays per pixel, pixel-major (row, col, sub-row,
+        sub-col), the jitter seeded by ``seed``."""
+        mi, dr = self.mi, self._dr
+        n_s = g * g
+        sensor = self._sensors[sid]
+        idx = dr.arange(mi.UInt32, w * w * n_s)  # pixel-major: (row, col, sub-row, sub-col)
+        pix = idx // n_s
+        sub = idx - pix * n_s
+        iy = pix // w
+        ix = pix - iy * w
+        sy = sub // g
+        sx = sub - sy * g
+        pcg = mi.PCG32(size=w * w * n_s, initstate=dr.opaque(mi.UInt64, (int(seed) * 0x9E3779B97F4A7C15 + 0x7275) % 2**64),
+                       initseq=mi.UInt64(idx))
+        jx, jy = pcg.next_float32(), pcg.next_float32()
+        inv_g, inv_w = dr.opaque(mi.Float, 1.0 / g), dr.opaque(mi.Float, 1.0 / w)
+        u = (mi.Float(ix) + (mi.Float(sx) + jx) * inv_g) * inv_w
+        v = (mi.Float(iy) + (mi.Float(sy) + jy) * inv_g) * inv_w
+        ray, _ = sensor.sample_ray(0.0, 0.5, mi.Point2f(u, v), mi.Point2f(0.5, 0.5))
+        return ray
+
+    def _hit_opacity(self, si, hit):
+        """Opacity of the surface each truth ray hits (0 for a miss), and the coverage it
+        adds: the opacity when the surface is the primary target's, else 0."""
+        mi, dr = self.mi, self._dr
+        opacity = mi.Float(1.0)
+        for part, mesh in zip(self._all_parts, self._all_meshes):
+            o = float(getattr(part, "opacity", 1.0))
+            if o < 1.0:
+                opacity = dr.select(si.shape == mi.ShapePtr(mesh), dr.opaque(mi.Float, o), opacity)
+        opacity = dr.select(hit, opacity, 0.0)
+        cover = opacity  # the truth counts the primary target's surfaces only
+        if self.objects:
+            mine = si.shape == mi.ShapePtr(self._meshes[0])
+            for mesh in self._meshes[1:]:
+                mine |= si.shape == mi.ShapePtr(mesh)
+            cover = dr.select(mine, opacity, 0.0)
+        return opacity, cover
+
+    def _seen_radiance(self, sid: str, ray, si, hit, rho, opacity):
+        """Distance from the sensor to each truth ray's hit [m] (0 for a miss) and the
+        ambient radiance the ray sees [W m^-2 sr^-1 nm^-1]: the sky, or the target lit by
+        the sky dome (and the sun) through the atmosphere with Koschmieder's airlight."""
+        mi, dr = self.mi, self._dr
+        sun = self.sky.sun_irradiance > 0
+        # the sensor carries the inverse of the target's rigid motion (render): so do the
+        # camera position and the sun direction here
+        inv = np.linalg.inv(self._endpoint_motion[f"{sid}.to_world"])
+        cam_m = inv[:3, :3] @ np.asarray(self.camera.position_m, float) + inv[:3, 3]
+        cam = mi.Point3f(*(dr.opaque(mi.Float, float(c)) for c in cam_m))
+        dist = dr.select(hit, dr.norm(si.p - cam), 0.0)
+        t = dr.exp(-dr.opaque(mi.Float, self.sigma_ext_per_m) * dist)  # Koschmieder airlight
+        l_sky = dr.opaque(mi.Float, self.sky.sky_radiance)
+        l_tgt = rho * l_sky  # uniform dome over the sphere: rho / pi * (pi L_sky)
+        if sun:
+            n = dr.select(dr.dot(si.n, ray.d) > 0, -si.n, si.n)  # normal towards the viewer
+            s = mi.Vector3f(*(dr.opaque(mi.Float, float(c)) for c in inv[:3, :3] @ np.asarray(self.sky.sun_direction, float)))
+            cos_s = dr.maximum(dr.dot(n, s), 0.0)
+            lit = hit & (cos_s > 0)
+            shadowed = self.scene.ray_test(si.spawn_ray(s), lit)
+            e_sun = dr.opaque(mi.Float, self.sky.sun_irradiance / math.pi)
+            l_tgt += dr.select(lit & ~shadowed, rho * e_sun * cos_s, 0.0)
+        # a translucent part lets (1 - opacity) of the sky behind it through
+        seen = dr.select(hit, t * (l_tgt + (1 - opacity) * l_sky) + (1 - t) * l_sky, l_sky)
+        return dist, seen
