@@ -252,6 +252,58 @@ def _validate_rng(rng) -> np.random.Generator:
 # --------------------------------------------------------------------------------------
 # the detector
 # --------------------------------------------------------------------------------------
+def defect_map(config: DetectorConfig, shape: tuple[int, int], seed: int | np.random.SeedSequence
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The fixed defect map of an array: ``(dead, hot, dcr_hz)``, (H, W) bool, bool and
+    float64 [Hz] (read-only; a dead pixel is never hot and has no dark counts), drawn from
+    the ``DEFECT_STREAM`` child of ``seed`` (a non-negative int or a SeedSequence)."""
+    if isinstance(seed, np.random.SeedSequence):
+        ss = np.random.SeedSequence(seed.entropy, spawn_key=(*seed.spawn_key, DEFECT_STREAM))
+    elif isinstance(seed, (int, np.integer)) and not isinstance(seed, bool) and seed >= 0:
+        ss = np.random.SeedSequence(int(seed), spawn_key=(DEFECT_STREAM,))
+    else:
+        raise ValueError(f"seed: expected a non-negative int or SeedSequence, got {seed!r}")
+    drng = np.random.default_rng(ss)
+    dead = drng.random(shape) < config.dead_pixel_fraction
+    hot = (drng.random(shape) < config.hot_pixel_fraction) & ~dead
+    dcr = np.where(hot, config.hot_pixel_rate_hz, config.dark_count_rate_hz).astype(np.float64)
+    dcr[dead] = 0.0
+    for a in (dead, hot, dcr):
+        a.flags.writeable = False
+    return dead, hot, dcr
+
+
+def crosstalk_neighbours(dead: np.ndarray) -> np.ndarray:
+    """(H W 4,) int64: the crosstalk target of (source pixel, direction up/down/left/right)
+    at ``4 source + direction`` (row-major pixels), -1 where there is none or either pixel
+    is dead (``dead``: (H, W) bool)."""
+    h, w = dead.shape
+    n_pixels = h * w
+    r, c = np.divmod(np.arange(n_pixels), w)
+    nbr = np.full((n_pixels, 4), -1, np.int64)
+    for d, (dr, dc) in enumerate(((-1, 0), (1, 0), (0, -1), (0, 1))):
+        ok = (r + dr >= 0) & (r + dr < h) & (c + dc >= 0) & (c + dc < w)
+        nbr[ok, d] = (r[ok] + dr) * w + c[ok] + dc
+    nbr[dead.ravel()] = -1  # a dead pixel fires nobody (it never fires anyway)
+    nbr[np.isin(nbr, np.flatnonzero(dead.ravel()))] = -1  # ... and is fired by nobody
+    return nbr.ravel()
+
+
+def bernoulli_positions(n_slots: int, p: float, rng) -> np.ndarray:
+    """Sorted positions of the successes of n_slots Bernoulli(p) trials, drawn by
+    geometric skipping (cost ~ n_slots p)."""
+    pos = []
+    last = -1  # position of the last success drawn so far
+    while last < n_slots:
+        rest = (n_slots - last - 1) * p  # expected successes still to come
+        size = int(rest + 6 * math.sqrt(rest) + 64)
+        g = np.cumsum(rng.geometric(p, size=size), dtype=np.int64) + last
+        pos.append(g)
+        last = int(g[-1])
+    idx = np.concatenate(pos)
+    return idx[idx < n_slots]
+
+
 class Detector:
     """A Gm-APD array: configuration, fixed defect map, and the two frame samplers.
 
@@ -305,35 +357,13 @@ class Detector:
         self.efficiency = config.pde * config.fill_factor
         self.crosstalk = config.crosstalk_probability
 
-        if isinstance(seed, np.random.SeedSequence):
-            ss = np.random.SeedSequence(seed.entropy, spawn_key=(*seed.spawn_key, DEFECT_STREAM))
-        elif isinstance(seed, (int, np.integer)) and not isinstance(seed, bool) and seed >= 0:
-            ss = np.random.SeedSequence(int(seed), spawn_key=(DEFECT_STREAM,))
-        else:
-            raise ValueError(f"seed: expected a non-negative int or SeedSequence, got {seed!r}")
-        drng = np.random.default_rng(ss)
-        self.dead = drng.random(shape) < config.dead_pixel_fraction
-        self.hot = (drng.random(shape) < config.hot_pixel_fraction) & ~self.dead
-        dcr = np.where(self.hot, config.hot_pixel_rate_hz, config.dark_count_rate_hz).astype(np.float64)
-        dcr[self.dead] = 0.0
-        self.dcr_hz = dcr
-        for a in (self.dead, self.hot, self.dcr_hz):
-            a.flags.writeable = False
+        self.dead, self.hot, self.dcr_hz = defect_map(config, shape, seed)
 
         self.jitter_offsets, self.jitter_weights = jitter_kernel(config.timing_jitter_ps / config.tdc_bin_ps)
         self._jitter_sampler = (_DiscreteSampler(self.jitter_weights, self.jitter_offsets)
                                 if self.jitter_offsets.size > 1 else None)
         self._jitter_half = int(self.jitter_offsets[-1])
-        # crosstalk target of (source pixel, direction up/down/left/right), -1 if none or dead
-        h, w = self.shape
-        r, c = np.divmod(np.arange(self.n_pixels), w)
-        nbr = np.full((self.n_pixels, 4), -1, np.int64)
-        for d, (dr, dc) in enumerate(((-1, 0), (1, 0), (0, -1), (0, 1))):
-            ok = (r + dr >= 0) & (r + dr < h) & (c + dc >= 0) & (c + dc < w)
-            nbr[ok, d] = (r[ok] + dr) * w + c[ok] + dc
-        nbr[self.dead.ravel()] = -1  # a dead pixel fires nobody (it never fires anyway)
-        nbr[np.isin(nbr, np.flatnonzero(self.dead.ravel()))] = -1  # ... and is fired by nobody
-        self._nbr = nbr.ravel()
+        self._nbr = crosstalk_neighbours(self.dead)
         self._hist_dtype = histogram_dtype(self.pulses)
 
     def __repr__(self) -> str:
@@ -517,21 +547,6 @@ class Detector:
         b[b.astype(np.uint64) >= k] = k
         return b
 
-    @staticmethod
-    def _bernoulli_positions(n_slots: int, p: float, rng) -> np.ndarray:
-        """Sorted positions of the successes of n_slots Bernoulli(p) trials, drawn by
-        geometric skipping (cost ~ n_slots p)."""
-        pos = []
-        last = -1  # position of the last success drawn so far
-        while last < n_slots:
-            rest = (n_slots - last - 1) * p  # expected successes still to come
-            size = int(rest + 6 * math.sqrt(rest) + 64)
-            g = np.cumsum(rng.geometric(p, size=size), dtype=np.int64) + last
-            pos.append(g)
-            last = int(g[-1])
-        idx = np.concatenate(pos)
-        return idx[idx < n_slots]
-
     def _coin_edges(self, n_pulses: int, rng) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Successful crosstalk coins over (pulse, source, direction), sparse.
 
@@ -539,7 +554,7 @@ class Detector:
         and is not dead (a coin is a Bernoulli(p) per pulse and directed edge; the
         successes are found by geometric skipping, so the cost is ~ 4 M H W p).
         """
-        idx = self._bernoulli_positions(n_pulses * self.n_pixels * 4, self.crosstalk, rng)
+        idx = bernoulli_positions(n_pulses * self.n_pixels * 4, self.crosstalk, rng)
         per_pulse = self.n_pixels * 4
         m = idx // per_pulse
         rem = idx - m * per_pulse  # = 4 source + direction
@@ -590,22 +605,8 @@ class Detector:
         sig_bins = self._bisect(law, np.repeat(np.arange(law.sig_pix.size), c_sig), rng.random(int(sig_starts[-1])))
         for p0 in range(0, npx, chunk):
             p1 = min(npx, p0 + chunk)
-            c = counts[p0:p1]
-            n = int(starts[p1] - starts[p0])
-            # background-only pixels: truncated geometric by inverse CDF
-            x = rng.random(n)
-            x *= np.repeat(-law.pf_bg[p0:p1], c)
-            np.log1p(x, out=x)
-            x *= np.repeat(law.neg_inv_n[p0:p1], c)
-            np.minimum(x, k - 0.5, out=x)
-            j0, j1 = np.searchsorted(law.sig_pix, [p0, p1])
-            if sig_starts[j1] > sig_starts[j0]:
-                cs = c_sig[j0:j1]
-                first = np.repeat(starts[law.sig_pix[j0:j1]] - starts[p0] - (sig_starts[j0:j1] - sig_starts[j0]), cs)
-                x[first + np.arange(int(cs.sum()))] = sig_bins[sig_starts[j0]:sig_starts[j1]]
-            if self._jitter_sampler is not None:
-                x += self._jitter_sampler.draw(rng, n)
-            x += np.repeat(offsets[:p1 - p0], c)
+            x = self._block_bins(law, p0, p1, counts, starts, c_sig, sig_starts, sig_bins, rng)
+            x += np.repeat(offsets[:p1 - p0], counts[p0:p1])
             local = np.bincount(x.astype(np.intp), minlength=(p1 - p0) * width)
             out[p0:p1] = local.reshape(p1 - p0, width)[:, half:half + k]
         if xt_pix is not None and xt_pix.size:
@@ -615,6 +616,31 @@ class Detector:
             flat = out.reshape(-1)
             flat[uniq] += cnt.astype(out.dtype)
         return out.reshape(*self.shape, k)
+
+    def _block_bins(self, law: _Law, p0: int, p1: int, counts: np.ndarray, starts: np.ndarray,
+                    c_sig: np.ndarray, sig_starts: np.ndarray, sig_bins: np.ndarray, rng) -> np.ndarray:
+        """Jittered bins (float64, in ``-L .. K - 0.5 + L``) of the ``counts[p0:p1]``
+        primary detections of pixels ``p0 .. p1 - 1``, pixel by pixel: background-only
+        pixels by the inverse CDF of their truncated geometric law, signal-bearing pixels
+        from their pre-drawn ``sig_bins`` (``c_sig`` per pixel of ``law.sig_pix``, from
+        ``sig_starts``); ``starts`` are the cumulative ``counts``."""
+        k = self.n_bins
+        c = counts[p0:p1]
+        n = int(starts[p1] - starts[p0])
+        # background-only pixels: truncated geometric by inverse CDF
+        x = rng.random(n)
+        x *= np.repeat(-law.pf_bg[p0:p1], c)
+        np.log1p(x, out=x)
+        x *= np.repeat(law.neg_inv_n[p0:p1], c)
+        np.minimum(x, k - 0.5, out=x)
+        j0, j1 = np.searchsorted(law.sig_pix, [p0, p1])
+        if sig_starts[j1] > sig_starts[j0]:
+            cs = c_sig[j0:j1]
+            first = np.repeat(starts[law.sig_pix[j0:j1]] - starts[p0] - (sig_starts[j0:j1] - sig_starts[j0]), cs)
+            x[first + np.arange(int(cs.sum()))] = sig_bins[sig_starts[j0]:sig_starts[j1]]
+        if self._jitter_sampler is not None:
+            x += self._jitter_sampler.draw(rng, n)
+        return x
 
     def _crosstalk_pairs(self, law: _Law, rng) -> tuple[np.ndarray, np.ndarray]:
         """(pixel, pre-jitter bin) of each (pixel, pulse) that receives a crosstalk candidate.
@@ -634,7 +660,7 @@ class Detector:
             fire = np.flatnonzero(rng.random(cur.size) < law.p_fire[cur])  # own primary
             t_node[fire] = self._sample_bins(law, cur[fire], rng.random(fire.size))
             levels.append((t_node, parent))
-            pos = self._bernoulli_positions(cur.size * 4, self.crosstalk, rng)  # coins w -> cur
+            pos = bernoulli_positions(cur.size * 4, self.crosstalk, rng)  # coins w -> cur
             node = pos >> 2
             w = self._nbr[cur[node] * 4 + (pos & 3)]
             ok = np.flatnonzero((w >= 0) & (w != excl[node]))  # not back to the node's target
@@ -683,31 +709,37 @@ class Detector:
         chunk = max(1, _PULSE_CHUNK_ELEMS // npx)
         parts = []
         for m0 in range(0, m_, chunk):
-            c = min(chunk, m_ - m0)
-            fired = np.flatnonzero(rng.random((c, npx)) < law.p_fire)  # own primary, per pulse
-            t = np.full(c * npx, k, np.int32)
-            t[fired] = self._sample_bins(law, fired % npx, rng.random(fired.size))
-            if self.crosstalk > 0:
-                pm, src, dst = self._coin_edges(c, rng)
-                src = pm * npx + src
-                dst = pm * npx + dst
-                while True:  # T_v = min(T_v, T_u) over successful coins u -> v, to the fixed point
-                    ts = t[src]
-                    upd = ts < t[dst]
-                    if not upd.any():
-                        break
-                    np.minimum.at(t, dst[upd], ts[upd])
-            idx = np.flatnonzero(t < k)
-            b = self._jitter(t[idx].astype(np.int64), rng)
-            keep = b < k
-            idx, b = idx[keep], b[keep]
-            pulse, pix = np.divmod(idx, npx)
+            pulse, pix, b = self._pulse_events(law, min(chunk, m_ - m0), rng)
             parts.append((pulse + m0, pix, b))
         pulse = np.concatenate([p[0] for p in parts]).astype(np.uint32)
         pix = np.concatenate([p[1] for p in parts])
         b = np.concatenate([p[2] for p in parts]).astype(np.uint32)
         row, col = np.divmod(pix, self.shape[1])
         return Events(pulse, row.astype(np.uint16), col.astype(np.uint16), b, self.shape, k, m_)
+
+    def _pulse_events(self, law: _Law, c: int, rng) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The recorded detections of ``c`` pulses: (pulse within them, pixel, bin), int64
+        each, sorted by (pulse, pixel); crosstalk exact (to the fixed point of the coins)."""
+        npx, k = self.n_pixels, self.n_bins
+        fired = np.flatnonzero(rng.random((c, npx)) < law.p_fire)  # own primary, per pulse
+        t = np.full(c * npx, k, np.int32)
+        t[fired] = self._sample_bins(law, fired % npx, rng.random(fired.size))
+        if self.crosstalk > 0:
+            pm, src, dst = self._coin_edges(c, rng)
+            src = pm * npx + src
+            dst = pm * npx + dst
+            while True:  # T_v = min(T_v, T_u) over successful coins u -> v, to the fixed point
+                ts = t[src]
+                upd = ts < t[dst]
+                if not upd.any():
+                    break
+                np.minimum.at(t, dst[upd], ts[upd])
+        idx = np.flatnonzero(t < k)
+        b = self._jitter(t[idx].astype(np.int64), rng)
+        keep = b < k
+        idx, b = idx[keep], b[keep]
+        pulse, pix = np.divmod(idx, npx)
+        return pulse, pix, b
 
     # ---------------------------------------------------------------- dispatch
     def sample(self, signal_photons, background_rate_hz, rng: np.random.Generator) -> DetectorOutput:

@@ -58,12 +58,13 @@ from typing import TYPE_CHECKING, Annotated, Callable, Literal
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from .pose import pixel_to_world, rotation_ypr, transform
+from .camera import Camera
+from .pose import rotation_ypr, transform
 
 if TYPE_CHECKING:  # scenario imports this module
     from .scenario import Scenario, SensorConfig
 
-__all__ = ["FlightConfig", "Pose", "Trajectory", "trajectory", "frame_times", "frame_time_s", "G_M_S2", "STREAM"]
+__all__ = ["FlightConfig", "Pose", "Trajectory", "trajectory", "frame_times", "G_M_S2", "STREAM"]
 
 G_M_S2 = 9.80665  # standard gravity [m/s^2]
 STREAM = 0x464C4954  # "FLIT": the flight's random stream, apart from the detector's per-frame streams
@@ -421,7 +422,8 @@ class Trajectory:
             return _Static(p_cfg)
         yaw0 = f.yaw_deg if f.yaw_deg is not None else self.orientation_deg[0]
         look0 = self.look_at(0.0) if f.follow_lag_s is None else None  # follow: not used by these kinds
-        centre = ((sensor.pixels - 1) / 2, (sensor.pixels - 1) / 2)
+        camera = Camera.from_sensor(sensor, look0)
+        centre = (camera.centre_px, camera.centre_px)
         if f.kind == "hover":
             return _Hover(f.position_m if f.position_m is not None else p_cfg, yaw0)
         if f.kind == "waypoints":
@@ -433,15 +435,15 @@ class Trajectory:
             return _Turn(p0, yaw0, f.speed_m_s, f.radius_m, f.direction or "left", f.turn_angle_deg, f.straight_m or 0.0)
         if f.kind == "drift":
             rng_m = f.range_m if f.range_m is not None else float(np.linalg.norm(p_cfg - self._sensor_pos))
-            p0 = pixel_to_world(sensor, f.start_px if f.start_px is not None else centre, rng_m, look_at_m=look0)
-            p1 = pixel_to_world(sensor, f.end_px, rng_m, look_at_m=look0)
+            p0 = camera.point_at(f.start_px if f.start_px is not None else centre, rng_m)
+            p1 = camera.point_at(f.end_px, rng_m)
             d = p1 - p0
             if np.linalg.norm(d) < 1e-9:
                 raise ValueError("flight.end_px: must differ from start_px")
             return _Line(p0, d / np.linalg.norm(d), f.speed_m_s)
         # approach / recede
         r0, r1 = f.ranges_m
-        u = pixel_to_world(sensor, f.los_px if f.los_px is not None else centre, 1.0, look_at_m=look0) - self._sensor_pos
+        u = camera.point_at(f.los_px if f.los_px is not None else centre, 1.0) - self._sensor_pos
         u /= np.linalg.norm(u)
         sgn = 1.0 if r1 > r0 else -1.0
         return _Line(self._sensor_pos + r0 * u, sgn * u, f.speed_m_s, abs(r1 - r0))
@@ -531,13 +533,8 @@ def trajectory(scn: Scenario, *, seed: int | None = None,
                       seed=scn.run.seed if seed is None else seed, look_at_fn=look_at_fn)
 
 
-def frame_time_s(scn: Scenario) -> float:
-    """Frame time ``pulses_per_frame / repetition_hz`` [s]."""
-    return scn.detector.pulses_per_frame / scn.laser.repetition_hz
-
-
 def frame_times(scn: Scenario, frames: int | None = None, *, start: int = 0) -> np.ndarray:
     """Mid-times ``(i + 0.5) T`` [s] of frames ``start .. start + frames - 1``
     (default all of ``scn.run.frames``)."""
     n = scn.run.frames if frames is None else int(frames)
-    return (np.arange(start, start + n) + 0.5) * frame_time_s(scn)
+    return (np.arange(start, start + n) + 0.5) * scn.frame_time_s

@@ -8,6 +8,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .camera import Camera
 from .scenario import Scenario
 from .store import ArraySpec
 
@@ -114,11 +115,7 @@ def preflight(scn: Scenario) -> None:
 def _rig_rotation(sensor, look_at_m) -> np.ndarray:
     """(3, 3) rotation taking the sensor pointed at ``look_at_m`` back to its initial
     pointing (``sensor.look_at_m``): world' = R (world - s) + s."""
-    from .pose import camera_basis
-
-    b0 = np.stack(camera_basis(sensor.position_m, sensor.look_at_m, sensor.up), axis=1)
-    b1 = np.stack(camera_basis(sensor.position_m, look_at_m, sensor.up), axis=1)
-    return b0 @ b1.T
+    return Camera.from_sensor(sensor).axes @ Camera.from_sensor(sensor, look_at_m).axes.T
 
 
 @dataclass(frozen=True)

@@ -110,12 +110,6 @@ def radiant_intensity_j_per_sr(pulse_energy_j: float, transmission: float, diver
     return pulse_energy_j * transmission / beam_solid_angle_sr(divergence_deg, profile)
 
 
-def pixel_solid_angle_sr(fov_deg: float, pixels: int) -> float:
-    """Solid angle of one pixel ``Omega_pix = ifov^2`` [sr], ``ifov = fov / pixels``."""
-    ifov = math.radians(fov_deg) / pixels
-    return ifov * ifov
-
-
 def lidar_signal_photons(*, intensity_j_per_sr, range_m, incidence_rad, reflectance,
                          aperture_area_m2: float, pixel_solid_angle_sr: float,
                          optics_transmission: float, wavelength_nm: float,
@@ -236,7 +230,7 @@ def scenario_photons_per_exposure(scn) -> float:
     """``A_rx Omega_pix eta_rx / (h nu)`` for ``scn.sensor`` at ``scn.laser.wavelength_nm``."""
     s = scn.sensor
     return photons_per_exposure(aperture_area_m2=s.aperture_area_m2,
-                                pixel_solid_angle_sr=pixel_solid_angle_sr(s.fov_deg, s.pixels),
+                                pixel_solid_angle_sr=s.pixel_solid_angle_sr,
                                 optics_transmission=s.optics_transmission,
                                 wavelength_nm=scn.laser.wavelength_nm)
 

@@ -110,7 +110,9 @@ from .constants import C_M_PER_S
 from . import targets
 from .frame import Truth
 from .targets import Part, Target
-from .truth import Camera, make_truth, pose_matrix, transform_points
+from .camera import Camera
+from .pose import apply, pose_matrix
+from .truth import make_truth
 
 WINDOW_SIZES_PX = (8, 16, 24, 32, 48, 64, 96, 128, 192, 256, 384, 512)
 PULSE_SUPPORT_SIGMA = 5.0  # the pulse kernel and the gate margin reach 5 sigma
@@ -252,7 +254,7 @@ class Renderer:
         self.camera = Camera.from_sensor(sen)
         self.pixels = sen.pixels
         self.n_bins = det.n_bins
-        self.bin_width_m = C_M_PER_S * det.tdc_bin_s / 2
+        self.bin_width_m = det.bin_width_m
         self.sigma_ext_per_m = extinction_per_m(atm.visibility_km, las.wavelength_nm)
         self.sky = radiometry.scenario_sky(scenario)
         self.photons_per_exposure = radiometry.scenario_photons_per_exposure(scenario)
@@ -317,10 +319,8 @@ class Renderer:
 
     # -- scene ---------------------------------------------------------------------------
     def _sensor_dict(self, w: int, to_world) -> dict:
-        tan_half = math.tan(math.radians(self.scenario.sensor.fov_deg) / 2)
-        fov_w = math.degrees(2 * math.atan(tan_half * w / self.pixels))
         return {
-            "type": "perspective", "fov": fov_w, "fov_axis": "x", "to_world": to_world,
+            "type": "perspective", "fov": self.camera.window_fov_deg(w), "fov_axis": "x", "to_world": to_world,
             "near_clip": NEAR_CLIP_M, "far_clip": 1e7,
             "sampler": dict(self._sampler),
             "film": {"type": "transient_hdr_film", "width": w, "height": w,
@@ -424,7 +424,7 @@ class Renderer:
         if pose.shape != (4, 4):
             raise ValueError(f"object_poses[{k}]: must be a (4, 4) transform, got shape {pose.shape}")
         transforms = [t for _, t in obj.placed(t_s, pose)]
-        verts = [transform_points(t, part.mesh.vertices) for t, part in zip(transforms, obj.parts)]
+        verts = [apply(t, part.mesh.vertices) for t, part in zip(transforms, obj.parts)]
         old = self._obj_transforms[k]
         if old is None or any(not np.array_equal(a, b) for a, b in zip(old, transforms)):
             for pid, v in zip(self._obj_part_ids[k], verts):
@@ -501,7 +501,7 @@ class Renderer:
     def _world_vertices(self, placed, transforms: list[np.ndarray] | None = None) -> list[np.ndarray]:
         if transforms is None:
             transforms = self._placed_transforms(placed)
-        return [transform_points(t, part.mesh.vertices) for t, part in zip(transforms, self.parts)]
+        return [apply(t, part.mesh.vertices) for t, part in zip(transforms, self.parts)]
 
     def render(self, pose=None, *, t_s: float = 0.0, placed=None, seed: int = 0,
                crop: bool | None = None, gate_start_m: float | None = None,

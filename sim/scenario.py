@@ -81,6 +81,17 @@ class SensorConfig(_Section):
         return math.radians(self.fov_deg) / self.pixels
 
     @property
+    def ifov_deg(self) -> float:
+        """Instantaneous FOV of one pixel [deg]: fov / pixels (what a tracker's frame carries)."""
+        return self.fov_deg / self.pixels
+
+    @property
+    def pixel_solid_angle_sr(self) -> float:
+        """Solid angle of one pixel ``Omega_pix = ifov^2`` [sr]."""
+        ifov = self.ifov_rad
+        return ifov * ifov
+
+    @property
     def aperture_area_m2(self) -> float:
         return math.pi * (self.aperture_diameter_m / 2) ** 2
 
@@ -133,12 +144,18 @@ class DetectorConfig(_Section):
 
     @property
     def tdc_bin_s(self) -> float:
+        """TDC bin width [s]."""
         return self.tdc_bin_ps * 1e-12
 
     @property
+    def bin_width_m(self) -> float:
+        """Range extent of one TDC bin, ``c dt / 2`` [m]."""
+        return C_M_PER_S * self.tdc_bin_s / 2
+
+    @property
     def n_bins(self) -> int:
-        """K = gate width / TDC bin (range bin = c dt / 2)."""
-        return int(round(self.gate_width_m / (C_M_PER_S * self.tdc_bin_s / 2)))
+        """K = gate width / range bin (``bin_width_m``)."""
+        return int(round(self.gate_width_m / self.bin_width_m))
 
     @property
     def gate_start_s(self) -> float:
@@ -146,7 +163,7 @@ class DetectorConfig(_Section):
 
     @model_validator(mode="after")
     def _gate_holds_bins(self):
-        bin_m = C_M_PER_S * self.tdc_bin_s / 2
+        bin_m = self.bin_width_m
         if self.gate_width_m < bin_m:
             raise ValueError(f"gate_width_m: gate shorter than one TDC bin ({bin_m:.4g} m), got {self.gate_width_m}")
         if self.n_bins > 100_000:

@@ -12,7 +12,6 @@ from pathlib import Path
 
 import numpy as np
 
-from .constants import C_M_PER_S
 from .frame import Frame, Truth
 from .scenario import Scenario, scenario_from_dict
 from .store import StoreError, open_group
@@ -39,8 +38,8 @@ def frame_from_arrays(scn: Scenario, index: int, data) -> Frame:
     return Frame(
         index=int(index), time_s=float(data["time_s"]), intensity=data["intensity"], range_m=data["range_m"],
         signal_photons=data["signal_photons"], background_pe=data["background_pe"], histogram=data["histogram"],
-        truth=truth, ifov_deg=scn.sensor.fov_deg / scn.sensor.pixels, pulses=det.pulses_per_frame,
-        gate_start_m=gate_start, bin_width_m=C_M_PER_S * det.tdc_bin_s / 2,
+        truth=truth, ifov_deg=scn.sensor.ifov_deg, pulses=det.pulses_per_frame,
+        gate_start_m=gate_start, bin_width_m=det.bin_width_m,
         extras={k: data[k] for k in EXTRAS if k in data},
     )
 
@@ -71,9 +70,8 @@ class Sequence:
             raise StoreError(f"{self.path}: store record has no scenario") from None
         self.seed = int(self.meta["seed"])
         self._n = int(self.meta["n_frames"])
-        det = self.scenario.detector
-        self.ifov_deg = self.scenario.sensor.fov_deg / self.scenario.sensor.pixels
-        self.bin_width_m = C_M_PER_S * det.tdc_bin_s / 2
+        self.ifov_deg = self.scenario.sensor.ifov_deg
+        self.bin_width_m = self.scenario.detector.bin_width_m
         self._names = set(self._g.array_keys())
 
     @property

@@ -72,6 +72,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .camera import Camera
+
 __all__ = ["Command", "Gimbal", "Trace", "AngleFilter", "Servo", "direction", "az_el", "look_at_from_az_el",
            "pixel_az_el", "wrap_deg"]
 
@@ -107,10 +109,8 @@ def look_at_from_az_el(sensor, az_el_deg) -> np.ndarray:
 def pixel_az_el(sensor, px, look_at_m) -> np.ndarray:
     """(az, el) [deg], (2,), of the line of sight through pixel ``px = (x, y)`` of the
     sensor pointed at ``look_at_m``, with the simulator's camera model
-    (:func:`sim.pose.pixel_to_world`)."""
-    from .pose import pixel_to_world
-
-    q = pixel_to_world(sensor, (float(px[0]), float(px[1])), 1.0, look_at_m=look_at_m)
+    (:meth:`sim.camera.Camera.point_at`)."""
+    q = Camera.from_sensor(sensor, look_at_m).point_at((float(px[0]), float(px[1])), 1.0)
     return az_el(q - np.asarray(sensor.position_m, float))
 
 

@@ -39,7 +39,7 @@ def setup(*, crosstalk: float = 0.0, mode: str = "histogram"):
     from sim.detector import Detector
     from sim.scenario import DetectorConfig
 
-    bin_m = C_M_PER_S * 500e-12 / 2
+    bin_m = DetectorConfig(tdc_bin_ps=500.0).bin_width_m
     cfg = DetectorConfig(gate_start_m=60.0, gate_width_m=N_BINS * bin_m, pulses_per_frame=PULSES,
                          crosstalk_probability=crosstalk, mode=mode)
     det = Detector(cfg, N_PIXELS, seed=0)

@@ -7,12 +7,21 @@ import pytest
 
 from sim import flight as F
 from sim.flight import FlightConfig, Trajectory
-from sim.pose import pixel_to_world, rotation_ypr, world_to_pixel, ypr_from_rotation
+from sim.camera import Camera
+from sim.pose import rotation_ypr, ypr_from_rotation
 from sim.scenario import ScenarioError, SensorConfig, scenario_from_dict
 
 BASE = {"sensor": {}, "laser": {}, "detector": {}, "atmosphere": {}, "target": {"model": "elf4"}}
 SENSOR = SensorConfig()
 IFOV = math.radians(1.8) / 64
+
+
+def pixel_to_world(sensor, px, range_m):
+    return Camera.from_sensor(sensor).point_at(px, range_m)
+
+
+def world_to_pixel(sensor, points):
+    return Camera.from_sensor(sensor).project(points)
 
 
 def scn(flight=None, **sections):
@@ -211,7 +220,7 @@ def test_default_approach_recede_ranges_span_100_m_to_1500_m():
 
 def test_frame_mid_times():
     s = scn({"kind": "hover"}, detector={"pulses_per_frame": 200}, run={"frames": 4})
-    assert F.frame_time_s(s) == pytest.approx(0.01)
+    assert s.frame_time_s == pytest.approx(0.01)
     assert F.frame_times(s) == pytest.approx([0.005, 0.015, 0.025, 0.035])
     assert F.frame_times(s, 2, start=10) == pytest.approx([0.105, 0.115])
 

@@ -6,7 +6,7 @@ import pytest
 
 from sim import atmosphere, radiometry
 from sim.constants import photon_energy_j
-from sim.scenario import LaserConfig
+from sim.scenario import LaserConfig, SensorConfig
 
 
 def test_photon_energy_at_1064():
@@ -99,7 +99,7 @@ def test_lidar_equation_hand_worked():
 def test_pixel_solid_angle_is_ifov_squared():
     ifov = math.radians(1.8) / 64
     assert ifov == pytest.approx(0.4909e-3, rel=1e-3)
-    assert radiometry.pixel_solid_angle_sr(1.8, 64) == pytest.approx(ifov**2, rel=1e-12)
+    assert SensorConfig(fov_deg=1.8, pixels=64).pixel_solid_angle_sr == pytest.approx(ifov**2, rel=1e-12)
 
 
 def test_solar_irradiance_and_overcast_sky_2219_lux():

@@ -12,7 +12,8 @@ import pytest
 import sim
 from sim import radiometry
 from sim.atmosphere import extinction_per_m
-from sim.truth import pose_matrix
+from sim.camera import Camera
+from sim.pose import pose_matrix
 
 pytest.importorskip("mitsuba")
 from sim.backend import BackendError, set_variant  # noqa: E402
@@ -64,7 +65,7 @@ def closed_form(r: Renderer, res, *, normal, reflectance):
     return radiometry.lidar_signal_photons(
         intensity_j_per_sr=intensity, range_m=rng, incidence_rad=np.arccos(cos_i), reflectance=reflectance,
         aperture_area_m2=scn.sensor.aperture_area_m2,
-        pixel_solid_angle_sr=radiometry.pixel_solid_angle_sr(scn.sensor.fov_deg, scn.sensor.pixels),
+        pixel_solid_angle_sr=scn.sensor.pixel_solid_angle_sr,
         optics_transmission=scn.sensor.optics_transmission, wavelength_nm=las.wavelength_nm,
         transmission_one_way=t)
 
@@ -150,9 +151,9 @@ def _subpixel_expectation(r, res, side_m):
     n_full = radiometry.lidar_signal_photons(
         intensity_j_per_sr=r.intensity_j_per_sr, range_m=rng, incidence_rad=0.0,
         reflectance=scn.target.reflectance, aperture_area_m2=scn.sensor.aperture_area_m2,
-        pixel_solid_angle_sr=radiometry.pixel_solid_angle_sr(scn.sensor.fov_deg, scn.sensor.pixels),
+        pixel_solid_angle_sr=scn.sensor.pixel_solid_angle_sr,
         optics_transmission=scn.sensor.optics_transmission, wavelength_nm=scn.laser.wavelength_nm)
-    return n_full, side_m**2 / (rng * r.camera.ifov_rad) ** 2
+    return n_full, side_m**2 / (rng * r.scenario.sensor.ifov_rad) ** 2
 
 
 @pytest.mark.parametrize("where", ["corner", "centre"])
@@ -189,9 +190,9 @@ def test_sphere_total_return():
     integrand = mu * (2 * math.pi * a**2 * mu) / d**2 / d**2  # cos / d^2 irradiance, 1/d^2 solid angle
     solid = np.trapezoid(integrand, mu)
     expect = scn.target.reflectance / math.pi * r.intensity_j_per_sr * solid * r.photons_per_exposure \
-        / radiometry.pixel_solid_angle_sr(scn.sensor.fov_deg, scn.sensor.pixels)
+        / scn.sensor.pixel_solid_angle_sr
     assert res.signal_photons.sum(dtype=np.float64) == pytest.approx(expect, rel=0.02)
-    assert res.truth.coverage.sum() * (rc * r.camera.ifov_rad) ** 2 == pytest.approx(math.pi * a**2, rel=0.02)
+    assert res.truth.coverage.sum() * (rc * r.scenario.sensor.ifov_rad) ** 2 == pytest.approx(math.pi * a**2, rel=0.02)
 
 
 def test_sky_background_2219_lux_overcast():
@@ -266,7 +267,7 @@ def test_projection_lands_where_mitsuba_renders(offset_m):
     res = r.render(pose_matrix((dx, 100.0, 50.0 + dz)), seed=10)
     yy, xx = np.mgrid[0:64, 0:64]
     cx, cy = res.truth.center_px
-    expect = (31.5 + dx / (100 * r.camera.ifov_rad), 31.5 - dz / (100 * r.camera.ifov_rad))
+    expect = (31.5 + dx / (100 * r.scenario.sensor.ifov_rad), 31.5 - dz / (100 * r.scenario.sensor.ifov_rad))
     assert (cx, cy) == pytest.approx(expect, abs=0.01)  # small-angle check of the camera model
     for img in (res.truth.coverage.astype(float), res.signal_photons.sum(-1).astype(float)):
         w = img / img.sum()
@@ -287,7 +288,7 @@ def test_corners_bound_the_rendered_silhouette():
     assert np.all(cov[dist < -0.75] == 0.0)  # well outside: empty
     assert cov.sum() == pytest.approx(cv2.contourArea(box), rel=0.01)
     (w, h) = sorted(np.linalg.norm(np.diff(np.vstack([box, box[:1]]), axis=0), axis=1)[:2])
-    assert w == pytest.approx(0.6 / (100 * r.camera.ifov_rad), rel=0.01)
+    assert w == pytest.approx(0.6 / (100 * r.scenario.sensor.ifov_rad), rel=0.01)
     assert res.truth.size_body_m == pytest.approx([0.6, 0.6], rel=1e-4)
     assert res.truth.range_m == pytest.approx(math.dist((0.2, 100.0, 50.1), (0, 0, 50)))
     assert res.truth.visible
@@ -328,18 +329,19 @@ def test_gaussian_kernel_conserves_and_centres():
     assert np.array_equal(gaussian_kernel(0.0), [1.0])
 
 
-def test_camera_matches_sim_pose_projection(np_rng):
-    from sim import pose
-    from sim.truth import Camera
-
+def test_camera_projection_round_trips(np_rng):
     scn = sim.load_scenario(SCENES / "plate_100m.toml", **{"sensor.look_at_m": [3.0, 100.0, 47.0]})
     cam = Camera.from_sensor(scn.sensor)
     pts = np.array([0.0, 0.0, 50.0]) + np_rng.normal(size=(50, 3)) * [2.0, 5.0, 2.0] + [0, 100, 0]
     xy, depth = cam.project(pts)
-    xy2, depth2 = pose.world_to_pixel(scn.sensor, pts)
-    np.testing.assert_allclose(xy, xy2, atol=1e-9)
-    np.testing.assert_allclose(depth, depth2)
     np.testing.assert_allclose(cam.unproject(xy, depth), pts, atol=1e-9)
+    rng = np.linalg.norm(pts - cam.position_m, axis=1)
+    np.testing.assert_allclose([cam.point_at(q, r) for q, r in zip(xy, rng)], pts, atol=1e-9)
+    np.testing.assert_allclose(cam.ray_direction(xy), (pts - cam.position_m) / rng[:, None], atol=1e-12)
+    # the optical axis passes through the film's centre, (N - 1) / 2 = 31.5
+    assert cam.project(np.array([3.0, 100.0, 47.0]))[0][0] == pytest.approx([31.5, 31.5], abs=1e-12)
+    assert cam.centre_px == 31.5 and cam.axes @ [0, 0, 1.0] == pytest.approx(cam.forward)
+    assert depth == pytest.approx(cam.to_camera(pts)[:, 2], abs=1e-12)
 
 
 def _two_plates(motion=None):
@@ -382,7 +384,7 @@ def test_translucent_part_and_target_motion():
         return (w * yy).sum() / w.sum()
 
     shift = row_centroid(later.truth.coverage, True) - row_centroid(cov, True)
-    assert shift == pytest.approx(0.2 / (100 * r.camera.ifov_rad), abs=0.05)
+    assert shift == pytest.approx(0.2 / (100 * r.scenario.sensor.ifov_rad), abs=0.05)
     assert row_centroid(later.truth.coverage, False) == pytest.approx(row_centroid(cov, False), abs=0.01)
     # explicit (Part, part-to-world) list, as Target.placed gives it
     again = r.render(pose, placed=r.target.placed(0.2, pose), seed=0)

@@ -18,7 +18,7 @@ except BackendError as exc:  # pragma: no cover - depends on the machine
     pytest.skip(f"no Mitsuba LLVM backend: {exc}", allow_module_level=True)
 
 from sim.render import Renderer  # noqa: E402
-from sim.truth import pose_matrix  # noqa: E402
+from sim.pose import pose_matrix  # noqa: E402
 
 PLATE_100M = Path(__file__).resolve().parents[2] / "scenes" / "validation" / "plate_100m.toml"
 
@@ -39,11 +39,11 @@ def test_plate_behind_returns_by_the_lidar_equation_and_is_not_target():
     res = r.render(seed=1)
     cov = res.truth.coverage
     # truth: the primary's analytic area only, at its range
-    assert cov.sum() == pytest.approx(0.25 / (100 * r.camera.ifov_rad) ** 2, rel=0.01)
+    assert cov.sum() == pytest.approx(0.25 / (100 * r.scenario.sensor.ifov_rad) ** 2, rel=0.01)
     assert np.nanmax(res.truth.range_map_m) < 100.01
     assert res.truth.size_body_m == pytest.approx([0.5, 0.5], rel=1e-4)
     box_w = np.linalg.norm(res.truth.corners_px[1] - res.truth.corners_px[0])
-    assert box_w == pytest.approx(0.5 / (100 * r.camera.ifov_rad), rel=0.02)  # the primary's box, not the union
+    assert box_w == pytest.approx(0.5 / (100 * r.scenario.sensor.ifov_rad), rel=0.02)  # the primary's box, not the union
     np.testing.assert_allclose(res.objects_center_px, [[31.5, 31.5]])
     assert res.objects_range_m == pytest.approx([105.0])
     # the plate behind: N_sig of a filled pixel at range 105 / d_y, incidence cos = d_y
@@ -53,7 +53,7 @@ def test_plate_behind_returns_by_the_lidar_equation_and_is_not_target():
     expect = radiometry.lidar_signal_photons(
         intensity_j_per_sr=r.intensity_j_per_sr, range_m=rng, incidence_rad=np.arccos(d[..., 1]), reflectance=0.5,
         aperture_area_m2=scn.sensor.aperture_area_m2,
-        pixel_solid_angle_sr=radiometry.pixel_solid_angle_sr(scn.sensor.fov_deg, scn.sensor.pixels),
+        pixel_solid_angle_sr=scn.sensor.pixel_solid_angle_sr,
         optics_transmission=scn.sensor.optics_transmission, wavelength_nm=scn.laser.wavelength_nm)
     xy = r.camera.project(np.array([[x, 105.0, z] for x in (-0.95, 0.95) for z in (-0.95, 0.95)]) + [0, 0, 50])[0]
     cols, rows = np.meshgrid(np.arange(64), np.arange(64))
@@ -81,14 +81,14 @@ def test_distractor_in_front_occludes_the_target():
     res = r.render(seed=2)
     cov = res.truth.coverage
     hidden_m2 = (0.5 * 100 / 95) ** 2  # the distractor's shadow on the target's plane
-    assert cov.sum() == pytest.approx((1.0 - hidden_m2) / (100 * r.camera.ifov_rad) ** 2, rel=0.01)
+    assert cov.sum() == pytest.approx((1.0 - hidden_m2) / (100 * r.scenario.sensor.ifov_rad) ** 2, rel=0.01)
     assert cov[32, 32] == 0 and cov[26:38, 26:38].max() < 1.0  # the centre is the distractor's
     assert np.isnan(res.truth.range_map_m[32, 32])
     k = np.argmax(res.signal_photons[32, 32])
     assert r.gate_start_m + (k + 0.5) * r.bin_width_m == pytest.approx(95.0, abs=0.08)
     # moved away, the distractor no longer hides anything (a rebuild, the same renderer)
     away = r.render(seed=2, object_poses=[pose_matrix((3.0, 95.0, 50.0))])
-    assert away.truth.coverage.sum() == pytest.approx(1.0 / (100 * r.camera.ifov_rad) ** 2, rel=0.01)
+    assert away.truth.coverage.sum() == pytest.approx(1.0 / (100 * r.scenario.sensor.ifov_rad) ** 2, rel=0.01)
     assert away.objects_center_px[0, 0] > 64
     with pytest.raises(ValueError, match="object_poses"):
         r.render(seed=2, object_poses=[])

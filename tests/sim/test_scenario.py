@@ -24,8 +24,11 @@ def test_defaults_are_the_papers_system():
     assert scn.sensor.fov_deg == 1.8 and scn.sensor.pixels == 64
     assert scn.sensor.ifov_rad == pytest.approx(math.radians(1.8) / 64)
     assert scn.sensor.ifov_rad == pytest.approx(0.4909e-3, rel=1e-3)
+    assert scn.sensor.ifov_deg == pytest.approx(1.8 / 64, rel=1e-15)
+    assert scn.sensor.pixel_solid_angle_sr == pytest.approx((math.radians(1.8) / 64) ** 2, rel=1e-12)
     assert scn.laser.wavelength_nm == 1064 and scn.laser.repetition_hz == 20e3
-    assert scn.detector.n_bins == 400
+    assert scn.detector.bin_width_m == pytest.approx(0.0749481145, rel=1e-9)  # c * 500 ps / 2
+    assert scn.detector.n_bins == 400 == round(scn.detector.gate_width_m / scn.detector.bin_width_m)
     # E_p = 1.0645 P tau (MODEL.md §2)
     assert scn.laser.peak_power_w == 10.0
     assert scn.laser.pulse_energy_j == pytest.approx(1.0645 * 10 * 5e-9, rel=1e-4)

@@ -4,6 +4,7 @@ import math
 import numpy as np
 import pytest
 
+from sim.camera import Camera
 from sim.servo import AngleFilter, Gimbal, Servo, Trace, az_el, direction, look_at_from_az_el, pixel_az_el, wrap_deg
 
 
@@ -201,9 +202,7 @@ def test_elevation_limit_stops_the_feed_forward():
     tr = Trace([], [], [], [])
     g.advance(1.0, trace=tr)
     assert tr.arrays()["angle_deg"][:, 1].min() >= -85.0
-    from sim.pose import camera_basis  # a pointing the renderer accepts (it raises at el 90)
-
-    camera_basis((0.0, 0.0, 0.0), direction(*g.angle_deg), (0.0, 0.0, 1.0))
+    Camera.look_at((0.0, 0.0, 0.0), direction(*g.angle_deg), (0.0, 0.0, 1.0))  # a pointing the renderer accepts (it raises at el 90)
 
 
 # --- schema ------------------------------------------------------------------------------

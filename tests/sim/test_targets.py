@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 from sim import targets
-from sim.pose import apply, rotation_ypr, transform, world_to_pixel
+from sim.camera import Camera
+from sim.pose import apply, rotation_ypr, transform
 from sim.scenario import SensorConfig, TargetConfig
 from sim.targets import ELF4_BODY_SIDE_M, ELF4_DEPLOYED_SIDE_M, side_extent_m
 
@@ -54,7 +55,7 @@ def test_elf4_image_extent_side_on_equals_the_side_view(elf4):
 def _pixel_span(target, range_m, which="body"):
     sensor = SensorConfig()
     p = np.array([0.0, range_m, 50.0])
-    px, _ = world_to_pixel(sensor, apply(transform(SIDE_ON, p), target.points(0.0, which=which)))
+    px, _ = Camera.from_sensor(sensor).project(apply(transform(SIDE_ON, p), target.points(0.0, which=which)))
     return np.ptp(px[:, 0]), np.ptp(px[:, 1])
 
 
