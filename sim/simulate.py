@@ -68,7 +68,7 @@ def simulate(scn: Scenario, out, *, frames: int | None = None, seed: int | None 
     else:
         # with a Dask client the frames are compressed and hashed on the workers; in-process
         # (client None) on this thread as each is finished, while the next one renders in a
-        # background thread (or in the helper process with GMAPD_FINISH_PROCESS=1)
+        # background thread
         _write(writer, scn, execution.run(scenario_json, scn.run.seed, todo, client=client, chunk_size=chunk_size,
                                           encoder=writer.encoder()),
                len(todo), progress)

@@ -32,29 +32,25 @@ def main(argv: list[str] | None = None) -> int:
             return rv
     except _input_errors() as exc:
         print(f"error: {exc}", file=sys.stderr)
-        return _exit(2)
+        return 2
     except ValueError as exc:  # validation errors raised by library functions on user input
         print(f"error: {exc}", file=sys.stderr)
-        return _exit(2)
+        return 2
     except KeyboardInterrupt:
         print("error: interrupted", file=sys.stderr)
-        return _exit(130)
+        return 130
     except SystemExit as exc:
-        return _exit(exc.code if isinstance(exc.code, int) else 0)
+        return exc.code if isinstance(exc.code, int) else 0
     except Exception as exc:  # click usage errors
         import click
 
         if isinstance(exc, click.exceptions.UsageError):
             print(f"error: {exc.format_message()}", file=sys.stderr)
-            return _exit(2)
+            return 2
         if isinstance(exc, click.exceptions.Abort):
-            return _exit(1)
+            return 1
         raise
-    return _exit(0)
-
-
-def _exit(code: int) -> int:
-    return code
+    return 0
 
 
 @app.command()

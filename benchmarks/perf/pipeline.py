@@ -28,9 +28,7 @@ beside it (finish 37 ms alone, 85 ms beside the render): the pipeline is near th
 serial chain, ~2.4 x the render. Verdict: within 1.3 x needs the finish off this
 process's GIL *and* an idle second core (render at 1 thread is already 1.22 x the
 2-thread render); 25 frames/s needs the render itself under 40 ms at 1 thread, i.e.
-the render hot spots above. The helper-process pipeline (``GMAPD_FINISH_PROCESS=1``)
-removes the GIL share but was measured only under load average ~9 (other sessions),
-where it took 2 x the wall time of the thread pipeline: not the default.
+the render hot spots above.
 """
 from __future__ import annotations
 
@@ -100,15 +98,6 @@ def pipeline_rows(frames: int = 40, scene: str = "elf4_hover_100m", repeats: int
             for i, data, ev in execution.pipelined(fs, idx):
                 w.write_frame(i, data, ev)
             t["pipeline"], t["pipeline_cpu"] = time.perf_counter() - t0, time.process_time() - c0
-            # opt-in (GMAPD_FINISH_PROCESS=1): finished and encoded in the helper process
-            w = SequenceWriter(Path(tmp) / "p", array_specs(scn), frames + 1, store_record(scn))
-            h0 = dict(execution.FINISH_STATS)
-            t0, c0 = time.perf_counter(), time.process_time()
-            for i, data, ev in execution.pipelined_process(fs, idx, encoder=w.encoder()):
-                w.write_frame(i, data, ev)
-            t["process"], t["process_cpu"] = time.perf_counter() - t0, time.process_time() - c0
-            t["helper_cpu"] = execution.FINISH_STATS["cpu_s"] - h0["cpu_s"]
-            t["process_cpu"] += t["helper_cpu"]  # all the CPU time of the chain
             w = SequenceWriter(Path(tmp) / "s", array_specs(scn), frames + 1, store_record(scn))
             t0 = time.perf_counter()
             for i in idx:
@@ -135,21 +124,9 @@ def pipeline_rows(frames: int = 40, scene: str = "elf4_hover_100m", repeats: int
                 w.write_frame(e.index, e)
             t["store"] = time.perf_counter() - t0
             t["write"] = t["store"] - t["encode"]
-            # the store's former write path: zarr's own array[i] = value (for the record)
-            from sim.store import _checked_arrays, _write_all
-
-            w = SequenceWriter(Path(tmp) / "z", array_specs(scn), frames + 1, store_record(scn))
-            t0 = time.perf_counter()
-            for r, (data, ev) in zip(rendered, done):
-                arrays = _checked_arrays(w.specs, data)
-                _write_all([(w._arrays[k], r.index, a) for k, a in arrays.items()])
-                w._finish_frame(r.index, arrays, ev)
-            t["store_zarr"] = time.perf_counter() - t0
             del encoded
         del rendered, outs, done
         t["pipeline_over_render"] = t["pipeline"] / t["render"]
-        t["process_over_render"] = t["process"] / t["render"]
-        t["process_cpu_over_render"] = t["process_cpu"] / t["render_cpu"]
         t["serial_over_render"] = t["serial"] / t["render"]
         t["cpu_over_render"] = t["pipeline_cpu"] / t["render_cpu"]
         t["pipeline_over_render_pt"] = t["pipeline"] / t["render_pt"]
@@ -161,9 +138,7 @@ def pipeline_rows(frames: int = 40, scene: str = "elf4_hover_100m", repeats: int
 
     row = {"benchmark": "pipeline", "scene": scene, "frames": frames, "repeats": repeats,
            "pipeline_fps": frames / med("pipeline"), "render_alone_fps": frames / med("render"),
-           "serial_fps": frames / med("serial"), "process_pipeline_fps": frames / med("process"),
-           "process_over_render": med("process_over_render"), "process_cpu_over_render": med("process_cpu_over_render"),
-           "helper_cpu_ms_per_frame": 1e3 * med("helper_cpu") / frames,
+           "serial_fps": frames / med("serial"),
            "pipeline_over_render": med("pipeline_over_render"), "serial_over_render": med("serial_over_render"),
            "cpu_over_render": med("cpu_over_render"),
            "drjit_threads": dr.thread_count(), "pipeline_drjit_threads": pipe_threads,
@@ -173,7 +148,7 @@ def pipeline_rows(frames: int = 40, scene: str = "elf4_hover_100m", repeats: int
            "render_cpu_ms_per_frame": 1e3 * med("render_cpu") / frames,
            "pipeline_cpu_ms_per_frame": 1e3 * med("pipeline_cpu") / frames,
            **{f"{k}_ms_per_frame": 1e3 * med(k) / frames
-              for k in ("render", "detector", "reconstruct", "store", "encode", "write", "store_zarr")},
+              for k in ("render", "detector", "reconstruct", "store", "encode", "write")},
            "goal_over_render": GOAL_PIPELINE_OVER_RENDER, "goal_fps": GOAL_PIPELINE_FPS}
     row["over_render_met"] = row["pipeline_over_render"] <= GOAL_PIPELINE_OVER_RENDER
     row["fps_met"] = row["pipeline_fps"] >= GOAL_PIPELINE_FPS
@@ -274,29 +249,25 @@ try:  # VmHWM: ru_maxrss would keep the parent's high-water mark across fork and
     peak = next(int(l.split()[1]) for l in open("/proc/self/status") if l.startswith("VmHWM:"))
 except (OSError, StopIteration):
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
-# the finishing helper process (sim.execution.pipelined_process), waited for: its peak
-print(json.dumps({"peak_kib": peak, "child_peak_kib": resource.getrusage(resource.RUSAGE_CHILDREN).ru_maxrss,
-                  "wall_s": wall}))
+print(json.dumps({"peak_kib": peak, "wall_s": wall}))
 """
 
 
 def memory_rows(counts=(100, 400), scene: str = "elf4_recede_100m_1500m", overrides: dict | None = None) -> list[dict]:
     """Peak RSS [MiB] of a fresh process simulating N frames, for each N, as ``sim.simulate``
-    runs it in-process (with its finishing helper process, whose peak is reported apart:
-    ``helper_peak_rss_mib_*``). ``overrides``: scenario overrides (e.g. ``{"render.spp":
-    4}`` for a cheaper render of a long sequence; the arrays per frame are the same)."""
-    peaks, helper, walls = {}, {}, {}
+    runs it in-process. ``overrides``: scenario overrides (e.g. ``{"render.spp": 4}`` for a
+    cheaper render of a long sequence; the arrays per frame are the same)."""
+    peaks, walls = {}, {}
     for n in counts:
         out = subprocess.run([sys.executable, "-c", _CHILD, scene, str(n), json.dumps(overrides or {})],
                              capture_output=True, text=True, check=True)
         r = json.loads(out.stdout.strip().splitlines()[-1])
-        peaks[n], helper[n], walls[n] = r["peak_kib"] / 1024, r["child_peak_kib"] / 1024, r["wall_s"]
+        peaks[n], walls[n] = r["peak_kib"] / 1024, r["wall_s"]
     a, b = counts
     return [{"benchmark": "memory", "scene": scene, "overrides": json.dumps(overrides or {}),
              **{f"peak_rss_mib_{n}_frames": v for n, v in peaks.items()},
-             **{f"helper_peak_rss_mib_{n}_frames": v for n, v in helper.items()},
              **{f"wall_s_{n}_frames": v for n, v in walls.items()},
-             "peak_ratio": peaks[b] / peaks[a], "helper_peak_ratio": helper[b] / max(helper[a], 1e-9)}]
+             "peak_ratio": peaks[b] / peaks[a]}]
 
 
 def format_table(rows: list[dict]) -> str:
