@@ -11,6 +11,11 @@ filled by the drone's body at 51 m (saturating the Gm-APD) and ~5e-3 at 700 m in
 single pixel the drone then covers, against ~0.7 (2219 lux) to ~1.1 (3600 lux)
 background events per 200 ns gate.
 
+Mesh paths (``target.mesh``): an absolute path is used as it is; a relative one resolves
+against the repository root first (``mesh = "meshes/iris.stl"``, the meshes shipped in
+``meshes/``), then against the scenario file's directory (or, for a mapping validated
+without a file, the working directory). The validated scenario holds the resolved path.
+
 Errors are :class:`ScenarioError` whose message names the field path and the reason,
 e.g. ``laser.pulse_width_ns: must be > 0, got -5``.
 """
@@ -25,6 +30,10 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_valida
 
 from .constants import C_M_PER_S
 from .flight import FlightConfig
+
+
+REPOSITORY_ROOT = Path(__file__).resolve().parent.parent
+"""The repository root (``scenes/``, ``meshes/``): relative mesh paths resolve against it first."""
 
 
 class ScenarioError(ValueError):
@@ -212,7 +221,8 @@ class TargetConfig(_Section):
             if self.model not in names():
                 raise ValueError(f"model: unknown target model {self.model!r}; known: {', '.join(names())}")
         if self.mesh is not None and not Path(self.mesh).is_file():
-            raise ValueError(f"mesh: file does not exist: {self.mesh}")
+            where = "" if Path(self.mesh).is_absolute() else " (relative to the repository root or the scenario's directory)"
+            raise ValueError(f"mesh: file does not exist: {self.mesh}{where}")
         for name, models in self._CLUTTER_FIELDS.items():
             if getattr(self, name) is not None and self.model not in models:
                 got = f"model {self.model!r}" if self.model is not None else "a mesh"
@@ -351,7 +361,9 @@ def _format_error(err: dict) -> str:
 
 
 def scenario_from_dict(data: dict, *, source: str = "<dict>", base_dir: Path | None = None) -> Scenario:
-    """Validate a parsed scenario mapping. Relative mesh paths resolve against ``base_dir``.
+    """Validate a parsed scenario mapping. Relative mesh paths resolve against the
+    repository root, then ``base_dir`` (default: the working directory; see the module
+    docstring).
 
     Raises
     ------
@@ -365,10 +377,8 @@ def scenario_from_dict(data: dict, *, source: str = "<dict>", base_dir: Path | N
             raise ScenarioError(f"{source}: {section}: required section is missing")
 
     def resolve(tgt):
-        if isinstance(tgt, dict) and isinstance(tgt.get("mesh"), str) and base_dir is not None:
-            p = Path(tgt["mesh"])
-            if not p.is_absolute() and not p.is_file():
-                return {**tgt, "mesh": str(base_dir / p)}
+        if isinstance(tgt, dict) and isinstance(tgt.get("mesh"), str):
+            return {**tgt, "mesh": resolve_mesh_path(tgt["mesh"], base_dir)}
         return tgt
 
     data = {**data, "target": resolve(data.get("target"))}
@@ -379,6 +389,19 @@ def scenario_from_dict(data: dict, *, source: str = "<dict>", base_dir: Path | N
         return Scenario.model_validate(data)
     except ValidationError as exc:
         raise ScenarioError(f"{source}: {_format_error(exc.errors()[0])}") from None
+
+
+def resolve_mesh_path(mesh: str, base_dir: Path | None = None) -> str:
+    """``mesh`` as it is when absolute; else the first existing of ``REPOSITORY_ROOT /
+    mesh`` and ``base_dir / mesh`` (``base_dir`` None: the working directory); else
+    ``mesh`` unchanged (validation then names it as missing)."""
+    p = Path(mesh)
+    if p.is_absolute():
+        return mesh
+    for root in (REPOSITORY_ROOT, Path.cwd() if base_dir is None else Path(base_dir)):
+        if (root / p).is_file():
+            return str(root / p)
+    return mesh
 
 
 def load_scenario(path: str | Path, **overrides) -> Scenario:

@@ -29,19 +29,19 @@ Modules: :mod:`~sim.targets.target` (:class:`Part`, :class:`Target`),
 :mod:`~sim.targets.propellers` (blades and their swept disc),
 :mod:`~sim.targets.validation` (plate, sphere), :mod:`~sim.targets.vehicles` (elf4,
 fixed-wing, bird, balloon), :mod:`~sim.targets.clutter` (building, tree-line),
-:mod:`~sim.targets.mesh_file` (external meshes).
+:mod:`~sim.targets.mesh_file` (reading external meshes, writing a target as OBJ).
 """
 from __future__ import annotations
 
 from . import clutter, validation, vehicles  # noqa: F401  (register the generators)
 from .clutter import building, tree_line
-from .mesh_file import load_mesh
+from .mesh_file import load_mesh, write_obj
 from .registry import build, create, from_config, names, register
 from .target import Part, Target, side_extent_m
 from .validation import plate, sphere
 from .vehicles import (ELF4_BODY_SIDE_M, ELF4_DEPLOYED_SIDE_M, balloon, bird, blade_angles_deg, elf4, fixed_wing,
                        flap_angle_deg)
 
-__all__ = ["Part", "Target", "register", "names", "build", "create", "from_config", "load_mesh",
+__all__ = ["Part", "Target", "register", "names", "build", "create", "from_config", "load_mesh", "write_obj",
            "side_extent_m", "plate", "sphere", "elf4", "fixed_wing", "bird", "balloon", "building", "tree_line",
            "blade_angles_deg", "flap_angle_deg", "ELF4_BODY_SIDE_M", "ELF4_DEPLOYED_SIDE_M"]
