@@ -12,7 +12,7 @@ from sim.pose import apply, rotation_ypr, transform
 from sim.scenario import SensorConfig, TargetConfig
 from sim.targets import ELF4_BODY_SIDE_M, ELF4_DEPLOYED_SIDE_M, side_extent_m
 
-IRIS = Path(__file__).resolve().parents[2].parent / "shared" / "meshes" / "iris.stl"
+IRIS = Path(__file__).resolve().parents[2] / "meshes" / "iris.stl"  # meshes/README.md
 SIDE_ON = rotation_ypr(-90.0, 0.0, 0.0)  # nose east: the default sensor (looking north) sees the right side
 
 
@@ -236,11 +236,10 @@ def test_from_config_applies_the_target_fields():
     assert plate.parts[0].reflectance == 0.8 and plate.extent_body_m == pytest.approx((0.0, 0.5))
 
 
-@pytest.mark.skipif(not IRIS.is_file(), reason="../shared/meshes/iris.stl not present")
 def test_iris_mesh_loads_in_metres():
     (part,) = targets.load_mesh(IRIS)
     ext = np.sort(np.ptp(part.mesh.vertices, axis=0))
-    assert ext == pytest.approx([0.114, 0.299, 0.478], abs=0.005)  # NOTICE.md: 0.30 x 0.48 x 0.11 m
+    assert ext == pytest.approx([0.114, 0.299, 0.478], abs=0.005)  # meshes/README.md: 0.30 x 0.48 x 0.11 m
     assert np.allclose(part.mesh.bounds.mean(axis=0), 0, atol=1e-9)
     (mm,) = targets.load_mesh(IRIS, unit="mm", scale=2.0)
     assert np.ptp(mm.mesh.vertices, axis=0) == pytest.approx(np.ptp(part.mesh.vertices, axis=0) * 2e-3)
