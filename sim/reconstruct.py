@@ -332,36 +332,13 @@ def detect_returns(histogram, *, pulses: int, bin_width_s: float, gate_start_s: 
     armed, n_hat = _armed_and_coates(h, m)
     y = matched_filter(n_hat, weights=w)
     kstar = np.argmax(y, axis=-1)
-
-    # window counts and armed exposure (gathered windows; totals by reduction)
-    def window_sums(half):
-        widx = kstar[..., None] + np.arange(-half, half + 1)
-        inside = (widx >= 0) & (widx < k)
-        widx = np.clip(widx, 0, k - 1)
-        return ((np.take_along_axis(h, widx, -1) * inside).sum(-1, dtype=np.float64),
-                (np.take_along_axis(armed, widx, -1) * inside).sum(-1, dtype=np.float64))
-
-    c_win, a_win = window_sums(max(1, int(math.ceil(window_sigmas * sigma_bins))))
-    c_x, a_x = window_sums(max(1, int(math.ceil(BACKGROUND_EXCLUSION_SIGMAS * sigma_bins))))
-    c_out = h.sum(-1, dtype=np.float64) - c_x
-    a_out = armed.sum(-1, dtype=np.float64) - a_x
-    hazard = (c_out + 1.0) / (a_out + 1.0)
-    mu0 = hazard * a_win
-    with np.errstate(invalid="ignore"):
-        pvalue = np.where(c_win >= 1, gammainc(np.maximum(c_win, 1), mu0), 1.0)  # P(Poisson(mu0) >= c)
+    c_win, mu0, hazard, pvalue = _window_test(h, armed, kstar, window_sigmas * sigma_bins,
+                                              BACKGROUND_EXCLUSION_SIGMAS * sigma_bins)
     significant = (pvalue < false_alarm / k) & (c_win >= min_counts)
 
     peak = kstar.astype(np.float64)
     if refine == "parabola" and k >= 3:
-        kc = np.clip(kstar, 1, k - 2)[..., None]
-        ym = np.take_along_axis(y, kc - 1, -1)[..., 0].astype(np.float64)
-        y0 = np.take_along_axis(y, kc, -1)[..., 0].astype(np.float64)
-        yp = np.take_along_axis(y, kc + 1, -1)[..., 0].astype(np.float64)
-        curv = ym - 2 * y0 + yp
-        with np.errstate(divide="ignore", invalid="ignore"):
-            delta = np.where(curv < 0, 0.5 * (ym - yp) / curv, 0.0)
-        inner = (kstar >= 1) & (kstar <= k - 2)
-        peak = peak + np.where(inner, np.clip(delta, -0.5, 0.5), 0.0)
+        peak = peak + _parabola_offset(y, kstar)
     elif refine in ("meanshift", "ml"):
         sel = np.nonzero(significant)
         if sel[0].size:
@@ -376,6 +353,50 @@ def detect_returns(histogram, *, pulses: int, bin_width_s: float, gate_start_s: 
     rng_m = bin_to_range(peak, bin_width_s=bin_width_s, gate_start_s=gate_start_s)
     return Returns(rng_m.astype(np.float32), peak.astype(np.float32), c_win.astype(np.float32),
                    mu0.astype(np.float32), pvalue, significant)
+
+
+def _window_sums(h: np.ndarray, armed: np.ndarray, kstar: np.ndarray, half: int) -> tuple[np.ndarray, np.ndarray]:
+    """Counts of ``h`` (..., K) and armed exposure of ``armed`` (..., K) summed over the
+    window ``kstar +- half`` clipped to the gate, (...) float64 each."""
+    k = h.shape[-1]
+    widx = kstar[..., None] + np.arange(-half, half + 1)
+    inside = (widx >= 0) & (widx < k)
+    widx = np.clip(widx, 0, k - 1)
+    return ((np.take_along_axis(h, widx, -1) * inside).sum(-1, dtype=np.float64),
+            (np.take_along_axis(armed, widx, -1) * inside).sum(-1, dtype=np.float64))
+
+
+def _window_test(h: np.ndarray, armed: np.ndarray, kstar: np.ndarray, window_bins: float, exclusion_bins: float):
+    """Step 3 of :func:`detect_returns` at the peaks ``kstar`` (...): window counts
+    ``c_win`` in ``kstar +- ceil(window_bins)``, the background hazard ``h_b`` from outside
+    ``kstar +- ceil(exclusion_bins)``, its expectation ``mu0`` in the window and the
+    p-value ``P(Poisson(mu0) >= c_win)``; returns ``(c_win, mu0, hazard, pvalue)``, (...)
+    float64 each."""
+    c_win, a_win = _window_sums(h, armed, kstar, max(1, int(math.ceil(window_bins))))
+    c_x, a_x = _window_sums(h, armed, kstar, max(1, int(math.ceil(exclusion_bins))))
+    c_out = h.sum(-1, dtype=np.float64) - c_x
+    a_out = armed.sum(-1, dtype=np.float64) - a_x
+    hazard = (c_out + 1.0) / (a_out + 1.0)
+    mu0 = hazard * a_win
+    with np.errstate(invalid="ignore"):
+        pvalue = np.where(c_win >= 1, gammainc(np.maximum(c_win, 1), mu0), 1.0)  # P(Poisson(mu0) >= c)
+    return c_win, mu0, hazard, pvalue
+
+
+def _parabola_offset(y: np.ndarray, kstar: np.ndarray) -> np.ndarray:
+    """Offset in [-0.5, 0.5] bins (...) of the vertex of the parabola through the filter
+    output ``y`` (..., K) at ``kstar - 1, kstar, kstar + 1``; 0 at the gate's edges and
+    where the parabola does not open downwards."""
+    k = y.shape[-1]
+    kc = np.clip(kstar, 1, k - 2)[..., None]
+    ym = np.take_along_axis(y, kc - 1, -1)[..., 0].astype(np.float64)
+    y0 = np.take_along_axis(y, kc, -1)[..., 0].astype(np.float64)
+    yp = np.take_along_axis(y, kc + 1, -1)[..., 0].astype(np.float64)
+    curv = ym - 2 * y0 + yp
+    with np.errstate(divide="ignore", invalid="ignore"):
+        delta = np.where(curv < 0, 0.5 * (ym - yp) / curv, 0.0)
+    inner = (kstar >= 1) & (kstar <= k - 2)
+    return np.where(inner, np.clip(delta, -0.5, 0.5), 0.0)
 
 
 def _mean_shift(n_hat: np.ndarray, kstar: np.ndarray, *, bandwidth: float, iterations: int = 8) -> np.ndarray:
