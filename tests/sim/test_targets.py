@@ -28,7 +28,7 @@ def test_registry_lists_the_vehicles():
 
 
 def test_elf4_side_view_is_the_papers_size(elf4):
-    # MODEL.md §8: body 289.5 x 180 mm, with propellers 490 x 194 mm, seen from the side
+    # docs/physics.md#targets-and-reflectance: body 289.5 x 180 mm, with propellers 490 x 194 mm, seen from the side
     W, H = side_extent_m(elf4.points(0.0, which="body"))
     assert (W, H) == pytest.approx(ELF4_BODY_SIDE_M, abs=1e-3)
     assert (W, H) == pytest.approx((0.2895, 0.180), abs=1e-3)
