@@ -216,27 +216,6 @@ class SequenceData:
         return int(idx[0]) if idx.size else 0
 
 
-def _lazy_frame_class():
-    from sim.frame import Frame
-
-    class StoreFrame(Frame):
-        """A :class:`sim.frame.Frame` whose histogram is read from the store on access."""
-
-        def __init__(self, group, **kw):
-            object.__setattr__(self, "_group", group)
-            super().__init__(histogram=None, **kw)
-
-        @property
-        def histogram(self):
-            return np.asarray(self._group["histogram"][self.index])
-
-        @histogram.setter
-        def histogram(self, value):  # the dataclass __init__ assigns None; ignore it
-            pass
-
-    return StoreFrame
-
-
 def load_sequence(path, *, seq_id: str | None = None) -> SequenceData:
     """Open a store and read what the harness needs (everything but the histograms).
 
@@ -245,35 +224,16 @@ def load_sequence(path, *, seq_id: str | None = None) -> SequenceData:
     sim.store.StoreError
         ``path`` is not a complete sequence store.
     """
-    from sim.frame import Truth
     from sim.sequence import open_sequence
 
     seq = open_sequence(path)
-    g = seq._g
     n = len(seq)
     if n < 2:
         raise ValueError(f"{path}: a sequence needs at least 2 frames to be scored, has {n}")
-    arr = {k: np.asarray(g[k][:]) for k in (
-        "intensity", "range_m", "signal_photons", "background_pe", "coverage", "range_map_m",
-        "center_px", "corners_px", "true_range_m", "size_body_m", "size_deployed_m",
-        "visible", "time_s")}
-    gate = (np.asarray(g["gate_start_m"][:]) if "gate_start_m" in seq._names
-            else np.full(n, seq.scenario.detector.gate_start_m))
-    gate = np.where(np.isfinite(gate), gate, seq.scenario.detector.gate_start_m)
-    StoreFrame = _lazy_frame_class()
-    frames = []
-    for i in range(n):
-        truth = Truth(center_px=arr["center_px"][i], corners_px=arr["corners_px"][i],
-                      range_m=float(arr["true_range_m"][i]), size_body_m=arr["size_body_m"][i],
-                      size_deployed_m=arr["size_deployed_m"][i], visible=bool(arr["visible"][i]),
-                      mask=arr["coverage"][i] > 0, coverage=arr["coverage"][i],
-                      range_map_m=arr["range_map_m"][i])
-        frames.append(StoreFrame(
-            g, index=i, time_s=float(arr["time_s"][i]), intensity=arr["intensity"][i],
-            range_m=arr["range_m"][i], signal_photons=arr["signal_photons"][i],
-            background_pe=arr["background_pe"][i], truth=truth, ifov_deg=seq.ifov_deg,
-            pulses=seq.scenario.detector.pulses_per_frame, gate_start_m=float(gate[i]),
-            bin_width_m=seq.bin_width_m))
+    frames = seq.frames()
+    arr = {k: seq.array(k) for k in (
+        "intensity", "signal_photons", "background_pe", "coverage", "center_px", "corners_px",
+        "true_range_m", "size_body_m", "size_deployed_m", "visible", "time_s")}
     from .leaderboard import frame_attributes
 
     present = arr["visible"].astype(bool)
@@ -289,7 +249,7 @@ def load_sequence(path, *, seq_id: str | None = None) -> SequenceData:
         size_body_m=arr["size_body_m"].astype(float),
         size_deployed_m=arr["size_deployed_m"].astype(float),
         present=present, shape=tuple(arr["intensity"].shape[1:3]), attributes=attrs,
-        designated="objects_center_px" in seq._names)
+        designated="objects_center_px" in frames[0].extras)
 
 
 # ---------------------------------------------------------------------- running

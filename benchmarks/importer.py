@@ -294,9 +294,9 @@ def export_sequence(store, out, *, fmt: str = "otb", seq_id: str | None = None) 
     out = Path(out)
     if out.exists() and any(out.iterdir()):
         raise ValueError(f"--out: {out} exists and is not empty")
-    inten = np.asarray(seq._g["intensity"][:], dtype=float)
-    corners = np.asarray(seq._g["corners_px"][:], dtype=float)
-    present = np.asarray(seq._g["visible"][:]).astype(bool)
+    inten = np.asarray(seq.array("intensity"), dtype=float)
+    corners = np.asarray(seq.array("corners_px"), dtype=float)
+    present = np.asarray(seq.array("visible")).astype(bool)
     peak = float(np.nanmax(inten)) if inten.size else 0.0
     scale = 255.0 / max(peak, 1.0)
     img_dir = out / "img" if fmt == "otb" else out

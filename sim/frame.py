@@ -10,6 +10,28 @@ from dataclasses import dataclass, field
 import numpy as np
 
 
+class _ReadOnFirstAccess:
+    """A dataclass field given as an array or as a zero-argument callable that returns it:
+    the callable is called on the first read of the attribute and its array kept (a store
+    frame's histogram is a (64, 64, 400) chunk; only the trackers that use it read it).
+    No default: reading the attribute on the class raises AttributeError, which is how
+    :mod:`dataclasses` sees a descriptor field without one."""
+
+    def __set_name__(self, owner, name: str) -> None:
+        self._slot = "_" + name
+
+    def __get__(self, obj, owner=None):
+        if obj is None:
+            raise AttributeError(self._slot[1:])
+        value = obj.__dict__[self._slot]
+        if callable(value):
+            value = obj.__dict__[self._slot] = value()
+        return value
+
+    def __set__(self, obj, value) -> None:
+        obj.__dict__[self._slot] = value
+
+
 @dataclass
 class Truth:
     """Ground truth of one frame.
@@ -50,7 +72,9 @@ class Truth:
 
 @dataclass
 class Frame:
-    """One reconstructed Gm-APD frame with its truth.
+    """One reconstructed Gm-APD frame with its truth; a :class:`tracker.base.SensorFrame`
+    (the attributes a tracker reads: ``intensity``, ``range_m``, ``ifov_deg``, ``pulses``,
+    ``histogram``, ``gate_start_m``, ``bin_width_m``).
 
     Attributes
     ----------
@@ -67,7 +91,9 @@ class Frame:
     background_pe : (H, W) float32
         Expected background + dark primary events per gate per pixel (truth).
     histogram : (H, W, K) uint16
-        TDC histogram of the frame (first detections per bin, summed over M pulses).
+        TDC histogram of the frame (first detections per bin, summed over M pulses). May be
+        given as a zero-argument callable returning it: it is then read on first access
+        (:func:`sim.sequence.frame_from_arrays` does so).
     truth : Truth
     ifov_deg : float
         Instantaneous field of view of one pixel [deg].
@@ -87,7 +113,7 @@ class Frame:
     range_m: np.ndarray
     signal_photons: np.ndarray
     background_pe: np.ndarray
-    histogram: np.ndarray
+    histogram: np.ndarray = _ReadOnFirstAccess()
     truth: Truth
     ifov_deg: float
     pulses: int

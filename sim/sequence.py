@@ -3,7 +3,9 @@
 ``len(seq)``, ``seq[i]`` (a :class:`sim.frame.Frame`), iteration, ``seq.scenario``,
 ``seq.seed``, ``seq.meta``. Frames are read lazily, one chunk per array. A scene with
 ``[[objects]]`` puts their truth in ``frame.extras`` (``objects_center_px``,
-``objects_range_m``, see :func:`sim.pipeline.array_specs`). :func:`frame_from_arrays`
+``objects_range_m``, see :func:`sim.pipeline.array_specs`). :meth:`Sequence.frames` reads
+each array whole once and builds every frame (the benchmark harness uses it); each frame's
+histogram is read on first access. :func:`frame_from_arrays`, the one builder of a Frame,
 builds a Frame from one frame's arrays (the closed loop's in-loop tracker uses it too).
 """
 from __future__ import annotations
@@ -21,13 +23,21 @@ from .store import StoreError, open_group
 EXTRAS = ("objects_center_px", "objects_range_m")  # per-frame arrays that go to Frame.extras
 
 
+FRAME_ARRAYS = ("time_s", "intensity", "range_m", "signal_photons", "background_pe", "coverage",
+                "range_map_m", "center_px", "corners_px", "true_range_m", "size_body_m",
+                "size_deployed_m", "visible", "gate_start_m")
+"""The per-frame arrays a Frame is built from, besides ``histogram`` and :data:`EXTRAS`."""
+
+
 def frame_from_arrays(scn: Scenario, index: int, data) -> Frame:
     """The :class:`sim.frame.Frame` of frame ``index`` from its store arrays (names of
     :func:`sim.pipeline.array_specs`): ``data`` maps a name to the frame's array and
-    answers ``name in data`` (a dict, or a lazy view of the store). Both
-    :class:`Sequence` (reading a store) and the closed loop's in-loop tracker
-    (:mod:`sim.closed_loop`) build their frames here, so they see the same Frame.
-    ``gate_start_m`` missing (older stores): ``scn.detector.gate_start_m``."""
+    answers ``name in data`` (a dict, or a lazy view of the store). The one builder of a
+    Frame: :class:`Sequence` (``seq[i]``, :meth:`Sequence.frames`), the benchmark harness
+    and the closed loop's in-loop tracker (:mod:`sim.closed_loop`) all build their frames
+    here, so they see the same Frame. ``data["histogram"]`` is read on the first access
+    to ``frame.histogram``, not here. ``gate_start_m`` missing (older stores) or not
+    finite (a frame not written): ``scn.detector.gate_start_m``."""
     det = scn.detector
     coverage = data["coverage"]
     truth = Truth(
@@ -36,26 +46,30 @@ def frame_from_arrays(scn: Scenario, index: int, data) -> Frame:
         visible=bool(data["visible"]), mask=coverage > 0, coverage=coverage, range_map_m=data["range_map_m"],
     )
     gate_start = float(data["gate_start_m"]) if "gate_start_m" in data else det.gate_start_m
+    if not np.isfinite(gate_start):
+        gate_start = det.gate_start_m
     return Frame(
         index=int(index), time_s=float(data["time_s"]), intensity=data["intensity"], range_m=data["range_m"],
-        signal_photons=data["signal_photons"], background_pe=data["background_pe"], histogram=data["histogram"],
-        truth=truth, ifov_deg=scn.sensor.fov_deg / scn.sensor.pixels, pulses=det.pulses_per_frame,
-        gate_start_m=gate_start, bin_width_m=C_M_PER_S * det.tdc_bin_s / 2,
+        signal_photons=data["signal_photons"], background_pe=data["background_pe"],
+        histogram=lambda: data["histogram"], truth=truth, ifov_deg=scn.sensor.fov_deg / scn.sensor.pixels,
+        pulses=det.pulses_per_frame, gate_start_m=gate_start, bin_width_m=C_M_PER_S * det.tdc_bin_s / 2,
         extras={k: data[k] for k in EXTRAS if k in data},
     )
 
 
-class _FrameView:
-    """Frame ``i`` of a store group as a lazy mapping (name -> array), for :func:`frame_from_arrays`."""
+class _StoreFrameArrays:
+    """Frame ``i`` of a :class:`Sequence` as a lazy mapping (name -> array), for
+    :func:`frame_from_arrays`: arrays the sequence has read whole are indexed, the others
+    read as the frame's chunk on access."""
 
-    def __init__(self, group, names: set, i: int):
-        self._g, self._names, self._i = group, names, i
+    def __init__(self, seq: "Sequence", i: int):
+        self._seq, self._i = seq, i
 
     def __getitem__(self, name: str) -> np.ndarray:
-        return np.asarray(self._g[name][self._i])
+        return self._seq._frame_array(name, self._i)
 
     def __contains__(self, name: str) -> bool:
-        return name in self._names
+        return name in self._seq._names
 
 
 class Sequence:
@@ -75,6 +89,7 @@ class Sequence:
         self.ifov_deg = self.scenario.sensor.fov_deg / self.scenario.sensor.pixels
         self.bin_width_m = C_M_PER_S * det.tdc_bin_s / 2
         self._names = set(self._g.array_keys())
+        self._whole: dict[str, np.ndarray] = {}  # arrays read whole, by name (see array())
 
     @property
     def name(self) -> str:
@@ -88,10 +103,27 @@ class Sequence:
             yield self[i]
 
     def array(self, name: str) -> np.ndarray:
-        """A whole per-frame array, (N, ...) — e.g. ``seq.array("center_px")``."""
+        """A whole per-frame array, (N, ...) — e.g. ``seq.array("center_px")``. Read once
+        and kept: later calls, and the frames of :meth:`frames`, share it."""
         if name not in self._names:
             raise KeyError(f"{name!r}: not in store (has {sorted(self._names)})")
-        return np.asarray(self._g[name][:])
+        if name not in self._whole:
+            self._whole[name] = np.asarray(self._g[name][:])
+        return self._whole[name]
+
+    def frames(self) -> list[Frame]:
+        """Every frame, built from one whole read of each array (:data:`FRAME_ARRAYS`,
+        :data:`EXTRAS`); each frame's histogram is still read on its first access."""
+        for name in FRAME_ARRAYS + EXTRAS:
+            if name in self._names:
+                self.array(name)
+        return [self[i] for i in range(self._n)]
+
+    def _frame_array(self, name: str, i: int) -> np.ndarray:
+        """Frame ``i`` of array ``name``: from the whole array when read, else its chunk."""
+        if name in self._whole:
+            return self._whole[name][i]
+        return np.asarray(self._g[name][i])
 
     def events(self, index: int) -> dict[str, np.ndarray] | None:
         """Raw per-pulse events of frame ``index`` (events mode), else None."""
@@ -108,7 +140,7 @@ class Sequence:
             i += self._n
         if not 0 <= i < self._n:
             raise IndexError(f"index: {index} out of range for {self._n} frames")
-        return frame_from_arrays(self.scenario, i, _FrameView(self._g, self._names, i))
+        return frame_from_arrays(self.scenario, i, _StoreFrameArrays(self, i))
 
     def __repr__(self) -> str:
         return f"Sequence({str(self.path)!r}, frames={self._n}, scenario={self.name!r}, seed={self.seed})"

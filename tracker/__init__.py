@@ -9,16 +9,17 @@ each has ``init(frame, box=None) -> TrackState`` and ``update(frame) -> TrackSta
 * ``kalman`` — constant-velocity Kalman filter on detections (:mod:`tracker.kalman`);
 * ``camshift-kalman`` — CamShift with a Kalman-predicted window (:mod:`tracker.camshift_kalman`);
 * ``range-gated`` — ours: range gate on the TDC histogram, (x, y, range) filter, accumulation
-  over frames, Mean-Shift refinement, full-frame re-acquisition (:mod:`tracker.range_gated`).
+  over frames, Mean-Shift refinement, full-frame re-acquisition (the package
+  :mod:`tracker.range_gated`).
 
 Building blocks: :mod:`tracker.region` (target region), :mod:`tracker.centers` (centre
 fitting methods), :mod:`tracker.edges` (Canny edge points), :mod:`tracker.rectangle`
 (PCA rotated rectangle), :mod:`tracker.size` (Eq. 28), :mod:`tracker.synthetic` (drawn
 test targets).
 """
-from .base import (DEFAULT_IFOV_DEG, FrameView, TrackState, Tracker, as_frame, box_corners,
-                   create, names, register)
+from .base import (FrameView, SensorFrame, TrackState, Tracker, as_frame, box_corners, create, names,
+                   register)
 from . import meanshift, improved_meanshift, kalman, camshift_kalman, range_gated  # noqa: F401  (registration)
 
-__all__ = ["create", "names", "register", "Tracker", "TrackState", "FrameView", "as_frame",
-           "box_corners", "DEFAULT_IFOV_DEG"]
+__all__ = ["create", "names", "register", "Tracker", "TrackState", "SensorFrame", "FrameView", "as_frame",
+           "box_corners"]

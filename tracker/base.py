@@ -7,10 +7,13 @@ parameters, :func:`names` lists them.
 
 Frames
 ------
-A frame is the contract's :class:`sim.frame.Frame`, any object with the attributes
-``intensity`` (and optionally ``range_m``, ``ifov_deg``, ``pulses``), or a plain
-intensity array; :func:`as_frame` turns each into a :class:`FrameView`. Trackers read
-nothing else; in particular never ``frame.truth``.
+A frame is a :class:`SensorFrame`: the intensity and range images, the pixel field of
+view, the pulses per frame, and the TDC histogram with its gate start and bin width
+(:class:`sim.frame.Frame` satisfies it; a hand-built :class:`FrameView` does too). A
+tracker turns what it is given into a :class:`FrameView` with :func:`as_frame` (a plain
+intensity array with an explicit ``ifov_deg`` is accepted too) and reads nothing else; in
+particular never ``frame.truth``. Every sensor quantity a tracker uses comes from the
+frame: no tracker holds a sensor constant.
 
 Boxes
 -----
@@ -26,18 +29,16 @@ Boxes
 """
 from __future__ import annotations
 
+import inspect
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, Protocol
 
 import numpy as np
 
 __all__ = [
-    "TrackState", "FrameView", "as_frame", "Tracker", "register", "create", "names",
-    "box_corners", "box_geometry", "box_pixels", "inside_image", "check_param", "DEFAULT_IFOV_DEG",
+    "TrackState", "SensorFrame", "CONTRACT_ATTRIBUTES", "FrameView", "as_frame", "Tracker", "register",
+    "create", "names", "box_corners", "box_geometry", "box_pixels", "inside_image", "check_param",
 ]
-
-DEFAULT_IFOV_DEG = 1.8 / 64
-"""The paper's pixel field of view: 1.8 deg over 64 pixels (MODEL.md §1)."""
 
 
 @dataclass
@@ -71,57 +72,125 @@ class TrackState:
         return cls(None, None, None, True, 0.0)
 
 
-@dataclass
-class FrameView:
-    """The part of a frame that trackers read.
+class SensorFrame(Protocol):
+    """The contract: what a frame gives a tracker. :class:`sim.frame.Frame` satisfies it;
+    so does :class:`FrameView`, which trackers build from it with :func:`as_frame`.
 
     Attributes
     ----------
-    intensity : (H, W) float32
-        Detections per pixel (non-finite values replaced by 0).
-    range_m : (H, W) float32 or None
+    intensity : (H, W) array
+        Detections per pixel in the frame (0..M).
+    range_m : (H, W) array or None
         Range [m], NaN where no return; None when the frame has no range image.
     ifov_deg : float
-        Field of view of one pixel [deg].
+        Field of view of one pixel [deg] (the sensor's field over its pixels).
     pulses : int or None
-        M, pulses accumulated in the frame, when known.
+        M, pulses accumulated in the frame; None when unknown.
+    histogram : (H, W, K) array or None
+        TDC histogram of the frame (first detections per bin, summed over the M pulses);
+        None when the frame has none. A store frame reads it on first access.
+    gate_start_m : float or None
+        Range at the start of the range gate (of bin 0) [m]; None without a histogram.
+    bin_width_m : float or None
+        Range width of one TDC bin [m]; None without a histogram.
     """
 
     intensity: np.ndarray
-    range_m: np.ndarray | None = None
-    ifov_deg: float = DEFAULT_IFOV_DEG
-    pulses: int | None = None
+    range_m: np.ndarray | None
+    ifov_deg: float
+    pulses: int | None
+    histogram: np.ndarray | None
+    gate_start_m: float | None
+    bin_width_m: float | None
+
+
+_MISSING = object()
+
+CONTRACT_ATTRIBUTES = ("intensity", "range_m", "ifov_deg", "pulses", "histogram", "gate_start_m",
+                       "bin_width_m")
+"""The attributes of :class:`SensorFrame`, in order."""
+
+
+class FrameView:
+    """The frame a tracker reads: a :class:`SensorFrame` with a clean intensity image.
+
+    Parameters and attributes as :class:`SensorFrame`, and
+
+    intensity : (H, W) float32
+        Non-finite values replaced by 0 (by :func:`as_frame`).
+    range_m : (H, W) float32 or None
+    histogram : (H, W, K) array, a callable returning one, or None
+        A callable is called on the first read of ``histogram`` and its result kept: the
+        histogram of a store frame is one (64, 64, 400) chunk, read only by the trackers
+        that use it.
+    """
+
+    def __init__(self, intensity: np.ndarray, range_m: np.ndarray | None, ifov_deg: float,
+                 pulses: int | None = None, *, histogram=None, gate_start_m: float | None = None,
+                 bin_width_m: float | None = None):
+        self.intensity = intensity
+        self.range_m = range_m
+        self.ifov_deg = ifov_deg
+        self.pulses = pulses
+        self._histogram = histogram
+        self.gate_start_m = gate_start_m
+        self.bin_width_m = bin_width_m
+
+    @property
+    def histogram(self) -> np.ndarray | None:
+        if callable(self._histogram):
+            self._histogram = self._histogram()
+        return self._histogram
+
+    @histogram.setter
+    def histogram(self, value) -> None:
+        self._histogram = value
+
+    def __repr__(self) -> str:
+        hist = "lazy" if callable(self._histogram) else getattr(self._histogram, "shape", None)
+        return (f"FrameView(intensity={self.intensity.shape}, range_m={self.range_m is not None}, "
+                f"ifov_deg={self.ifov_deg!r}, pulses={self.pulses!r}, histogram={hist}, "
+                f"gate_start_m={self.gate_start_m!r}, bin_width_m={self.bin_width_m!r})")
 
 
 def as_frame(frame, range_m=None, ifov_deg: float | None = None, pulses: int | None = None) -> FrameView:
-    """A :class:`FrameView` from a contract Frame, a frame-like object or plain arrays.
+    """A :class:`FrameView` from a :class:`SensorFrame` or from a plain intensity array.
 
     Parameters
     ----------
-    frame : Frame, object with ``intensity``, or array-like (H, W)
-        The frame, or its intensity image.
+    frame : SensorFrame or array-like (H, W)
+        The frame (every attribute of :class:`SensorFrame` present; its histogram is not
+        read here), or its intensity image alone (then no histogram, and ``ifov_deg`` must
+        be given).
     range_m : array-like (H, W), optional
         Range image [m] (NaN where no return); overrides ``frame.range_m``.
     ifov_deg : float, optional
-        Pixel field of view [deg]; default ``frame.ifov_deg`` or 1.8/64.
+        Pixel field of view [deg]; overrides ``frame.ifov_deg``.
     pulses : int, optional
-        Pulses per frame; default ``frame.pulses`` when present.
+        Pulses per frame; overrides ``frame.pulses``.
 
     Raises
     ------
+    TypeError
+        If ``frame`` is an object without every attribute of :class:`SensorFrame`.
     ValueError
-        If the intensity is not 2-D or is empty, or the range image's shape differs.
+        If the intensity is not 2-D or is empty, the range image's shape differs, or the
+        pixel field of view is missing or not a positive number.
     """
-    if hasattr(frame, "intensity"):
-        intensity = frame.intensity
-        if range_m is None:
-            range_m = getattr(frame, "range_m", None)
-        if ifov_deg is None:
-            ifov_deg = getattr(frame, "ifov_deg", None)
-        if pulses is None:
-            pulses = getattr(frame, "pulses", None)
-    else:
+    histogram = gate_start_m = bin_width_m = None
+    if isinstance(frame, (np.ndarray, list, tuple)):
         intensity = frame
+    else:
+        missing = [a for a in CONTRACT_ATTRIBUTES if inspect.getattr_static(frame, a, _MISSING) is _MISSING]
+        if missing:
+            raise TypeError(f"frame: {type(frame).__name__} lacks {', '.join(missing)} "
+                            f"(a tracker frame has {', '.join(CONTRACT_ATTRIBUTES)}; tracker.base.SensorFrame)")
+        intensity = frame.intensity
+        range_m = frame.range_m if range_m is None else range_m
+        ifov_deg = frame.ifov_deg if ifov_deg is None else ifov_deg
+        pulses = frame.pulses if pulses is None else pulses
+        gate_start_m, bin_width_m = frame.gate_start_m, frame.bin_width_m
+        histogram = frame._histogram if isinstance(frame, FrameView) else (lambda: frame.histogram)
     intensity = np.asarray(intensity, dtype=np.float32)
     if intensity.ndim != 2 or intensity.size == 0:
         raise ValueError(f"frame intensity must be a non-empty 2-D array, got shape {intensity.shape}")
@@ -132,14 +201,20 @@ def as_frame(frame, range_m=None, ifov_deg: float | None = None, pulses: int | N
         if range_m.shape != intensity.shape:
             raise ValueError(
                 f"range_m shape {range_m.shape} differs from intensity shape {intensity.shape}")
-    ifov = DEFAULT_IFOV_DEG if ifov_deg is None else float(ifov_deg)
+    if ifov_deg is None:
+        raise ValueError("ifov_deg: a frame given as a plain intensity array needs the pixel field of view")
+    try:
+        ifov = float(ifov_deg)
+    except (TypeError, ValueError):
+        ifov = float("nan")
     if not (np.isfinite(ifov) and ifov > 0):
         raise ValueError(f"ifov_deg must be a positive number, got {ifov_deg!r}")
     intensity = np.ascontiguousarray(intensity)
     if (isinstance(frame, FrameView) and intensity is frame.intensity and range_m is frame.range_m
             and ifov == frame.ifov_deg and pulses == frame.pulses):
         return frame  # already clean: no new object
-    return FrameView(intensity, range_m, ifov, pulses)
+    return FrameView(intensity, range_m, ifov, pulses, histogram=histogram, gate_start_m=gate_start_m,
+                     bin_width_m=bin_width_m)
 
 
 def box_corners(box) -> np.ndarray:
