@@ -11,7 +11,8 @@ A frame is a :class:`SensorFrame`: the intensity and range images, the pixel fie
 view, the pulses per frame, and the TDC histogram with its gate start and bin width
 (:class:`sim.frame.Frame` satisfies it; a hand-built :class:`FrameView` does too). A
 tracker turns what it is given into a :class:`FrameView` with :func:`as_frame` (a plain
-intensity array with an explicit ``ifov_deg`` is accepted too) and reads nothing else; in
+intensity array is accepted too: no histogram, no range, and without an explicit
+``ifov_deg`` no size) and reads nothing else; in
 particular never ``frame.truth``. Every sensor quantity a tracker uses comes from the
 frame: no tracker holds a sensor constant.
 
@@ -119,13 +120,16 @@ class FrameView:
     intensity : (H, W) float32
         Non-finite values replaced by 0 (by :func:`as_frame`).
     range_m : (H, W) float32 or None
+    ifov_deg : float or None
+        None only for a plain intensity array given without it (:func:`as_frame`): the
+        geometry is unknown and no size is estimated.
     histogram : (H, W, K) array, a callable returning one, or None
         A callable is called on the first read of ``histogram`` and its result kept: the
         histogram of a store frame is one (64, 64, 400) chunk, read only by the trackers
         that use it.
     """
 
-    def __init__(self, intensity: np.ndarray, range_m: np.ndarray | None, ifov_deg: float,
+    def __init__(self, intensity: np.ndarray, range_m: np.ndarray | None, ifov_deg: float | None,
                  pulses: int | None = None, *, histogram=None, gate_start_m: float | None = None,
                  bin_width_m: float | None = None):
         self.intensity = intensity
@@ -160,8 +164,8 @@ def as_frame(frame, range_m=None, ifov_deg: float | None = None, pulses: int | N
     ----------
     frame : SensorFrame or array-like (H, W)
         The frame (every attribute of :class:`SensorFrame` present; its histogram is not
-        read here), or its intensity image alone (then no histogram, and ``ifov_deg`` must
-        be given).
+        read here), or its intensity image alone: no histogram, and the pixel field of
+        view unknown unless ``ifov_deg`` is given (then no tracker reports a size).
     range_m : array-like (H, W), optional
         Range image [m] (NaN where no return); overrides ``frame.range_m``.
     ifov_deg : float, optional
@@ -175,7 +179,7 @@ def as_frame(frame, range_m=None, ifov_deg: float | None = None, pulses: int | N
         If ``frame`` is an object without every attribute of :class:`SensorFrame`.
     ValueError
         If the intensity is not 2-D or is empty, the range image's shape differs, or the
-        pixel field of view is missing or not a positive number.
+        pixel field of view is given and is not a positive number.
     """
     histogram = gate_start_m = bin_width_m = None
     if isinstance(frame, (np.ndarray, list, tuple)):
@@ -201,14 +205,14 @@ def as_frame(frame, range_m=None, ifov_deg: float | None = None, pulses: int | N
         if range_m.shape != intensity.shape:
             raise ValueError(
                 f"range_m shape {range_m.shape} differs from intensity shape {intensity.shape}")
-    if ifov_deg is None:
-        raise ValueError("ifov_deg: a frame given as a plain intensity array needs the pixel field of view")
-    try:
-        ifov = float(ifov_deg)
-    except (TypeError, ValueError):
-        ifov = float("nan")
-    if not (np.isfinite(ifov) and ifov > 0):
-        raise ValueError(f"ifov_deg must be a positive number, got {ifov_deg!r}")
+    ifov = None
+    if ifov_deg is not None:
+        try:
+            ifov = float(ifov_deg)
+        except (TypeError, ValueError):
+            ifov = float("nan")
+        if not (np.isfinite(ifov) and ifov > 0):
+            raise ValueError(f"ifov_deg must be a positive number, got {ifov_deg!r}")
     intensity = np.ascontiguousarray(intensity)
     if (isinstance(frame, FrameView) and intensity is frame.intensity and range_m is frame.range_m
             and ifov == frame.ifov_deg and pulses == frame.pulses):

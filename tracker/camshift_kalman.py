@@ -227,5 +227,6 @@ class CamShiftKalman(_KalmanParams, Tracker):
         size = None
         if L is not None:
             self.last_range = L
-            size = size_from_extent(w, h, L, f.ifov_deg)
+            if f.ifov_deg is not None:
+                size = size_from_extent(w, h, L, f.ifov_deg)
         return TrackState(c, rotated_corners(c, w, h, ang), size, False, score)

@@ -191,5 +191,6 @@ class ImprovedMeanShift(Tracker):
         size = None
         if L is not None:
             self.last_range = L
-            size = size_from_extent(box.w, box.h, L, f.ifov_deg)
+            if f.ifov_deg is not None:
+                size = size_from_extent(box.w, box.h, L, f.ifov_deg)
         return TrackState(np.array(center, dtype=np.float64), box.corners, size, False, float(rho))

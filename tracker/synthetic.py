@@ -135,6 +135,7 @@ def moving_target_frames(
     n_frames: int,
     rng: np.random.Generator,
     *,
+    ifov_deg: float,
     shape: tuple[int, int] = (64, 64),
     size: tuple[float, float] = (12.0, 8.0),
     path_center: tuple[float, float] = (32.0, 32.0),
@@ -143,7 +144,6 @@ def moving_target_frames(
     amplitude: float = 30.0,
     background: float = 1.0,
     range_m: float = 51.0,
-    ifov_deg: float = 1.8 / 64,
     kind: str = "ellipse",
 ) -> list[MovingTarget]:
     """An ellipse-shaped drone moving along an elliptical path with Poisson noise.
@@ -152,6 +152,8 @@ def moving_target_frames(
     ``path_center + path_radii * (cos t, sin t)``; its ``w`` axis follows the direction of
     motion. The range image holds ``range_m`` where the target covers a pixel, NaN
     elsewhere. Intensity is Poisson counts with mean ``background + amplitude * coverage``.
+    ``ifov_deg`` is the drawn sensor's pixel field of view [deg] (no histogram: intensity
+    and range only).
     """
     out = []
     t = 0.0
@@ -164,7 +166,7 @@ def moving_target_frames(
         cov = coverage(shape, (cx, cy), size, ang, kind=kind)
         img = add_noise(background + amplitude * cov, rng, kind="poisson")
         rng_img = np.where(cov > 0, np.float32(range_m), np.float32(np.nan)).astype(np.float32)
-        fr = FrameView(intensity=img, range_m=rng_img, ifov_deg=ifov_deg)
+        fr = FrameView(img, rng_img, ifov_deg)
         out.append(MovingTarget(fr, (float(cx), float(cy)), tuple(size), ang, bool(cov.any())))
         t += speed_px / max(np.hypot(vx, vy), 1e-9)
     return out

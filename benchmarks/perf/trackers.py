@@ -27,10 +27,12 @@ from tracker import synthetic
 __all__ = ["run", "summary", "format_table", "main", "GOAL_FPS"]
 
 GOAL_FPS = 2000.0
+IFOV_DEG = 1.8 / 64
+"""Pixel field of view of the drawn frames [deg]: the paper's 1.8 deg over 64 pixels."""
 
 
 def _sequence(n_frames: int, seed: int):
-    seq = synthetic.moving_target_frames(n_frames, np.random.default_rng(seed))
+    seq = synthetic.moving_target_frames(n_frames, np.random.default_rng(seed), ifov_deg=IFOV_DEG)
     first = seq[0]
     box = synthetic.outline(first.center, first.size, first.angle_deg, kind="rectangle")
     return [m.frame for m in seq], box

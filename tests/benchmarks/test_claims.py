@@ -74,7 +74,7 @@ def test_spread_over_seeds_is_the_bootstrap_of_the_per_seed_values(drawn):
 
 
 def test_first_frame_claims_and_table1(drawn):
-    from tracker.base import DEFAULT_IFOV_DEG
+    from sim.sequence import open_sequence
 
     store = _hover_store(drawn, path_fn=lambda i: ((30.0, 31.0), 0.0), background=0.3, amplitude=80.0)
     c = claims.evaluate({HOVER: [store]})
@@ -85,7 +85,7 @@ def test_first_frame_claims_and_table1(drawn):
     w_err = abs(t1["size_mm"][0] - t1["body_mm"][0])
     assert e["first_frame_size_error_w_below_25mm"]["measured"]["mean"] == pytest.approx(w_err)
     # body size of the drawn store = its ellipse axes (10 x 6 px) at 100 m
-    pix_mm = 1e3 * math.radians(DEFAULT_IFOV_DEG) * 100.0
+    pix_mm = 1e3 * math.radians(open_sequence(store)[0].ifov_deg) * 100.0
     assert t1["body_mm"] == pytest.approx([10 * pix_mm, 6 * pix_mm], rel=1e-6)
     assert c["table1"]["paper"]["size_mm"] == [298.9, 195.5]
     assert e["first_frame_size_error_w_below_25mm"]["paper"] == "9.4 mm (298.9 - 289.5)"

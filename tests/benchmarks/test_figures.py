@@ -172,7 +172,7 @@ def test_frame_nearest_range_and_first_beyond(long_range):
 def test_first_frame_box_on_a_drawn_ellipse(drawn, tk):
     """A 10 x 6 px ellipse at 100 m rotated by 20 deg: Table 1's numbers come back."""
     from benchmarks.figures.table1_box import first_frame_box, table_rows
-    from tracker.base import DEFAULT_IFOV_DEG
+    from sim.sequence import open_sequence
 
     store = drawn("ellipse-s0", n_frames=3, path_fn=lambda i: ((30.0, 31.0), 20.0),
                   amplitude=80.0, background=0.3)
@@ -183,7 +183,7 @@ def test_first_frame_box_on_a_drawn_ellipse(drawn, tk):
     assert b["h_px"] == pytest.approx(tk.AXES_PX[1], abs=1.0)
     assert b["theta_deg"] == pytest.approx(20.0, abs=6.0)
     assert b["range_m"] == pytest.approx(100.0, abs=0.3)
-    pix_mm = 1e3 * 100.0 * 2 * math.tan(math.radians(DEFAULT_IFOV_DEG) / 2)  # Eq. 28, 1 px
+    pix_mm = 1e3 * 100.0 * 2 * math.tan(math.radians(open_sequence(store)[0].ifov_deg) / 2)  # Eq. 28, 1 px
     assert b["size_mm"][0] == pytest.approx(b["w_px"] * pix_mm, rel=1e-3)
     rows = {r[0]: r for r in table_rows(b)}
     assert rows["w (long side) [px]"][1:3] == ["11.94", f"{b['w_px']:.2f}"]  # paper | measured

@@ -46,16 +46,48 @@ def test_register_refuses_a_second_class_under_a_taken_name():
 
 def test_as_frame_from_arrays_and_objects():
     img = np.arange(12, dtype=np.float64).reshape(3, 4)
-    f = as_frame(img)
-    assert f.intensity.dtype == np.float32 and f.range_m is None
-    assert f.ifov_deg == pytest.approx(1.8 / 64) and f.pulses is None
+    f = as_frame(img)  # a bare intensity image: no range, no histogram, geometry unknown
+    assert f.intensity.dtype == np.float32 and f.range_m is None and f.histogram is None
+    assert f.ifov_deg is None and f.pulses is None and f.gate_start_m is None and f.bin_width_m is None
     rng = np.full((3, 4), 50.0)
     f = as_frame(img, range_m=rng, ifov_deg=0.01, pulses=100)
     assert f.range_m.dtype == np.float32 and f.ifov_deg == 0.01 and f.pulses == 100
-    obj = types.SimpleNamespace(intensity=img, range_m=rng, ifov_deg=0.02, pulses=7, truth="never read")
+    hist = np.zeros((3, 4, 5), np.uint16)
+    obj = types.SimpleNamespace(intensity=img, range_m=rng, ifov_deg=0.02, pulses=7, histogram=hist,
+                                gate_start_m=700.0, bin_width_m=0.075, truth="never read")
     f = as_frame(obj)
     assert f.ifov_deg == 0.02 and f.pulses == 7 and f.range_m.shape == (3, 4)
+    assert f.histogram is hist and f.gate_start_m == 700.0 and f.bin_width_m == 0.075
     assert as_frame(f) is f
+
+
+def test_as_frame_names_what_an_incomplete_frame_lacks():
+    obj = types.SimpleNamespace(intensity=np.ones((3, 4)), range_m=None, ifov_deg=0.02, pulses=7)
+    with pytest.raises(TypeError, match="lacks histogram, gate_start_m, bin_width_m"):
+        as_frame(obj)
+
+
+def test_the_histogram_is_read_on_first_access_only():
+    """A store frame's histogram is one (64, 64, K) chunk: as_frame and the trackers that
+    do not use it never read it; the one that does reads it once."""
+    sim_frame = pytest.importorskip("sim.frame")
+    reads = []
+    hist = np.zeros((8, 8, 200), np.uint16)
+
+    def read():
+        reads.append(1)
+        return hist
+
+    z = np.zeros((8, 8), np.float32)
+    frame = sim_frame.Frame(index=0, time_s=0.0, intensity=z, range_m=z, signal_photons=z,
+                            background_pe=z, histogram=read, truth=None, ifov_deg=1.8 / 64,
+                            pulses=1000, gate_start_m=0.0, bin_width_m=0.075)
+    f = as_frame(frame)
+    for name in ("improved-meanshift", "kalman", "camshift-kalman"):
+        tracker.create(name).init(frame, box=(2, 2, 3, 3))
+    assert reads == []
+    assert f.histogram is hist and f.histogram is hist and frame.histogram is hist
+    assert reads == [1]
 
 
 def test_as_frame_replaces_non_finite_intensity_and_validates():

@@ -16,7 +16,7 @@ import tracker
 from sim.frame import Frame
 from sim.reconstruct import armed_pulses
 from tracker import synthetic
-from tracker.base import FrameView, box_geometry
+from tracker.base import FrameView, as_frame, box_geometry
 from tracker.range_gated import (GatedHistogram, RangeGatedTracker, effective_counts, gate_maps,
                                  poisson_sf, poisson_z)
 from tracker.size import size_from_extent
@@ -126,11 +126,17 @@ def test_poisson_helpers():
 
 def test_histogram_is_used_only_when_it_is_this_frames(np_rng):
     f = draw_frame(np_rng, np.zeros(SHAPE))
-    assert GatedHistogram.from_frame(f, f.intensity, M, 100) is not None
-    assert GatedHistogram.from_frame(f, f.intensity, M, K + 1) is None  # too few bins
-    assert GatedHistogram.from_frame(f, f.intensity, None, 100) is None  # M unknown
-    assert GatedHistogram.from_frame(f, f.intensity + 1, M, 100) is None  # not its sum
-    assert GatedHistogram.from_frame(FrameView(f.intensity), f.intensity, M, 100) is None
+
+    def view(intensity=f.intensity, pulses=M, histogram=f.histogram):
+        return FrameView(intensity, f.range_m, IFOV, pulses, histogram=histogram,
+                         gate_start_m=f.gate_start_m, bin_width_m=f.bin_width_m)
+
+    assert GatedHistogram.from_frame(as_frame(f), 100) is not None
+    assert GatedHistogram.from_frame(view(), 100) is not None
+    assert GatedHistogram.from_frame(view(), K + 1) is None  # too few bins
+    assert GatedHistogram.from_frame(view(pulses=None), 100) is None  # M unknown
+    assert GatedHistogram.from_frame(view(intensity=f.intensity + 1), 100) is None  # not its sum
+    assert GatedHistogram.from_frame(view(histogram=None), 100) is None  # no histogram
 
 
 # ------------------------------------------------------------------------- tracking claims

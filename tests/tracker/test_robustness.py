@@ -7,6 +7,7 @@ from tracker import synthetic
 from tracker.base import FrameView
 
 SHAPE = (64, 64)
+IFOV = 1.8 / 64  # the paper's sensor: 1.8 deg over 64 pixels
 NAMES = tracker.names()
 
 
@@ -14,7 +15,7 @@ def _target(center, rng, *, amplitude=30.0, background=1.0, size=(12, 8), angle=
     cov = synthetic.coverage(SHAPE, center, size, angle)
     img = synthetic.add_noise(background + amplitude * cov, rng)
     rng_img = np.where(cov > 0, np.float32(range_m), np.float32(np.nan)).astype(np.float32)
-    return FrameView(img, rng_img), bool(cov.any())
+    return FrameView(img, rng_img, IFOV), bool(cov.any())
 
 
 def _box(center, size=(12, 8)):
@@ -54,17 +55,17 @@ def test_noise_after_a_target_is_lost(name, np_rng):
 def test_nan_ranges(name, np_rng):
     t = tracker.create(name)
     f, _ = _target((30.0, 30.0), np_rng)
-    nan = FrameView(f.intensity, np.full(SHAPE, np.nan, np.float32))
+    nan = FrameView(f.intensity, np.full(SHAPE, np.nan, np.float32), IFOV)
     s = t.init(nan, box=_box((30.0, 30.0)))
     assert not s.lost and s.size_m is None  # nothing known about the range yet
     s = t.update(f)
     assert not s.lost
-    s = t.update(FrameView(_target((30.5, 30.0), np_rng)[0].intensity, nan.range_m))
+    s = t.update(FrameView(_target((30.5, 30.0), np_rng)[0].intensity, nan.range_m, IFOV))
     assert not s.lost
     if name in ("improved-meanshift", "camshift-kalman"):
         assert s.size_m is not None  # from the last known range (51 m)
         assert s.size_m[0] == pytest.approx(0.30, rel=0.15)
-    no_range = FrameView(f.intensity, None)  # a frame without a range image at all
+    no_range = FrameView(f.intensity, None, IFOV)  # a frame without a range image at all
     assert not t.update(no_range).lost
 
 
@@ -86,7 +87,7 @@ def test_one_pixel_target(name, np_rng):
         img = np_rng.poisson(0.5, SHAPE).astype(np.float32)
         col = 20 + i // 2  # moves one pixel every other frame
         img[33, col] = 40.0
-        f = FrameView(img, np.where(img == 40.0, np.float32(800.0), np.float32(np.nan)))
+        f = FrameView(img, np.where(img == 40.0, np.float32(800.0), np.float32(np.nan)), IFOV)
         states.append((t.init(f, box=(col - 1.5, 31.5, 3, 3)) if i == 0 else t.update(f), col))
     if name in ("improved-meanshift", "kalman", "camshift-kalman"):
         for s, col in states[1:]:
@@ -96,7 +97,7 @@ def test_one_pixel_target(name, np_rng):
         # the pixel itself, or pulled by < 0.15 px by a noise pixel the threshold attached
         s, col = states[-1]
         assert s.center_px == pytest.approx((col, 33.0), abs=0.15)
-        pixel_m = 2 * np.tan(np.deg2rad(1.8 / 64) / 2) * 800.0  # one pixel's footprint at 800 m
+        pixel_m = 2 * np.tan(np.deg2rad(IFOV) / 2) * 800.0  # one pixel's footprint at 800 m
         assert np.all((s.size_m >= pixel_m * (1 - 1e-9)) & (s.size_m <= 3 * pixel_m))
 
 

@@ -8,13 +8,14 @@ from tracker import synthetic
 from tracker.size import size_from_extent
 
 N_FRAMES = 80
+IFOV_DEG = 1.8 / 64  # the paper's sensor: 1.8 deg over 64 pixels
 
 
 @pytest.fixture(scope="module")
 def sequence():
     return synthetic.moving_target_frames(N_FRAMES, np.random.default_rng(7), size=(12.0, 8.0),
                                           speed_px=1.0, amplitude=30.0, background=1.0,
-                                          range_m=51.0)
+                                          range_m=51.0, ifov_deg=IFOV_DEG)
 
 
 def _run(name, seq, **params):

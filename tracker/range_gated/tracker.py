@@ -313,7 +313,7 @@ class RangeGatedTracker(Tracker):
         else:
             box = RotatedBox(c, float(self.extent[0]), float(self.extent[1]), 0.0)
         size = None
-        if sized and self.rf is not None and self.rf.range_m > 0 and self._ifov > 0:
+        if sized and self.rf is not None and self.rf.range_m > 0 and self._ifov is not None:
             size = size_from_extent(box.w, box.h, self.rf.range_m, self._ifov)
         return TrackState(c, box.corners, size, False, float(min(max(score, 0.0), 1.0)))
 
