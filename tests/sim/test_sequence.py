@@ -45,6 +45,30 @@ def test_first_frame_of_the_hover_sequence_at_51_m(hover_seq):
     assert cv2.pointPolygonTest(f.truth.corners_px.astype(np.float32), tuple(map(float, f.truth.center_px)), False) > 0
 
 
+def test_frames_from_whole_reads_are_the_frames_of_seq_i_and_read_histograms_lazily(hover_seq):
+    """The one Frame builder: Sequence.frames() (whole-array reads, what the harness
+    uses) and seq[i] (one chunk per array) give the same Frame; no histogram is read
+    until a frame's ``histogram`` is."""
+    import dataclasses
+
+    seq = open_sequence(hover_seq.path)
+    frames = seq.frames()
+    assert len(frames) == len(seq) == 3
+    assert all("_histogram" in vars(f) and callable(vars(f)["_histogram"]) for f in frames)
+    for i, f in enumerate(frames):
+        g = seq[i]
+        for fld in dataclasses.fields(f):
+            a, b = getattr(f, fld.name), getattr(g, fld.name)
+            if fld.name == "truth":
+                for tf in dataclasses.fields(a):
+                    np.testing.assert_array_equal(getattr(a, tf.name), getattr(b, tf.name), err_msg=tf.name)
+            elif fld.name != "extras":
+                np.testing.assert_array_equal(a, b, err_msg=fld.name)
+                assert np.asarray(a).dtype == np.asarray(b).dtype, fld.name
+        assert not callable(vars(f)["_histogram"])  # read once, and kept
+    assert frames[0].histogram.shape == (64, 64, seq.scenario.detector.n_bins)
+
+
 def test_beyond_700_m_the_target_covers_at_most_one_pixel(tmp_path):
     seq = simulate(sim.load_scenario("scenes/elf4_long_range.toml"), tmp_path / "lr", frames=1, progress=False)
     f = seq[0]
