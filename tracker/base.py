@@ -24,7 +24,7 @@ Boxes
   in order around it (either winding); or
 * ``(x, y, w, h)``, array-like (4,): an axis-aligned rectangle whose top-left corner is
   (x, y) and whose sides are w, h [px], in the same continuous coordinates as the
-  corners. Pixel centres are at integers (MODEL.md §1), so a box that exactly covers
+  corners. Pixel centres are at integers (docs/architecture.md#image-coordinates), so a box that exactly covers
   pixel columns i0..i1 has ``x = i0 - 0.5`` and ``w = i1 - i0 + 1``; its centre is
   ``(x + w / 2, y + h / 2)``.
 """
