@@ -10,12 +10,14 @@ from dataclasses import dataclass, field
 import numpy as np
 
 
-class _ReadOnFirstAccess:
+class _ReadOnAccess:
     """A dataclass field given as an array or as a zero-argument callable that returns it:
-    the callable is called on the first read of the attribute and its array kept (a store
-    frame's histogram is a (64, 64, 400) chunk; only the trackers that use it read it).
-    No default: reading the attribute on the class raises AttributeError, which is how
-    :mod:`dataclasses` sees a descriptor field without one."""
+    the callable is called on each read of the attribute, and its array is not kept. A
+    store frame's histogram is a (64, 64, 400) chunk, 3.3 MB: read only by the trackers
+    that use it, and a sequence's frames held for several trackers (the benchmark
+    harness) do not grow by 4 GB over 1250 frames. No default: reading the attribute on
+    the class raises AttributeError, which is how :mod:`dataclasses` sees a descriptor
+    field without one."""
 
     def __set_name__(self, owner, name: str) -> None:
         self._slot = "_" + name
@@ -24,9 +26,7 @@ class _ReadOnFirstAccess:
         if obj is None:
             raise AttributeError(self._slot[1:])
         value = obj.__dict__[self._slot]
-        if callable(value):
-            value = obj.__dict__[self._slot] = value()
-        return value
+        return value() if callable(value) else value
 
     def __set__(self, obj, value) -> None:
         obj.__dict__[self._slot] = value
@@ -92,8 +92,8 @@ class Frame:
         Expected background + dark primary events per gate per pixel (truth).
     histogram : (H, W, K) uint16
         TDC histogram of the frame (first detections per bin, summed over M pulses). May be
-        given as a zero-argument callable returning it: it is then read on first access
-        (:func:`sim.sequence.frame_from_arrays` does so).
+        given as a zero-argument callable returning it: it is then read on each access,
+        not kept (:func:`sim.sequence.frame_from_arrays` does so).
     truth : Truth
     ifov_deg : float
         Instantaneous field of view of one pixel [deg].
@@ -113,7 +113,7 @@ class Frame:
     range_m: np.ndarray
     signal_photons: np.ndarray
     background_pe: np.ndarray
-    histogram: np.ndarray = _ReadOnFirstAccess()
+    histogram: np.ndarray = _ReadOnAccess()
     truth: Truth
     ifov_deg: float
     pulses: int

@@ -5,7 +5,7 @@
 ``[[objects]]`` puts their truth in ``frame.extras`` (``objects_center_px``,
 ``objects_range_m``, see :func:`sim.pipeline.array_specs`). :meth:`Sequence.frames` reads
 each array whole once and builds every frame (the benchmark harness uses it); each frame's
-histogram is read on first access. :func:`frame_from_arrays`, the one builder of a Frame,
+histogram is read from the store when accessed. :func:`frame_from_arrays`, the one builder of a Frame,
 builds a Frame from one frame's arrays (the closed loop's in-loop tracker uses it too).
 """
 from __future__ import annotations
@@ -35,8 +35,9 @@ def frame_from_arrays(scn: Scenario, index: int, data) -> Frame:
     answers ``name in data`` (a dict, or a lazy view of the store). The one builder of a
     Frame: :class:`Sequence` (``seq[i]``, :meth:`Sequence.frames`), the benchmark harness
     and the closed loop's in-loop tracker (:mod:`sim.closed_loop`) all build their frames
-    here, so they see the same Frame. ``data["histogram"]`` is read on the first access
-    to ``frame.histogram``, not here. ``gate_start_m`` missing (older stores) or not
+    here, so they see the same Frame. ``data["histogram"]`` is read on each access to
+    ``frame.histogram``, not here, and not kept (a tracker's :class:`tracker.base.FrameView`
+    keeps it for the frame it is tracking). ``gate_start_m`` missing (older stores) or not
     finite (a frame not written): ``scn.detector.gate_start_m``."""
     det = scn.detector
     coverage = data["coverage"]
@@ -113,7 +114,7 @@ class Sequence:
 
     def frames(self) -> list[Frame]:
         """Every frame, built from one whole read of each array (:data:`FRAME_ARRAYS`,
-        :data:`EXTRAS`); each frame's histogram is still read on its first access."""
+        :data:`EXTRAS`); each frame's histogram is still read from its chunk when accessed."""
         for name in FRAME_ARRAYS + EXTRAS:
             if name in self._names:
                 self.array(name)

@@ -89,7 +89,7 @@ class SensorFrame(Protocol):
         M, pulses accumulated in the frame; None when unknown.
     histogram : (H, W, K) array or None
         TDC histogram of the frame (first detections per bin, summed over the M pulses);
-        None when the frame has none. A store frame reads it on first access.
+        None when the frame has none. A store frame reads it from the store when accessed.
     gate_start_m : float or None
         Range at the start of the range gate (of bin 0) [m]; None without a histogram.
     bin_width_m : float or None

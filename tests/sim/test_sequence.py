@@ -47,8 +47,9 @@ def test_first_frame_of_the_hover_sequence_at_51_m(hover_seq):
 
 def test_frames_from_whole_reads_are_the_frames_of_seq_i_and_read_histograms_lazily(hover_seq):
     """The one Frame builder: Sequence.frames() (whole-array reads, what the harness
-    uses) and seq[i] (one chunk per array) give the same Frame; no histogram is read
-    until a frame's ``histogram`` is."""
+    uses) and seq[i] (one chunk per array) give the same Frame; a frame's histogram is
+    read from its chunk when accessed and not kept (frames held for every tracker stay
+    small)."""
     import dataclasses
 
     seq = open_sequence(hover_seq.path)
@@ -65,7 +66,7 @@ def test_frames_from_whole_reads_are_the_frames_of_seq_i_and_read_histograms_laz
             elif fld.name != "extras":
                 np.testing.assert_array_equal(a, b, err_msg=fld.name)
                 assert np.asarray(a).dtype == np.asarray(b).dtype, fld.name
-        assert not callable(vars(f)["_histogram"])  # read once, and kept
+        assert callable(vars(f)["_histogram"])  # read, not kept
     assert frames[0].histogram.shape == (64, 64, seq.scenario.detector.n_bins)
 
 

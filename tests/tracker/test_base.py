@@ -69,7 +69,8 @@ def test_as_frame_names_what_an_incomplete_frame_lacks():
 
 def test_the_histogram_is_read_on_first_access_only():
     """A store frame's histogram is one (64, 64, K) chunk: as_frame and the trackers that
-    do not use it never read it; the one that does reads it once."""
+    do not use it never read it; the frame a tracker reads keeps it once read; the store
+    frame does not (each access reads)."""
     sim_frame = pytest.importorskip("sim.frame")
     reads = []
     hist = np.zeros((8, 8, 200), np.uint16)
@@ -86,8 +87,9 @@ def test_the_histogram_is_read_on_first_access_only():
     for name in ("improved-meanshift", "kalman", "camshift-kalman"):
         tracker.create(name).init(frame, box=(2, 2, 3, 3))
     assert reads == []
-    assert f.histogram is hist and f.histogram is hist and frame.histogram is hist
+    assert f.histogram is hist and f.histogram is hist
     assert reads == [1]
+    assert frame.histogram is hist and reads == [1, 1]
 
 
 def test_as_frame_replaces_non_finite_intensity_and_validates():
