@@ -151,7 +151,8 @@ class FrameView:
         self._histogram = value
 
     def __repr__(self) -> str:
-        hist = "lazy" if callable(self._histogram) else getattr(self._histogram, "shape", None)
+        h = self._histogram
+        hist = "lazy" if callable(h) else (None if h is None else np.shape(h))
         return (f"FrameView(intensity={self.intensity.shape}, range_m={self.range_m is not None}, "
                 f"ifov_deg={self.ifov_deg!r}, pulses={self.pulses!r}, histogram={hist}, "
                 f"gate_start_m={self.gate_start_m!r}, bin_width_m={self.bin_width_m!r})")
