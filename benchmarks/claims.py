@@ -21,7 +21,7 @@ Windows and definitions (project choices, in :data:`WINDOWS`)
   counts as a failure in fractions and is left out of means.
 * Box fit error: mean distance between the improved Mean-Shift's corners and the true
   box's (``cv2.minAreaRect`` of the whole drone), corners matched in the best order
-  (:func:`benchmarks.figures.common.corner_error`), over the scored frames.
+  (:func:`benchmarks.metrics.corner_error`), over the scored frames.
 * Size error: ``|W_est - W_body|``, ``|H_est - H_body|`` with the store's projected
   fuselage size (the paper's 289.5 x 180 mm seen from the side).
 * Long range: frames with the true range beyond 700 m; "detected" = a significant region
@@ -39,22 +39,20 @@ from typing import Callable
 
 import numpy as np
 
+import tracker as tracker_pkg
+from sim.sequence import open_sequence
+from sim.store import read_meta
+from tracker.rectangle import rectangle_from_corners
+from tracker.region import background, find_regions, target_region
+
+from .analysis import (as_data, centre_errors, first_frame_box, in_view, loss_frame, return_budget,
+                       tracker_result)
+from .harness import jsonable, prediction_arrays
+from .metrics import center_location_error, corner_error
+from .paper import PAPER_ELF4_MM, PAPER_TABLE1
 from .stats import bootstrap_mean_ci
 
-__all__ = ["Claim", "CLAIMS", "PAPER_TABLE1", "PAPER_ELF4_MM", "WINDOWS", "evaluate", "write",
-           "to_markdown"]
-
-# ------------------------------------------------------------ the paper's values (typed in)
-
-PAPER_TABLE1 = {  # Guo et al. 2025, Table 1 and Sec. 4.3 (first frame at 51 m)
-    "corners_px": ((27.36, 12.77), (39.31, 12.26), (39.65, 20.06), (27.70, 20.57)),
-    "center_px": (33.51, 16.42),
-    "w_px": 11.94,
-    "h_px": 7.81,
-    "range_m": 51.0,
-    "size_mm": (298.9, 195.5),
-}
-PAPER_ELF4_MM = {"body": (289.5, 180.0), "deployed": (490.0, 194.0)}  # Sec. 4.3, Fig. 21
+__all__ = ["Claim", "CLAIMS", "WINDOWS", "evaluate", "write", "to_markdown"]
 
 HOVER = "elf4_hover_100m"
 FOV_EDGE = "elf4_fov_edge"
@@ -120,8 +118,6 @@ class _Seq:
 
     # -- centre methods ---------------------------------------------------------------
     def centre_errors(self, window):
-        from .figures.common import centre_errors
-
         def run():
             idx = np.arange(*window)
             idx = idx[idx < self.data.n_frames]
@@ -133,11 +129,9 @@ class _Seq:
 
     # -- tracker ----------------------------------------------------------------------
     def track(self):
-        from .figures.common import predictions, tracker_result
-
         def run():
             rec = tracker_result(self.data, TRACKER, self.results)
-            pr = predictions(rec)
+            pr = prediction_arrays(rec)
             d = self.data
             scored = np.zeros(d.n_frames, bool)
             scored[int(rec["scored_from"]):] = True
@@ -146,8 +140,6 @@ class _Seq:
         return self.get("track", run)
 
     def first_box(self):
-        from .figures.table1_box import first_frame_box
-
         return self.get("first_box", lambda: first_frame_box(self.data))
 
     # -- long range -------------------------------------------------------------------
@@ -155,8 +147,6 @@ class _Seq:
         return self.get("ranges", lambda: np.array([f.truth.range_m for f in self.data.frames], float))
 
     def in_view(self):
-        from .figures.common import in_view
-
         return self.get("in_view", lambda: in_view(self.data))
 
     def long_frames(self):
@@ -168,10 +158,6 @@ class _Seq:
     def detection(self):
         """Per long-range frame: detected (bool), region pixels at the target, budget."""
         import cv2
-
-        from tracker.region import find_regions
-
-        from .figures.common import return_budget
 
         def run():
             idx = self.long_frames()
@@ -315,9 +301,7 @@ def _edge_fov(ctx):
         why=_why_generic)
 def _track_cle(ctx):
     t = ctx.track()
-    from .figures.common import cle
-
-    e = cle(t["pred"]["center_px"], ctx.data)[t["scored"] & t["reported"]]
+    e = center_location_error(t["pred"]["center_px"], ctx.data.center_px, present=ctx.data.present)[t["scored"] & t["reported"]]
     return float(np.mean(e)) if e.size else math.nan
 
 
@@ -344,18 +328,14 @@ def _why_track_all(agg):
         criterion="fraction of scored frames with a report within 3 px of the truth >= 0.95",
         unit="fraction", holds=lambda m: m >= 0.95, why=_why_track_all)
 def _track_all(ctx):
-    from .figures.common import cle
-
     t = ctx.track()
     if not t["scored"].any():
         return math.nan
-    e = cle(t["pred"]["center_px"], ctx.data)[t["scored"]]
+    e = center_location_error(t["pred"]["center_px"], ctx.data.center_px, present=ctx.data.present)[t["scored"]]
     return _frac(np.nan_to_num(e, nan=np.inf) <= 3.0)
 
 
 def _corner_errors(ctx):
-    from .figures.common import corner_error
-
     t = ctx.track()
     d = ctx.data
     idx = np.flatnonzero(t["scored"] & t["reported"])
@@ -562,8 +542,6 @@ def _why_track_long(agg):
         criterion="fraction of frames 700-1200 m with CLE <= 3 px > 0.5", unit="fraction",
         holds=lambda m: m > 0.5, why=_why_track_long)
 def _track_700_1200(ctx):
-    from .figures.common import cle
-
     t = ctx.track()
     r = ctx.ranges()
     view = ctx.in_view()
@@ -571,13 +549,11 @@ def _track_700_1200(ctx):
     sel &= np.arange(ctx.data.n_frames) >= int(t["rec"]["scored_from"])
     if not sel.any():
         return math.nan
-    e = cle(t["pred"]["center_px"], ctx.data, view)[sel]
+    e = center_location_error(t["pred"]["center_px"], ctx.data.center_px, present=view)[sel]
     return _frac(np.nan_to_num(e, nan=np.inf) <= 3.0)
 
 
 def _loss(ctx):
-    from .figures.fig25_long_montage import loss_frame
-
     return ctx.get("loss", lambda: loss_frame(ctx.data, ctx.track()["rec"], ctx.in_view()))
 
 
@@ -617,8 +593,6 @@ def _diagnostics(ctx, scene: str) -> dict:
     out: dict = {}
     scn = None
     try:
-        from sim.sequence import open_sequence
-
         scn = open_sequence(d.path).scenario
     except Exception:  # a drawn store without a full scenario: no laser numbers
         scn = None
@@ -672,9 +646,6 @@ def _miss_diagnostics(ctx) -> dict:
     bright the drone is there against the background and the tracker's noise model."""
     from scipy.special import ndtri
 
-    import tracker as tracker_pkg
-    from tracker.region import background
-
     d = ctx.data
     t = ctx.track()
     miss = np.flatnonzero(t["scored"] & ~t["reported"])
@@ -708,9 +679,6 @@ def _miss_diagnostics(ctx) -> dict:
 
 def _hover_diagnostics(ctx) -> dict:
     """Saturation of the target, fitted vs true box sides and angles (medians)."""
-    from tracker.rectangle import rectangle_from_corners
-    from tracker.region import target_region
-
     d = ctx.data
     out: dict = {}
     e = ctx.centre_errors(WINDOWS["centres_frames"])
@@ -772,8 +740,6 @@ def _hover_diagnostics(ctx) -> dict:
 def _normalise(stores) -> dict[str, list[tuple[str, Path]]]:
     """scene -> [(sequence id, store path)] from a mapping (scene -> paths or (id, path)
     pairs) or an iterable of store paths (scene read from each store)."""
-    from sim.store import read_meta
-
     out: dict[str, list[tuple[str, Path]]] = {}
     if isinstance(stores, dict):
         items = [(scene, v) for scene, vs in stores.items() for v in vs]
@@ -804,9 +770,6 @@ def evaluate(stores, *, results=None, claims=None) -> dict:
     why, note``), ``table1`` (paper values and the first-frame box per hover sequence),
     ``windows``, ``created_unix``.
     """
-    from .figures.common import as_data
-    from .harness import jsonable
-
     by_scene = _normalise(stores)
     claims = list(CLAIMS if claims is None else claims)
     results = list(results or [])

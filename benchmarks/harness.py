@@ -54,11 +54,18 @@ import time
 import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Iterable, Sequence as SequenceT
+from typing import Any, Callable, Iterable
 
 import numpy as np
 
+import tracker
+from sim.frame import Frame, Truth
+from sim.sequence import open_sequence
+from tracker.base import TrackState
+
 from . import metrics
+from .attributes import frame_attributes
+from .boxes import format_boxes, result_boxes_xywh
 
 FORMAT = "gmapd-track-result"
 FORMAT_VERSION = 1
@@ -93,8 +100,6 @@ class OracleTracker:
         return self.update(frame)
 
     def update(self, frame):
-        from tracker.base import TrackState
-
         t = frame.truth
         if not t.visible:
             return TrackState.lost_state()
@@ -139,8 +144,6 @@ def resolve_trackers(trackers) -> list[TrackerSpec]:
         An unknown tracker name (listing the known ones) or a duplicate.
     """
     if trackers is None:
-        import tracker
-
         trackers = list(tracker.names())
         if not trackers:
             raise ValueError("trackers: no tracker is registered (tracker.names() is empty)")
@@ -167,8 +170,6 @@ def resolve_trackers(trackers) -> list[TrackerSpec]:
 def _named_spec(name: str) -> TrackerSpec:
     if name == ORACLE:
         return TrackerSpec(ORACLE, OracleTracker)
-    import tracker
-
     known = list(getattr(tracker, "names", lambda: [])())
     if name not in known:
         raise ValueError(f"trackers: unknown tracker {name!r}; available: "
@@ -216,25 +217,20 @@ class SequenceData:
         return int(idx[0]) if idx.size else 0
 
 
-def _lazy_frame_class():
-    from sim.frame import Frame
+class StoreFrame(Frame):
+    """A :class:`sim.frame.Frame` whose histogram is read from the store on access."""
 
-    class StoreFrame(Frame):
-        """A :class:`sim.frame.Frame` whose histogram is read from the store on access."""
+    def __init__(self, group, **kw):
+        object.__setattr__(self, "_group", group)
+        super().__init__(histogram=None, **kw)
 
-        def __init__(self, group, **kw):
-            object.__setattr__(self, "_group", group)
-            super().__init__(histogram=None, **kw)
+    @property
+    def histogram(self):
+        return np.asarray(self._group["histogram"][self.index])
 
-        @property
-        def histogram(self):
-            return np.asarray(self._group["histogram"][self.index])
-
-        @histogram.setter
-        def histogram(self, value):  # the dataclass __init__ assigns None; ignore it
-            pass
-
-    return StoreFrame
+    @histogram.setter
+    def histogram(self, value):  # the dataclass __init__ assigns None; ignore it
+        pass
 
 
 def load_sequence(path, *, seq_id: str | None = None) -> SequenceData:
@@ -245,9 +241,6 @@ def load_sequence(path, *, seq_id: str | None = None) -> SequenceData:
     sim.store.StoreError
         ``path`` is not a complete sequence store.
     """
-    from sim.frame import Truth
-    from sim.sequence import open_sequence
-
     seq = open_sequence(path)
     g = seq._g
     n = len(seq)
@@ -260,7 +253,6 @@ def load_sequence(path, *, seq_id: str | None = None) -> SequenceData:
     gate = (np.asarray(g["gate_start_m"][:]) if "gate_start_m" in seq._names
             else np.full(n, seq.scenario.detector.gate_start_m))
     gate = np.where(np.isfinite(gate), gate, seq.scenario.detector.gate_start_m)
-    StoreFrame = _lazy_frame_class()
     frames = []
     for i in range(n):
         truth = Truth(center_px=arr["center_px"][i], corners_px=arr["corners_px"][i],
@@ -274,8 +266,6 @@ def load_sequence(path, *, seq_id: str | None = None) -> SequenceData:
             background_pe=arr["background_pe"][i], truth=truth, ifov_deg=seq.ifov_deg,
             pulses=seq.scenario.detector.pulses_per_frame, gate_start_m=float(gate[i]),
             bin_width_m=seq.bin_width_m))
-    from .leaderboard import frame_attributes
-
     present = arr["visible"].astype(bool)
     attrs = frame_attributes(
         center_px=arr["center_px"], corners_px=arr["corners_px"],
@@ -496,8 +486,6 @@ def _atomic_write(path: Path, text: str) -> None:
 
 def write_result(rec: dict, results_dir) -> Path:
     """Write the JSON record and its OTB text and time exports; returns the JSON path."""
-    from .importer import format_boxes, result_boxes_xywh
-
     path = result_path(results_dir, rec["tracker"], rec["sequence"]["id"])
     xywh = result_boxes_xywh(rec, convention="otb")
     _atomic_write(path.with_suffix(".txt"), format_boxes(xywh))
@@ -588,160 +576,3 @@ def evaluate(sequences: Iterable[SequenceData], trackers, results_dir, *, force:
                 print(f"bench: {spec.name} on {data.id}: {what} "
                       f"({time.perf_counter() - t0:.1f} s)", file=sys.stderr)
     return log
-
-
-# ------------------------------------------------------------------ suites and run()
-
-def sequence_id(scene: str, seed: int) -> str:
-    """Store / result name of a suite entry: ``<scene>-s<seed>`` (``/`` becomes ``__``)."""
-    return f"{scene.replace('/', '__')}-s{seed}"
-
-
-def suite_stores(suite: str, data_dir, *, seeds: SequenceT[int] | None = None,
-                 frames: int | None = None, simulate: bool = True,
-                 progress: bool = True) -> list[tuple[str, Path]]:
-    """``(sequence id, store path)`` of every (scene, seed) of a suite, simulating any
-    store that is missing or partial into ``data_dir/<id>``.
-
-    Raises
-    ------
-    sim.ScenarioError
-        Unknown suite or scene.
-    sim.store.StoreError
-        A store exists at the path but was made from another scenario, seed or frame count.
-    """
-    from sim import catalog
-    from sim.scenario import with_overrides
-    from sim.simulate import store_record
-    from sim.store import StoreError, read_meta
-
-    entries = catalog.load_suite(suite)["entries"]
-    out = []
-    for e in entries:
-        scn = catalog.load(e["scene"])
-        n = frames if frames is not None else e["frames"]
-        for seed in (list(seeds) if seeds is not None else e["seeds"]):
-            over = {"run.seed": int(seed)}
-            if n is not None:
-                over["run.frames"] = int(n)
-            s = with_overrides(scn, **over)
-            sid = sequence_id(e["scene"], int(seed))
-            path = Path(data_dir) / sid
-            want = store_record(s)["fingerprint"]
-            ok = False
-            if path.exists():
-                try:
-                    meta = read_meta(path)
-                except StoreError:
-                    meta = None
-                if meta is not None and meta.get("fingerprint") != want:
-                    raise StoreError(f"{path}: holds a different sequence than suite {suite!r} "
-                                     f"asks for ({e['scene']}, seed {seed}, frames {s.run.frames}); "
-                                     f"delete it or choose another --data directory")
-                ok = meta is not None and meta.get("status") == "complete"
-            if not ok:
-                if not simulate:
-                    raise StoreError(f"{path}: sequence is missing; run without simulate=False")
-                from sim.simulate import simulate as run_sim
-
-                run_sim(s, path, resume=path.exists(), progress=progress)
-            out.append((sid, path))
-    return out
-
-
-@dataclass
-class BenchResult:
-    """What :func:`run` produced."""
-
-    out: Path
-    log: RunLog
-    board: dict
-    files: dict[str, Path]
-
-    @property
-    def ran(self):
-        return self.log.ran
-
-    @property
-    def skipped(self):
-        return self.log.skipped
-
-
-def run(suite: str | None = "default", trackers=None, out="gmapd-out", *,
-        seeds: SequenceT[int] | None = None, frames: int | None = None,
-        sequences: SequenceT | None = None, data=None, import_dir=None,
-        force: bool = False, plots: bool = True, report: bool = True,
-        progress: bool = True, console=None) -> BenchResult:
-    """Benchmark trackers on a suite and write the leaderboard, plots and report.
-
-    Parameters
-    ----------
-    suite : name of ``scenes/suites/<suite>.toml`` (``default``, ``paper``, ``long-range``);
-        ignored when ``sequences`` is given.
-    trackers : names (``tracker.names()`` plus ``"oracle"``), ``(name, factory)`` pairs or
-        :class:`TrackerSpec`; None = every registered tracker.
-    out : output directory: ``results/``, ``leaderboard.{md,csv,json}``,
-        ``attributes.csv``, ``plots/*.png``, ``report.html``.
-    seeds : override the suite's seeds for every entry.
-    frames : override the suite's frame counts.
-    sequences : store paths to benchmark instead of a suite (their directory name is the
-        sequence id).
-    data : where suite stores live / are simulated (default ``out/sequences``).
-    import_dir : results of outside trackers in OTB or GOT-10k layout, ranked with the
-        built-in ones (see :mod:`benchmarks.importer`).
-    force : rerun (tracker, sequence) pairs already finished.
-    plots, report : write the PNG figures and the HTML report.
-    progress : progress lines on stderr and the leaderboard printed on stdout.
-
-    Returns
-    -------
-    BenchResult
-    """
-    from . import leaderboard
-
-    out = Path(out)
-    results_dir = out / "results"
-    specs = resolve_trackers(trackers)  # fail on a bad name before simulating anything
-    if import_dir is not None and not Path(import_dir).is_dir():
-        raise FileNotFoundError(f"--import: {import_dir}: no such directory")
-    if sequences is not None:
-        stores = [(Path(p).resolve().name, Path(p)) for p in sequences]
-        if not stores:
-            raise ValueError("sequences: empty list")
-        ids = [s for s, _ in stores]
-        if len(set(ids)) != len(ids):
-            raise ValueError(f"sequences: two stores share a directory name: {ids}")
-        label = "custom"
-    else:
-        if suite is None:
-            raise ValueError("suite: give a suite name or a list of sequences")
-        stores = suite_stores(suite, Path(data) if data else out / "sequences", seeds=seeds,
-                              frames=frames, progress=progress)
-        label = suite
-    log = RunLog()
-    loaded: list[SequenceData] = []
-    for sid, path in stores:
-        d = load_sequence(path, seq_id=sid)
-        evaluate([d], specs, results_dir, force=force, progress=progress, log=log)
-        d.release_images()  # the leaderboard needs truth and attributes only
-        loaded.append(d)
-    if import_dir is not None:
-        from .importer import import_results
-
-        log.results.extend(import_results(import_dir, loaded,
-                                          taken={s.name for s in specs}))
-    board = leaderboard.build(log.results, loaded, suite=label)
-    files = leaderboard.write(board, out)
-    figures: dict[str, Path] = {}
-    if plots:
-        from . import plots as plots_mod
-
-        figures = plots_mod.write_all(board, log.results, loaded, out / "plots")
-        files.update(figures)
-    if report:
-        from .report import write_report
-
-        files["report"] = write_report(board, out / "report.html", plots=list(figures.values()))
-    if progress:
-        leaderboard.print_table(board, console=console)
-    return BenchResult(out=out, log=log, board=board, files=files)

@@ -13,6 +13,7 @@ by its four corners ``(4, 2)``; sizes ``(W, H)`` in metres; NaN marks "no predic
 
 from __future__ import annotations
 
+import math
 import textwrap
 
 import numpy as np
@@ -92,22 +93,44 @@ def _same_length(**arrays) -> int:
     return next(iter(lengths.values()))
 
 
-def center_location_error(pred_xy, true_xy) -> np.ndarray:
+def center_location_error(pred_xy, true_xy, *, present=None) -> np.ndarray:
     """Centre location error per frame.
 
     Parameters
     ----------
     pred_xy, true_xy : (N, 2) array_like, px
         Predicted and true centres (x, y); NaN in ``pred_xy`` for "no prediction".
+    present : (N,) array_like of bool, optional
+        Frames where the target is present (or another selection); the error is NaN on
+        the others. Default: every frame.
 
     Returns
     -------
     (N,) ndarray, px
-        ``sqrt((x - x_gt)^2 + (y - y_gt)^2)``, NaN where there is no prediction.
+        ``sqrt((x - x_gt)^2 + (y - y_gt)^2)``, NaN where there is no prediction or the
+        frame is not in ``present``.
     """
     pred, true = _as_points(pred_xy, "pred_xy"), _as_points(true_xy, "true_xy")
     _same_length(pred_xy=pred, true_xy=true)
+    if present is not None:
+        present = np.asarray(present, dtype=bool)
+        _same_length(pred_xy=pred, present=present)
+        true = np.where(present[:, None], true, np.nan)
     return np.hypot(*(pred - true).T)
+
+
+def corner_error(pred, true) -> float:
+    """Mean distance [px] between the corners of two rectangles (4, 2), corners matched by
+    the best of the 8 cyclic orders and windings (a rectangle's corner order is arbitrary);
+    NaN when either is not finite."""
+    p, t = np.asarray(pred, float), np.asarray(true, float)
+    if p.shape != (4, 2) or t.shape != (4, 2) or not (np.isfinite(p).all() and np.isfinite(t).all()):
+        return math.nan
+    best = math.inf
+    for q in (p, p[::-1]):
+        for s in range(4):
+            best = min(best, float(np.mean(np.hypot(*(np.roll(q, s, axis=0) - t).T))))
+    return best
 
 
 def precision_curve(cle_px, *, thresholds_px=PRECISION_THRESHOLDS_PX) -> np.ndarray:

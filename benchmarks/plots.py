@@ -16,6 +16,8 @@ from pathlib import Path
 import numpy as np
 
 from . import metrics
+from .harness import prediction_arrays
+from .leaderboard import frame_scores
 
 _STYLES = ["-", "--", "-.", ":"]
 CLE_PLOT_MAX_PX = 15.0
@@ -127,8 +129,6 @@ def _absent_spans(present: np.ndarray):
 
 
 def cle_plot(seq_id: str, data, recs: list[dict], path, *, colours: dict | None = None) -> Path:
-    from .leaderboard import frame_scores
-
     plt = _plt()
     fig, ax = plt.subplots(figsize=(7.5, 3.6))
     for a, b in _absent_spans(data.present):
@@ -162,8 +162,6 @@ def cle_plot(seq_id: str, data, recs: list[dict], path, *, colours: dict | None 
 
 
 def trajectory_plot(seq_id: str, data, recs: list[dict], path, *, colours: dict | None = None) -> Path:
-    from .harness import prediction_arrays
-
     plt = _plt()
     h, w = data.shape
     fig, ax = plt.subplots(figsize=(5.2, 5.2))
@@ -219,8 +217,6 @@ def write_all(board: dict, results: list[dict], sequences, out, *, max_sequences
 # ------------------------------------------------------------------ gmapd view
 
 def _overlay_arrays(data, rec: dict | None):
-    from .harness import prediction_arrays
-
     pred = prediction_arrays(rec) if rec is not None else None
     return data.corners_px, data.center_px, data.present, pred
 

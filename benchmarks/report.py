@@ -8,6 +8,7 @@ import html
 import re
 from pathlib import Path
 
+from .claims import holds_cell, measured_cell, why_cell
 from .leaderboard import attribute_rows, overall_rows, scenario_rows
 
 _CSS = """
@@ -117,8 +118,6 @@ def _paper_sections(figures, claims) -> list[str]:
     """The "Paper claims" table and the "Paper figures" (benchmarks.claims, benchmarks.figures)."""
     parts: list[str] = []
     if claims:
-        from .claims import holds_cell, measured_cell, why_cell
-
         parts += ["<h2>Paper claims</h2>",
                   "<p>Each quantitative claim of the paper: its value as printed, the value "
                   "measured on the simulated sequences (mean over seeds, 95 % bootstrap "

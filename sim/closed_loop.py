@@ -7,7 +7,8 @@ For frame k, in order (``T`` the frame time, ``t_k = (k + 0.5) T`` its mid-time)
 2. the frame is simulated with that pointing (:meth:`sim.pipeline.FrameSimulator.render`
    with ``look_at_m``), so the stored truth is in the steered sensor's image, as the
    tracker sees it;
-3. the in-loop tracker (``servo.tracker``) gets the frame as a :class:`sim.frame.Frame`
+3. the in-loop tracker (an instance the caller gives; ``servo.tracker`` names the one the
+   application creates, :func:`benchmarks.simulate`) gets the frame as a :class:`sim.frame.Frame`
    built from the arrays cast to the store's dtypes by :func:`sim.sequence.frame_from_arrays`,
    as :func:`sim.sequence.open_sequence` builds it (the same Frame, ``extras`` included,
    that a reader of the store gets); a tracker that needs a first box gets the true box
@@ -34,17 +35,27 @@ order (``--workers`` / ``--scheduler``: an error). The same scenario and seed gi
 same bytes. ``resume`` replays the tracker and the servo over the stored frames (no
 rendering) to rebuild the loop's state, checks that the replay reproduces the stored
 pointing and tracker output bit for bit (else :class:`sim.store.StoreError`), and goes on
-from the first frame not written.
+from the first frame not written (the tracker given must be a fresh instance of the one
+that made the store).
+
+The loop knows no tracker registry: it is given an object with ``init(frame[, box])`` and
+``update(frame)`` returning a state with ``lost`` and ``center_px`` (a
+:class:`tracker.TrackState`), and ``needs_box`` when it wants a first box: a registered
+tracker, an outside one, an oracle or a test double.
 """
 from __future__ import annotations
 
-import sys
 from pathlib import Path
 
 import numpy as np
 
+from . import flight
+from .pipeline import FrameSimulator, array_specs, preflight
+from .progress import write_frames
 from .scenario import Scenario
-from .sequence import frame_from_arrays  # the Frame a reader of the store gets (re-exported)
+from .sequence import frame_from_arrays, open_sequence  # the Frame a reader of the store gets
+from .servo import Servo, az_el, look_at_from_az_el, pixel_az_el
+from .simulate import store_record, with_run
 from .store import ArraySpec, SequenceWriter, StoreError
 
 NAN = float("nan")
@@ -68,8 +79,6 @@ def servo_specs() -> list[ArraySpec]:
 
 def closed_loop_specs(scn: Scenario) -> list[ArraySpec]:
     """Every per-frame array of a closed-loop store: the frame's and the loop's."""
-    from .pipeline import array_specs
-
     return array_specs(scn) + servo_specs()
 
 
@@ -89,22 +98,18 @@ class ClosedLoop:
     Parameters
     ----------
     scn : a scenario with ``servo`` set.
+    tracker : the in-loop tracker, a fresh instance (module docstring).
     seed : default ``scn.run.seed``.
     """
 
-    def __init__(self, scn: Scenario, *, seed: int | None = None):
-        import tracker
-
-        from . import flight
-        from .servo import Servo, az_el
-
+    def __init__(self, scn: Scenario, tracker, *, seed: int | None = None):
         if scn.servo is None:
             raise ValueError(f"{scn.name}: servo: the scenario has no [servo] section")
         self.scn = scn
         self.seed = scn.run.seed if seed is None else int(seed)
         self.specs = {s.name: s for s in closed_loop_specs(scn)}
         self.trajectory = flight.trajectory(scn, seed=self.seed)
-        self.tracker = tracker.create(scn.servo.tracker)
+        self.tracker = tracker
         self.needs_box = bool(getattr(self.tracker, "needs_box", False))
         self.started = False
         s = scn.sensor
@@ -117,19 +122,14 @@ class ClosedLoop:
     @property
     def simulator(self):
         if self._sim is None:
-            from .pipeline import FrameSimulator
-
             self._sim = FrameSimulator(self.scn, seed=self.seed)
         return self._sim
 
     def _point(self, index: int) -> tuple[float, np.ndarray]:
         """Advance the gimbal to frame ``index``'s mid-time; (t_k, look-at point (3,))."""
-        from .flight import frame_times
-        from .servo import look_at_from_az_el
-
         if index != self.next_index:
             raise ValueError(f"index: the closed loop runs frames in order; expected frame {self.next_index}, got {index}")
-        t = float(frame_times(self.scn, frames=1, start=index)[0])
+        t = float(flight.frame_times(self.scn, frames=1, start=index)[0])
         g = self.servo.gimbal
         g.advance(t)
         if np.array_equal(g.angle_deg, self.angle0):
@@ -140,8 +140,6 @@ class ClosedLoop:
 
     def _observe(self, index: int, t: float, look: np.ndarray, data: dict) -> dict[str, np.ndarray]:
         """Run the tracker on the frame, command the servo; the loop's arrays of the frame."""
-        from .servo import pixel_az_el
-
         sensor = self.scn.sensor
         g = self.servo.gimbal
         out = {"servo_look_at_m": look.copy(), "servo_az_el_deg": g.angle_deg.copy(),
@@ -199,10 +197,12 @@ class ClosedLoop:
                                  f"the store holds (made by other software?); use --force to start again")
 
 
-def simulate_closed_loop(scn: Scenario, out, *, workers: int | None = None, scheduler: str | None = None,
-                         client=None, resume: bool = False, force: bool = False, progress: bool = True):
-    """Simulate a ``[servo]`` scenario into the store ``out`` (in order, in-process) and
-    return it opened (:func:`sim.sequence.open_sequence`). Called by :func:`sim.simulate`.
+def simulate_closed_loop(scn: Scenario, out, tracker, *, frames: int | None = None, seed: int | None = None,
+                         workers: int | None = None, scheduler: str | None = None, client=None,
+                         resume: bool = False, force: bool = False, progress: bool = True):
+    """Simulate a ``[servo]`` scenario into the store ``out`` (in order, in-process), steered
+    by ``tracker`` (a fresh instance, module docstring), and return it opened
+    (:func:`sim.sequence.open_sequence`). The other parameters are :func:`sim.simulate`'s.
 
     Raises
     ------
@@ -212,10 +212,7 @@ def simulate_closed_loop(scn: Scenario, out, *, workers: int | None = None, sche
         As :func:`sim.simulate`; a store to resume whose written frames are not the first
         ones, or whose replay differs.
     """
-    from .pipeline import preflight
-    from .sequence import open_sequence
-    from .simulate import store_record
-
+    scn = with_run(scn, frames=frames, seed=seed)
     if workers or scheduler or client is not None:
         raise ValueError(f"{scn.name}: servo: a closed-loop scenario runs in order in one process (each frame's "
                          f"pointing depends on the tracker's output on the frames before it); drop --workers/--scheduler")
@@ -227,7 +224,7 @@ def simulate_closed_loop(scn: Scenario, out, *, workers: int | None = None, sche
     n_done = int(np.argmin(done)) if not done.all() else n
     if done[n_done:].any():
         raise StoreError(f"{out}: the written frames of this closed-loop store are not the first ones; use --force")
-    loop = ClosedLoop(scn)
+    loop = ClosedLoop(scn, tracker)
     names = [s.name for s in specs]
     for k in range(n_done):
         loop.replay(k, {name: np.asarray(writer.group[name][k]) for name in names})
@@ -238,17 +235,6 @@ def simulate_closed_loop(scn: Scenario, out, *, workers: int | None = None, sche
 
 def _run(writer: SequenceWriter, loop: ClosedLoop, scn: Scenario, todo: range, progress: bool) -> None:
     """Step the loop over ``todo`` and write each frame, with a progress bar on stderr."""
-    if not (progress and len(todo)):
-        for k in todo:
-            writer.write_frame(k, *loop.step(k))
-        return
-    from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
-
-    cols = (TextColumn(f"simulate {scn.name} (closed loop, {scn.servo.tracker})"), BarColumn(), MofNCompleteColumn(),
-            TimeElapsedColumn(), TimeRemainingColumn())
-    with Progress(*cols, console=Console(file=sys.stderr), transient=False) as bar:
-        task = bar.add_task("frames", total=scn.run.frames, completed=scn.run.frames - len(todo))
-        for k in todo:
-            writer.write_frame(k, *loop.step(k))
-            bar.advance(task)
+    name = getattr(loop.tracker, "name", "") or type(loop.tracker).__name__
+    write_frames(writer, ((k, *loop.step(k)) for k in todo), label=f"simulate {scn.name} (closed loop, {name})",
+                 total=scn.run.frames, n_todo=len(todo), progress=progress)

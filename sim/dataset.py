@@ -25,13 +25,18 @@ from __future__ import annotations
 
 import json
 import math
+import shutil
 import tomllib
 from pathlib import Path
 
 import numpy as np
 
-from . import catalog
+from . import catalog, execution
+from .closed_loop import simulate_closed_loop
 from .scenario import Scenario, ScenarioError, with_overrides
+from .simulate import simulate
+from .store import StoreError, read_meta
+from .summary import summary
 
 _DISTS = ("uniform", "loguniform", "normal", "integers", "choice", "value")
 _SPEC_KEYS = {"name", "description", "sequences", "frames", "seed", "scenes", "draw"}
@@ -112,39 +117,49 @@ def draw(spec: dict) -> list[tuple[str, dict, Scenario]]:
     return out
 
 
-def make_dataset(spec_path, out, *, workers: int | None = None, scheduler: str | None = None,
-                 resume: bool = False, force: bool = False, progress: bool = True) -> dict:
+def make_dataset(spec_path, out, *, loop_tracker=None, workers: int | None = None,
+                 scheduler: str | None = None, resume: bool = False, force: bool = False,
+                 progress: bool = True) -> dict:
     """Simulate every sequence of the spec into ``out/<seq_k>`` and write the dataset card
     (``out/dataset.json`` and ``out/dataset.md``). Returns the card.
 
     Finished sequences are kept on ``resume``; a partial one is resumed. Without
     ``resume`` or ``force`` an existing ``out`` is an error.
 
+    Parameters
+    ----------
+    loop_tracker : callable (Scenario) -> tracker
+        A fresh in-loop tracker for a ``[servo]`` sequence (the closed loop,
+        :func:`sim.closed_loop.simulate_closed_loop`); the application passes
+        :func:`benchmarks.simulation.loop_tracker`. Needed only when a drawn sequence has a
+        ``[servo]``; it is called for each such sequence before anything is written, so a
+        bad tracker name fails first.
+
     Raises
     ------
     ValueError
         ``workers`` or ``scheduler`` with a ``[servo]`` (closed-loop) scene among the
-        drawn sequences, before anything is written (such a sequence runs in-process).
+        drawn sequences, or such a scene and no ``loop_tracker``, before anything is
+        written (such a sequence runs in-process).
     """
-    from . import execution
-    from .simulate import simulate
-    from .store import StoreError, read_meta
-    from .summary import summary
-
     spec = load_spec(spec_path)
     drawn = draw(spec)  # validates every scenario before anything is written
-    if workers or scheduler:  # a closed-loop sequence cannot run on Dask: say so before writing any
-        for k, (name, values, scn) in enumerate(drawn):
-            if scn.servo is not None:
-                raise ValueError(f"dataset {spec['name']}, sequence {k} (scene {values['scene']}): servo: a closed-loop "
-                                 f"scene runs in order in one process (each frame's pointing depends on the tracker's "
-                                 f"output on the frames before it); drop --workers/--scheduler")
+    trackers = {}  # sequence name -> the in-loop tracker of a [servo] sequence
+    for k, (name, values, scn) in enumerate(drawn):
+        if scn.servo is None:
+            continue
+        if workers or scheduler:  # a closed-loop sequence cannot run on Dask: say so before writing any
+            raise ValueError(f"dataset {spec['name']}, sequence {k} (scene {values['scene']}): servo: a closed-loop "
+                             f"scene runs in order in one process (each frame's pointing depends on the tracker's "
+                             f"output on the frames before it); drop --workers/--scheduler")
+        if loop_tracker is None:
+            raise ValueError(f"dataset {spec['name']}, sequence {k} (scene {values['scene']}): servo: a closed-loop "
+                             f"scene needs its in-loop tracker (loop_tracker)")
+        trackers[name] = loop_tracker(scn)
     out = Path(out)
     if out.exists() and any(out.iterdir()) and not (resume or force):
         raise StoreError(f"{out}: already exists; pass --resume to continue it or --force to overwrite it")
     if force and out.exists():
-        import shutil
-
         shutil.rmtree(out)
     out.mkdir(parents=True, exist_ok=True)
     entries = []
@@ -157,7 +172,9 @@ def make_dataset(spec_path, out, *, workers: int | None = None, scheduler: str |
                     done = read_meta(path).get("status") == "complete"
                 except StoreError:
                     done = False
-            if not done:
+            if not done and scn.servo is not None:
+                simulate_closed_loop(scn, path, trackers[name], resume=path.exists(), progress=progress)
+            elif not done:
                 simulate(scn, path, resume=path.exists(), progress=progress, client=client)
             info = summary(path)
             fr = info["frames"]

@@ -25,14 +25,14 @@ from collections.abc import Iterable, Iterator
 
 import numpy as np
 
+from .pipeline import FrameSimulator
+from .scenario import scenario_from_dict
+
 _CACHE: dict[str, object] = {}
 
 
 def _cached_simulator(scenario_json: str, seed: int):
     """One FrameSimulator per process and scenario: the scene is built and JIT-compiled once."""
-    from .pipeline import FrameSimulator
-    from .scenario import scenario_from_dict
-
     key = f"{seed}:{scenario_json}"
     sim = _CACHE.get(key)
     if sim is None:
@@ -208,8 +208,6 @@ def _finish_worker(rfd: int, wfd: int) -> None:
     import time
     import traceback
     from multiprocessing.connection import Connection
-
-    from .pipeline import FrameSimulator
 
     rx, tx = Connection(rfd), Connection(wfd)
     state, encoder = pickle.loads(rx.recv_bytes())

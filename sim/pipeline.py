@@ -8,7 +8,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .scenario import Scenario
+from . import flight, reconstruct, targets
+from .constants import C_M_PER_S
+from .detector import Detector
+from .pose import camera_basis
+from .render import Renderer
+from .scenario import Scenario, ScenarioError
 from .store import ArraySpec
 
 NAN = float("nan")
@@ -78,10 +83,8 @@ def object_seed(seed: int, k: int) -> int:
 
 def object_trajectory(scn: Scenario, seed: int, k: int):
     """The :class:`sim.flight.Trajectory` of ``scn.objects[k]`` (a static one too)."""
-    from .flight import Trajectory
-
     o = scn.objects[k]
-    return Trajectory(o.flight, sensor=scn.sensor, position_m=o.target.position_m,
+    return flight.Trajectory(o.flight, sensor=scn.sensor, position_m=o.target.position_m,
                       orientation_deg=o.target.orientation_deg, seed=object_seed(seed, k))
 
 
@@ -93,8 +96,6 @@ def object_trajectories(scn: Scenario, seed: int) -> list:
 def preflight(scn: Scenario) -> None:
     """Build what can fail on bad input (target geometry, flight) without rendering, so
     that ``simulate`` raises before anything is written."""
-    from . import flight, targets
-
     try:
         targets.from_config(scn.target)
         flight.trajectory(scn).pose(0.0)
@@ -106,16 +107,12 @@ def preflight(scn: Scenario) -> None:
                 msg = str(exc) if isinstance(exc, ValueError) else f"target: {exc}"
                 raise ValueError(f"objects[{k}].{msg}") from None
     except (ValueError, OSError) as exc:
-        from .scenario import ScenarioError
-
         raise ScenarioError(f"{scn.name}: {exc}") from None
 
 
 def _rig_rotation(sensor, look_at_m) -> np.ndarray:
     """(3, 3) rotation taking the sensor pointed at ``look_at_m`` back to its initial
     pointing (``sensor.look_at_m``): world' = R (world - s) + s."""
-    from .pose import camera_basis
-
     b0 = np.stack(camera_basis(sensor.position_m, sensor.look_at_m, sensor.up), axis=1)
     b1 = np.stack(camera_basis(sensor.position_m, look_at_m, sensor.up), axis=1)
     return b0 @ b1.T
@@ -154,10 +151,6 @@ class FrameSimulator:
     """
 
     def __init__(self, scn: Scenario, *, seed: int | None = None):
-        from . import flight, targets
-        from .detector import Detector
-        from .render import Renderer
-
         self.scn = scn
         self.seed = scn.run.seed if seed is None else int(seed)
         self.target = targets.from_config(scn.target)
@@ -184,10 +177,8 @@ class FrameSimulator:
         ``look_at_m`` (3,) [m]: point the sensor there for this frame instead of the
         flight's pointing (the closed-loop servo, :mod:`sim.closed_loop`); the truth is
         then in that sensor's image."""
-        from .flight import frame_times
-
         scn = self.scn
-        t = float(frame_times(scn, frames=1, start=int(index))[0])
+        t = float(flight.frame_times(scn, frames=1, start=int(index))[0])
         pose = self.trajectory.pose(t)
         m = np.array(pose.matrix, float)
         look = pose.look_at_m if look_at_m is None else np.asarray(look_at_m, float)
@@ -212,9 +203,6 @@ class FrameSimulator:
     def finish(self, index: int, rendered: RenderedFrame) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray] | None]:
         """Second stage of :meth:`frame` (NumPy only, no Mitsuba): the detector, the
         reconstruction and the truth of a :meth:`render` result."""
-        from . import reconstruct
-        from .constants import C_M_PER_S
-
         if rendered.index != int(index):
             raise ValueError(f"rendered: holds frame {rendered.index}, not frame {index}")
         scn, det = self.scn, self.scn.detector

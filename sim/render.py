@@ -103,7 +103,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import radiometry
+from . import radiometry, targets
 from .atmosphere import extinction_per_m
 from .backend import set_variant
 from .constants import C_M_PER_S
@@ -153,8 +153,6 @@ class RenderResult:
 
 def scenario_target(scenario):
     """The :class:`sim.targets.Target` of ``scenario.target`` (built-in model or mesh)."""
-    from . import targets
-
     return targets.from_config(scenario.target)
 
 
@@ -224,8 +222,6 @@ class Renderer:
             self.target = Target("parts", tuple(parts), tuple(True for _ in parts))
         self.parts = list(self.target.parts)
         if objects is None:
-            from . import targets
-
             objects = [targets.from_config(o.target) for o in getattr(scenario, "objects", ())]
             self._object_poses = [pose_matrix(o.target.position_m, o.target.orientation_deg)
                                   for o in getattr(scenario, "objects", ())]

@@ -21,8 +21,9 @@ import tomllib
 from pathlib import Path
 from typing import Annotated, ClassVar, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from . import targets
 from .constants import C_M_PER_S
 from .flight import FlightConfig
 
@@ -189,11 +190,8 @@ class TargetConfig(_Section):
     def _one_source(self):
         if (self.model is None) == (self.mesh is None):
             raise ValueError("model: give exactly one of target.model or target.mesh")
-        if self.model is not None:
-            from .targets import names  # registry lives with the generators
-
-            if self.model not in names():
-                raise ValueError(f"model: unknown target model {self.model!r}; known: {', '.join(names())}")
+        if self.model is not None and self.model not in targets.names():  # registry lives with the generators
+            raise ValueError(f"model: unknown target model {self.model!r}; known: {', '.join(targets.names())}")
         if self.mesh is not None and not Path(self.mesh).is_file():
             raise ValueError(f"mesh: file does not exist: {self.mesh}")
         for name, models in self._CLUTTER_FIELDS.items():
@@ -251,7 +249,9 @@ class ServoConfig(_Section):
     """The ``[servo]`` table: a closed-loop pointing servo (:mod:`sim.servo`,
     :mod:`sim.closed_loop`). The in-loop ``tracker`` runs on each frame as it is simulated
     and its estimate steers a two-axis (azimuth, elevation) gimbal; frames then depend on
-    each other and are simulated in order, in-process. Unset: the open-loop sensor."""
+    each other and are simulated in order, in-process. Unset: the open-loop sensor.
+    The simulator knows no tracker registry: the name is checked, and the tracker created,
+    where trackers are known (:func:`benchmarks.simulation.loop_tracker`)."""
 
     tracker: str = Field("range-gated", description="registered tracker that steers the sensor (tracker.names()); one that needs a first box gets the true box of the first frame the target is visible in (an operator's designation)")
     max_rate_deg_s: float = Field(20.0, gt=0, le=1000, description="gimbal rate limit per axis [deg/s] (assumption: a light counter-UAS pan-tilt head)")
@@ -263,15 +263,6 @@ class ServoConfig(_Section):
     feedforward: bool = Field(True, description="feed the filtered target rate forward and extrapolate the reference over the latency; false: position loop on the last measured angle (no rate, no extrapolation), held while coasting")
     coast_s: float = Field(0.5, ge=0, le=60, description="after the tracker loses the target, follow the predicted motion this long [s], then brake and hold")
     substep_s: float = Field(1e-3, gt=0, le=0.1, description="integration step of the gimbal [s]")
-
-    @field_validator("tracker")
-    @classmethod
-    def _known_tracker(cls, v: str) -> str:
-        import tracker  # registry of the trackers (imported only for a servo)
-
-        if v not in tracker.names():
-            raise ValueError(f"unknown tracker {v!r}; known: {', '.join(tracker.names())}")
-        return v
 
 
 class Scenario(_Section):

@@ -72,6 +72,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .pose import pixel_to_world
+
 __all__ = ["Command", "Gimbal", "Trace", "AngleFilter", "Servo", "direction", "az_el", "look_at_from_az_el",
            "pixel_az_el", "wrap_deg"]
 
@@ -108,8 +110,6 @@ def pixel_az_el(sensor, px, look_at_m) -> np.ndarray:
     """(az, el) [deg], (2,), of the line of sight through pixel ``px = (x, y)`` of the
     sensor pointed at ``look_at_m``, with the simulator's camera model
     (:func:`sim.pose.pixel_to_world`)."""
-    from .pose import pixel_to_world
-
     q = pixel_to_world(sensor, (float(px[0]), float(px[1])), 1.0, look_at_m=look_at_m)
     return az_el(q - np.asarray(sensor.position_m, float))
 

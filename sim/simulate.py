@@ -1,12 +1,15 @@
 """``simulate(scenario, out, ...)``: run the frame pipeline over a sequence into a store,
-resumably, in-process or on Dask (see :mod:`sim.execution`)."""
+resumably, in-process or on Dask (see :mod:`sim.execution`). Open loop only: a ``[servo]``
+scenario's frames depend on its in-loop tracker, and :mod:`sim.closed_loop` simulates it
+with a tracker instance it is given."""
 from __future__ import annotations
 
 import json
-import sys
 from pathlib import Path
 
 from . import execution
+from .pipeline import array_specs, preflight
+from .progress import write_frames
 from .scenario import Scenario, with_overrides
 from .sequence import Sequence, open_sequence
 from .store import SequenceWriter, fingerprint
@@ -17,6 +20,16 @@ def store_record(scn: Scenario) -> dict:
     rec = {"name": scn.name, "scenario": scn.model_dump(mode="json"), "seed": scn.run.seed, "n_frames": scn.run.frames}
     rec["fingerprint"] = fingerprint(rec)
     return rec
+
+
+def with_run(scn: Scenario, *, frames: int | None = None, seed: int | None = None) -> Scenario:
+    """``scn`` with ``run.frames`` / ``run.seed`` overridden where given (validated)."""
+    over = {}
+    if frames is not None:
+        over["run.frames"] = frames
+    if seed is not None:
+        over["run.seed"] = seed
+    return with_overrides(scn, **over) if over else scn
 
 
 def simulate(scn: Scenario, out, *, frames: int | None = None, seed: int | None = None,
@@ -38,56 +51,33 @@ def simulate(scn: Scenario, out, *, frames: int | None = None, seed: int | None 
     ------
     sim.ScenarioError, sim.store.StoreError
         Bad overrides, or a store that exists (without resume/force) or differs.
+    ValueError
+        A ``[servo]`` scenario (its frames need the in-loop tracker:
+        :func:`sim.closed_loop.simulate_closed_loop`), or ``workers`` < 1.
     """
-    from .pipeline import array_specs, preflight
-
-    over = {}
-    if frames is not None:
-        over["run.frames"] = frames
-    if seed is not None:
-        over["run.seed"] = seed
-    if over:
-        scn = with_overrides(scn, **over)
+    scn = with_run(scn, frames=frames, seed=seed)
     if workers is not None and workers < 1:
         raise ValueError(f"workers: must be >= 1, got {workers}")
-    if scn.servo is not None:  # closed loop: frames depend on each other (sim.closed_loop)
-        from .closed_loop import simulate_closed_loop
-
-        return simulate_closed_loop(scn, out, workers=workers, scheduler=scheduler, client=client,
-                                    resume=resume, force=force, progress=progress)
+    if scn.servo is not None:
+        raise ValueError(f"{scn.name}: servo: a closed-loop scenario needs its in-loop tracker; simulate it with "
+                         f"sim.closed_loop.simulate_closed_loop(scn, out, tracker) or benchmarks.simulate")
     preflight(scn)  # fail on bad targets/flights before anything is written
     record = store_record(scn)
     writer = SequenceWriter(out, array_specs(scn), scn.run.frames, record, resume=resume, force=force)
     todo = [int(i) for i in (~writer.done_frames()).nonzero()[0]]
     scenario_json = json.dumps(scn.model_dump(mode="json"))
+    label = f"simulate {scn.name}"
     if client is None and todo and (workers or scheduler):
         with execution.dask_client(workers=workers, scheduler=scheduler) as own:
-            _write(writer, scn, execution.run(scenario_json, scn.run.seed, todo, client=own, chunk_size=chunk_size,
-                                              encoder=writer.encoder()),
-                   len(todo), progress)
+            frames_in = execution.run(scenario_json, scn.run.seed, todo, client=own, chunk_size=chunk_size,
+                                      encoder=writer.encoder())
+            write_frames(writer, frames_in, label=label, total=scn.run.frames, n_todo=len(todo), progress=progress)
     else:
         # with a Dask client the frames are compressed and hashed on the workers; in-process
         # (client None) on this thread as each is finished, while the next one renders in a
         # background thread (or in the helper process with GMAPD_FINISH_PROCESS=1)
-        _write(writer, scn, execution.run(scenario_json, scn.run.seed, todo, client=client, chunk_size=chunk_size,
-                                          encoder=writer.encoder()),
-               len(todo), progress)
+        frames_in = execution.run(scenario_json, scn.run.seed, todo, client=client, chunk_size=chunk_size,
+                                  encoder=writer.encoder())
+        write_frames(writer, frames_in, label=label, total=scn.run.frames, n_todo=len(todo), progress=progress)
     writer.finish()
     return open_sequence(Path(out))
-
-
-def _write(writer: SequenceWriter, scn: Scenario, frames, n_todo: int, progress: bool) -> None:
-    """Write (index, arrays, events) as they arrive, with a progress bar on stderr."""
-    if not (progress and n_todo):
-        for i, data, events in frames:
-            writer.write_frame(i, data, events)
-        return
-    from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
-
-    cols = (TextColumn(f"simulate {scn.name}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TimeRemainingColumn())
-    with Progress(*cols, console=Console(file=sys.stderr), transient=False) as bar:
-        task = bar.add_task("frames", total=scn.run.frames, completed=scn.run.frames - n_todo)
-        for i, data, events in frames:
-            writer.write_frame(i, data, events)
-            bar.advance(task)

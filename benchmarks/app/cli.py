@@ -1,4 +1,12 @@
-"""The ``gmapd`` command line (typer). Bad input exits 2 with one ``error: ...`` line."""
+"""The ``gmapd`` command line (typer). Bad input exits 2 with one ``error: ...`` line.
+
+Each command imports what it runs in its body, the one place in the project with
+function-local imports of its own modules: start-up. ``python -X importtime -c "import
+benchmarks.app.cli"`` takes 0.2-0.3 s (typer); importing ``sim``, ``tracker`` and the rest
+of ``benchmarks`` at the top would add 2-4 s (trimesh, zarr, scipy.special, cv2, measured
+the same way on ``import benchmarks.bench``) to every command, ``gmapd --help``,
+``gmapd scenes`` and ``gmapd trackers`` included.
+"""
 from __future__ import annotations
 
 import json
@@ -32,29 +40,25 @@ def main(argv: list[str] | None = None) -> int:
             return rv
     except _input_errors() as exc:
         print(f"error: {exc}", file=sys.stderr)
-        return _exit(2)
+        return 2
     except ValueError as exc:  # validation errors raised by library functions on user input
         print(f"error: {exc}", file=sys.stderr)
-        return _exit(2)
+        return 2
     except KeyboardInterrupt:
         print("error: interrupted", file=sys.stderr)
-        return _exit(130)
+        return 130
     except SystemExit as exc:
-        return _exit(exc.code if isinstance(exc.code, int) else 0)
+        return exc.code if isinstance(exc.code, int) else 0
     except Exception as exc:  # click usage errors
         import click
 
         if isinstance(exc, click.exceptions.UsageError):
             print(f"error: {exc.format_message()}", file=sys.stderr)
-            return _exit(2)
+            return 2
         if isinstance(exc, click.exceptions.Abort):
-            return _exit(1)
+            return 1
         raise
-    return _exit(0)
-
-
-def _exit(code: int) -> int:
-    return code
+    return 0
 
 
 @app.command()
@@ -70,8 +74,8 @@ def simulate(
     quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
 ):
     """Simulate a scenario into a sequence store."""
+    from benchmarks.simulation import simulate as run_sim
     from sim import catalog
-    from sim.simulate import simulate as run_sim
 
     scn = catalog.load(scenario)
     out = out or Path("runs") / scn.name
@@ -178,7 +182,7 @@ def track(directory: Path = typer.Argument(..., help="sequence store"),
           out: Optional[Path] = typer.Option(None, "--out", help="result JSON (default ./<store>-<tracker>.json); an OTB .txt is written beside it")):
     """Run one tracker over a sequence store (one pass) and write its result file."""
     from benchmarks import harness
-    from benchmarks.importer import format_boxes, result_boxes_xywh
+    from benchmarks.boxes import format_boxes, result_boxes_xywh
 
     spec = harness.resolve_trackers([tracker_name])[0]
     data = harness.load_sequence(directory)
@@ -261,9 +265,10 @@ def dataset(spec: Path = typer.Argument(..., help="dataset spec TOML (see scenes
             force: bool = typer.Option(False, "--force", help="overwrite an existing dataset"),
             quiet: bool = typer.Option(False, "--quiet", help="no progress bars")):
     """Draw N sequences from the spec's distributions and simulate them, with a dataset card."""
+    from benchmarks.simulation import loop_tracker
     from sim.dataset import make_dataset
 
-    card = make_dataset(spec, out, workers=workers, scheduler=scheduler, resume=resume, force=force, progress=not quiet)
+    card = make_dataset(spec, out, loop_tracker=loop_tracker, workers=workers, scheduler=scheduler, resume=resume, force=force, progress=not quiet)
     print(f"wrote {len(card['sequences'])} sequences and {out / 'dataset.md'}")
 
 

@@ -7,11 +7,11 @@ import sys
 import time
 from pathlib import Path
 
+from benchmarks.figures import draw_all
+
 
 def run_demo(out: Path = Path("gmapd-out"), *, suite: str = "default", progress: bool = True):
     """Run ``suite`` end to end into ``out``; returns :class:`benchmarks.figures.FiguresRun`."""
-    from benchmarks.figures import draw_all
-
     t0 = time.perf_counter()
     res = draw_all(out, suite=suite, progress=progress)
     n_hold = sum(1 for c in res.claims["claims"] if c["holds"])

@@ -1,7 +1,7 @@
 """The paper's figures redrawn from simulated sequences, and the registry that draws them all.
 
 Each figure is a function ``draw(data, path, *, results=None, **options) -> Path`` in the
-module named after it, registered there with :func:`figure`: ``data`` is a sequence (a
+module named after it, registered there with :func:`figure` (:mod:`.registry`): ``data`` is a sequence (a
 store path, an open :class:`sim.sequence.Sequence` or a
 :class:`benchmarks.harness.SequenceData`), ``path`` the PNG to write, ``results`` tracker
 result records to reuse (the figure runs the trackers it needs itself when missing).
@@ -31,7 +31,7 @@ range figures fall back to ``elf4_recede_100m_1500m``.
 
 :func:`draw_all` (``gmapd figures``) simulates the suite's missing sequences into the
 harness's data directory (``OUT/sequences`` unless given), runs every tracker through
-:func:`benchmarks.harness.run` (result files cached under ``OUT/results``, shared with
+:func:`benchmarks.bench.run` (result files cached under ``OUT/results``, shared with
 ``gmapd bench``), draws every figure of the scenes the suite holds into ``OUT/figures/``
 (first seed of each scene), measures the paper's claims over every seed
 (:mod:`benchmarks.claims`: ``OUT/claims.md``, ``OUT/claims.json``) and writes the HTML
@@ -41,48 +41,24 @@ from __future__ import annotations
 
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
+
+from sim.store import read_meta
+
+from .. import claims as claims_mod
+from ..analysis import as_data
+from ..bench import run as bench_run
+from ..bench import suite_stores
+from ..report import write_report
+# registration: importing the modules registers their figures, in this order
+from . import fig04_12_centers, fig13_fov_edge, fig14_cle  # noqa: F401
+from . import fig15_16_rectangle, fig17_montage, fig18_trajectories  # noqa: F401
+from . import fig19_first_frame, fig20_range, table1_box  # noqa: F401
+from . import fig22_24_long_range, fig25_long_montage  # noqa: F401
+from .registry import FIGURES, Figure, figure, names
 
 __all__ = ["Figure", "FIGURES", "figure", "names", "draw_all", "FiguresRun"]
-
-
-@dataclass(frozen=True)
-class Figure:
-    """A registered figure: file stem ``name``, ``caption``, the ``scenes`` it can be drawn
-    from (first present wins), the ``trackers`` whose results it reads, the function and
-    the keyword ``options`` it is called with."""
-
-    name: str
-    caption: str
-    scenes: tuple[str, ...]
-    draw: Callable
-    trackers: tuple[str, ...] = ()
-    options: dict = field(default_factory=dict)
-
-
-FIGURES: dict[str, Figure] = {}
-"""Registered figures by name, in drawing order."""
-
-
-def figure(name: str, *, caption: str, scenes, trackers=(), **options):
-    """Decorator: register ``fn`` as figure ``name`` (may be stacked to register one
-    function several times with other ``options``)."""
-    scenes = (scenes,) if isinstance(scenes, str) else tuple(scenes)
-
-    def deco(fn):
-        if name in FIGURES and FIGURES[name].draw is not fn:
-            raise ValueError(f"figure {name!r} is already registered")
-        FIGURES[name] = Figure(name, caption, scenes, fn, tuple(trackers), dict(options))
-        return fn
-
-    return deco
-
-
-def names() -> list[str]:
-    """Registered figure names, in drawing order."""
-    return list(FIGURES)
 
 
 @dataclass
@@ -110,7 +86,7 @@ def draw_all(out="gmapd-out", suite: str = "paper", cache_dir=None, *, frames: i
     Parameters
     ----------
     out : output directory: ``figures/*.png``, ``claims.md``, ``claims.json``,
-        ``report.html``, and what :func:`benchmarks.harness.run` writes (``results/``,
+        ``report.html``, and what :func:`benchmarks.bench.run` writes (``results/``,
         ``leaderboard.*``, ``plots/``).
     suite : suite name under ``scenes/suites/`` (``paper``, ``default``, ``long-range``).
     cache_dir : where the suite's sequences are stored or simulated when missing
@@ -128,13 +104,6 @@ def draw_all(out="gmapd-out", suite: str = "paper", cache_dir=None, *, frames: i
     ValueError
         ``frames`` below 2, or an unknown figure name in ``only``.
     """
-    from .. import claims as claims_mod
-    from ..harness import run as bench_run
-    from ..harness import suite_stores
-    from ..report import write_report
-    from .common import as_data
-    from sim.store import read_meta
-
     t0 = time.perf_counter()
     if frames is not None and frames < 2:
         raise ValueError(f"frames: must be >= 2, got {frames}")
@@ -194,10 +163,3 @@ def draw_all(out="gmapd-out", suite: str = "paper", cache_dir=None, *, frames: i
                                        figures=figs, claims=claims)
     return FiguresRun(out=out, figures=drawn, skipped=skipped, claims=claims, files=files,
                       seconds=time.perf_counter() - t0)
-
-
-# registration: importing the modules registers their figures, in this order
-from . import fig04_12_centers, fig13_fov_edge, fig14_cle  # noqa: E402,F401
-from . import fig15_16_rectangle, fig17_montage, fig18_trajectories  # noqa: E402,F401
-from . import fig19_first_frame, fig20_range, table1_box  # noqa: E402,F401
-from . import fig22_24_long_range, fig25_long_montage  # noqa: E402,F401

@@ -13,10 +13,11 @@ Drawing conventions (every figure)
 """
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np
+
+from ..analysis import in_view
 
 INTENSITY_CMAP = "jet"
 RANGE_CMAP = "turbo"
@@ -65,26 +66,6 @@ def save(fig, path) -> Path:
 
 # ------------------------------------------------------------------------- sequences
 
-def as_data(seq):
-    """A :class:`benchmarks.harness.SequenceData` (with images) from a store path, an open
-    :class:`sim.sequence.Sequence` or a SequenceData (returned as is).
-
-    Raises
-    ------
-    ValueError
-        A SequenceData whose images were released (:meth:`SequenceData.release_images`).
-    sim.store.StoreError
-        The path is not a complete sequence store.
-    """
-    from ..harness import SequenceData, load_sequence
-
-    if isinstance(seq, SequenceData):
-        if len(seq.frames) != seq.n_frames:
-            raise ValueError(f"sequence {seq.id!r}: its images were released; load it again")
-        return seq
-    path = getattr(seq, "path", seq)
-    return load_sequence(Path(path))
-
 
 def scene_of(data) -> str:
     return f"{data.scenario} seed {data.seed}"
@@ -115,17 +96,6 @@ def window_label(idx: np.ndarray) -> str:
 
 def true_range(data, i: int) -> float:
     return float(data.frames[i].truth.range_m)
-
-
-def in_view(data) -> np.ndarray:
-    """(N,) bool: the drone covers some pixel of the frame (its true centre is finite).
-
-    Wider than ``data.present``: the simulator flags a frame absent also when the drone is
-    in view but returns less than one expected signal photoelectron per frame (beyond
-    ~770 m in ``elf4_long_range``); the long-range figures and claims are about those
-    frames too."""
-    cov = np.array([float(np.nansum(f.truth.coverage)) for f in data.frames])
-    return (cov > 0) & np.isfinite(data.center_px).all(axis=1)
 
 
 def frame_nearest_range(data, range_m: float, *, beyond: bool = False) -> int:
@@ -222,130 +192,7 @@ def method_marker(ax, method: str, xy, *, ms: float = 8) -> None:
 
 # ------------------------------------------------------------------- centre methods
 
-def centre_table(data, frames) -> dict[str, np.ndarray]:
-    """Centres (len(frames), 2) [px] of the five methods (:data:`tracker.centers.METHODS`),
-    NaN where a method finds nothing; every method uses the same target region per frame
-    (:func:`tracker.region.target_region`), as in the tracker."""
-    from tracker.centers import METHODS
-    from tracker.region import target_region
-
-    idx = list(frames)
-    out = {m: np.full((len(idx), 2), np.nan) for m in METHODS}
-    for j, i in enumerate(idx):
-        img = data.frames[i].intensity
-        reg = target_region(img)
-        if reg is None:
-            continue
-        for m, fn in METHODS.items():
-            c = fn(img, reg)
-            if c is not None:
-                out[m][j] = c
-    return out
-
-
-def centre_errors(data, frames, table=None) -> dict[str, np.ndarray]:
-    """CLE [px] per method over ``frames`` (NaN where the method finds nothing or the target
-    is absent)."""
-    idx = np.asarray(list(frames), dtype=int)
-    table = table if table is not None else centre_table(data, idx)
-    truth = np.where(data.present[idx, None], data.center_px[idx], np.nan)
-    return {m: np.hypot(*(c - truth).T) for m, c in table.items()}
-
 
 # ------------------------------------------------------------------------- trackers
 
-def tracker_result(data, name: str, results=None) -> dict:
-    """The result record of tracker ``name`` on ``data``: from ``results`` (a dict name ->
-    record, or a list of records) when it holds one for this sequence, else run now
-    (:func:`benchmarks.harness.track_sequence`)."""
-    from .. import harness
 
-    if results:
-        recs = results.values() if isinstance(results, dict) else results
-        for r in recs:
-            if (r.get("tracker") == name and r.get("status") == "ok"
-                    and r["sequence"].get("n_frames") == data.n_frames
-                    and r["sequence"].get("id") in (data.id, None)):
-                return r
-    rec = harness.track_sequence(harness.resolve_trackers([name])[0], data)
-    if rec["status"] != "ok":
-        e = rec["error"]
-        raise RuntimeError(f"tracker {name} crashed on {data.id} at frame {e['frame']}: "
-                           f"{e['type']}: {e['message']}")
-    return rec
-
-
-def predictions(rec: dict) -> dict[str, np.ndarray]:
-    from ..harness import prediction_arrays
-
-    return prediction_arrays(rec)
-
-
-def cle(pred_center, data, mask=None) -> np.ndarray:
-    """(N,) CLE [px]; NaN where no prediction or outside ``mask`` (default: frames where
-    the target is present)."""
-    mask = data.present if mask is None else np.asarray(mask, bool)
-    truth = np.where(mask[:, None], data.center_px, np.nan)
-    return np.hypot(*(np.asarray(pred_center, float) - truth).T)
-
-
-def corner_error(pred, true) -> float:
-    """Mean distance [px] between the corners of two rectangles (4, 2), corners matched by
-    the best of the 8 cyclic orders and windings (a rectangle's corner order is arbitrary);
-    NaN when either is not finite."""
-    p, t = np.asarray(pred, float), np.asarray(true, float)
-    if p.shape != (4, 2) or t.shape != (4, 2) or not (np.isfinite(p).all() and np.isfinite(t).all()):
-        return math.nan
-    best = math.inf
-    for q in (p, p[::-1]):
-        for s in range(4):
-            best = min(best, float(np.mean(np.hypot(*(np.roll(q, s, axis=0) - t).T))))
-    return best
-
-
-def rectangle_steps(intensity, *, tracker_params=None) -> dict | None:
-    """The steps of the paper's first-frame detection and rectangle (Sec. 3.2, Figs. 15, 16, 19)
-    with the improved Mean-Shift tracker's own settings: target region, weighted centroid,
-    Canny edge points, extents along x/y about the centroid, PCA rotated box. None when the
-    frame holds no significant target region."""
-    import tracker
-    from tracker.centers import weighted_centroid
-    from tracker.edges import target_edges
-    from tracker.rectangle import pca_rectangle
-    from tracker.region import find_regions
-
-    t = tracker.create("improved-meanshift", **(tracker_params or {}))
-    img = np.asarray(intensity, dtype=np.float32)
-    regs = find_regions(img, k=t.k, alpha=t.alpha, max_regions=1)
-    if not regs:
-        return None
-    reg = regs[0]
-    c = np.asarray(weighted_centroid(img, reg))
-    pts = target_edges(img, reg, sigma=t.canny_sigma, low=t.canny_low, high=t.canny_high,
-                       subpixel=t.subpixel_edges)
-    upright = pca_rectangle(pts, c, theta=0.0) if len(pts) >= 2 else None
-    box = t.rectangle(img, reg, c)
-    return {"region": reg, "center": c, "edges": pts, "upright": upright, "box": box}
-
-
-def return_budget(frame, pulses: int) -> dict:
-    """Expected detections of the target's brightest pixel against the background (MODEL.md
-    §5, one pixel, ``pulses`` pulses): ``signal_pe`` [pe/pulse] (truth), ``background_pe``
-    [primary events/gate] at that pixel, ``excess`` = M e^-b (1 - e^-s) [detections/frame],
-    ``noise`` = sqrt(M p (1 - p)) with p = 1 - e^-b, ``snr`` = excess / noise, ``pixel``
-    (x, y). NaN when the frame holds no signal."""
-    s_img = np.asarray(frame.signal_photons, dtype=float)
-    if not np.isfinite(s_img).any() or not np.nanmax(s_img) > 0:
-        return {"signal_pe": 0.0, "background_pe": float(np.nanmean(frame.background_pe)),
-                "excess": 0.0, "noise": math.nan, "snr": 0.0, "pixel": (math.nan, math.nan),
-                "pulses": int(pulses)}
-    row, col = np.unravel_index(int(np.nanargmax(s_img)), s_img.shape)
-    s = float(s_img[row, col])
-    b = float(np.asarray(frame.background_pe, dtype=float)[row, col])
-    m = int(pulses)
-    excess = m * math.exp(-b) * (1.0 - math.exp(-s))
-    p = 1.0 - math.exp(-b)
-    noise = math.sqrt(m * p * (1.0 - p)) if 0 < p < 1 else math.nan
-    return {"signal_pe": s, "background_pe": b, "excess": excess, "noise": noise,
-            "snr": excess / noise if noise and math.isfinite(noise) else math.nan,
-            "pixel": (float(col), float(row)), "pulses": m}

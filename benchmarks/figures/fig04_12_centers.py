@@ -6,10 +6,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import figure
-from .common import (METHOD_LINE_COLOUR, METHOD_STYLE, as_data, centre_table, draw_truth,
-                     frame_window, integer_ticks, method_marker, plt, save, scene_of,
-                     show_intensity, true_range, window_label, zoom)
+from ..analysis import as_data, centre_table
+from .common import (METHOD_LINE_COLOUR, METHOD_STYLE, draw_truth, frame_window, integer_ticks,
+                     method_marker, plt, save, scene_of, show_intensity, true_range, window_label,
+                     zoom)
+from .registry import figure
 
 ERR_AXIS_PX = 6.0  # Fig. 12 axes: +- this many px around the truth
 

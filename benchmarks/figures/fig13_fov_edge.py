@@ -6,10 +6,11 @@ import math
 
 import numpy as np
 
-from . import figure
-from .common import (METHOD_LINE_COLOUR, METHOD_STYLE, OPEN_MARKERS, as_data, centre_errors,
-                     centre_table, draw_truth, frame_window, integer_ticks, method_marker, plt,
-                     save, scene_of, show_intensity, true_range, zoom)
+from ..analysis import as_data, centre_errors, centre_table
+from .common import (METHOD_LINE_COLOUR, METHOD_STYLE, OPEN_MARKERS, draw_truth, frame_window,
+                     integer_ticks, method_marker, plt, save, scene_of, show_intensity, true_range,
+                     zoom)
+from .registry import figure
 
 CLE_AXIS_PX = 10.0
 

@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import figure
-from .common import (METHOD_LINE_COLOUR, METHOD_STYLE, as_data, centre_errors, frame_window,
-                     integer_ticks, plt, save, scene_of, true_range, window_label)
+from ..analysis import as_data, centre_errors
+from .common import (METHOD_LINE_COLOUR, METHOD_STYLE, frame_window, integer_ticks, plt, save,
+                     scene_of, true_range, window_label)
+from .registry import figure
 
 METHODS = ("weighted-centroid", "max-value", "centroid")
 PAPER_LIMIT_PX = 3.0  # "one-fifth of the target size ... about 3 pixels" (Sec. 4.1)

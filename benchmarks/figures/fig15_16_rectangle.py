@@ -7,9 +7,10 @@ import math
 
 import numpy as np
 
-from . import figure
-from .common import (TRACK_COLOUR, TRUTH_COLOUR, as_data, draw_box, draw_truth, frame_window, plt,
-                     rectangle_steps, save, scene_of, show_intensity, true_range, zoom)
+from ..analysis import as_data, rectangle_steps
+from .common import (TRACK_COLOUR, TRUTH_COLOUR, draw_box, draw_truth, frame_window, plt, save,
+                     scene_of, show_intensity, true_range, zoom)
+from .registry import figure
 
 ZOOM_HALF_PX = 9.0
 

@@ -6,9 +6,12 @@ import math
 
 import numpy as np
 
-from . import figure
-from .common import (TRACK_COLOUR, as_data, cle, draw_box, draw_truth, plt, predictions,
-                     robust_low, save, scene_of, show_intensity, tracker_result, true_range)
+from ..analysis import as_data, tracker_result
+from ..harness import prediction_arrays
+from ..metrics import center_location_error
+from .common import (TRACK_COLOUR, draw_box, draw_truth, plt, robust_low, save, scene_of,
+                     show_intensity, true_range, zoom)
+from .registry import figure
 
 TRACKER = "improved-meanshift"
 
@@ -19,10 +22,10 @@ def montage(data, rec, idx, path, *, title: str, cols: int = 4, zoom_half=None,
     one colour scale; each title: frame, range, CLE (over the frames of ``mask``, default
     those with the target present) and size. Returns the figure (unsaved); ``extra`` adds
     a wide bottom panel drawn by ``extra(ax)``."""
-    from .common import zoom
-
-    pred = predictions(rec) if rec is not None else None
-    err = cle(pred["center_px"], data, mask) if pred is not None else None
+    pred = prediction_arrays(rec) if rec is not None else None
+    shown = data.present if mask is None else mask
+    err = (center_location_error(pred["center_px"], data.center_px, present=shown)
+           if pred is not None else None)
     cols = min(cols, len(idx))
     rows = math.ceil(len(idx) / cols)
     p = plt()

@@ -4,9 +4,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import figure
-from .common import (TRACKER_STYLE, as_data, cle, frame_window, integer_ticks, plt, predictions,
-                     save, scene_of, tracker_result, true_range, window_label)
+from ..analysis import as_data, tracker_result
+from ..harness import prediction_arrays
+from ..metrics import center_location_error
+from .common import (TRACKER_STYLE, frame_window, integer_ticks, plt, save, scene_of, true_range,
+                     window_label)
+from .registry import figure
 
 TRACKERS = ("kalman", "camshift-kalman", "improved-meanshift")
 
@@ -29,8 +32,8 @@ def draw_fig18(data, path, *, frames=range(0, 200), trackers=TRACKERS, results=N
     for name in trackers:
         label, colour, ls = TRACKER_STYLE.get(name, (name, None, "-"))
         rec = tracker_result(data, name, results)
-        c = predictions(rec)["center_px"]
-        e = cle(c, data)[idx]
+        c = prediction_arrays(rec)["center_px"]
+        e = center_location_error(c, data.center_px, present=data.present)[idx]
         ok = np.isfinite(e)
         ax_x.plot(idx, c[idx, 0], ls, color=colour, lw=1.3, label=label)
         ax_y.plot(idx, c[idx, 1], ls, color=colour, lw=1.3)

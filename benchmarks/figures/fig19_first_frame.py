@@ -3,9 +3,10 @@ start): intensity, target region, edges, weighted centroid, extents, rotated box
 corners of Table 1."""
 from __future__ import annotations
 
-from . import figure
-from .common import as_data, plt, rectangle_steps, save, scene_of, true_range
+from ..analysis import as_data, rectangle_steps
+from .common import plt, save, scene_of, true_range
 from .fig15_16_rectangle import rectangle_panels
+from .registry import figure
 
 TITLES = ["(a) first intensity frame", "(b) target region found without a box",
           "(c) Canny edge points", "(d) weighted centroid: the Mean-Shift start",

@@ -3,9 +3,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import figure
-from .common import (RANGE_CMAP, as_data, draw_truth, integer_ticks, plt, rectangle_steps, save,
-                     scene_of, zoom)
+from tracker.size import target_range
+
+from ..analysis import as_data, rectangle_steps
+from .common import RANGE_CMAP, draw_truth, integer_ticks, plt, save, scene_of, zoom
+from .registry import figure
 
 
 @figure("fig20_range", scenes="elf4_hover_100m",
@@ -14,8 +16,6 @@ def draw_fig20(data, path, *, frame=None, results=None):
     """(a) the whole range image (no return grey), (b) a zoom on the target with a tight
     colour scale; the title gives the range at the weighted-centroid pixel (what Eq. 28
     uses), the median over the target region and the truth."""
-    from tracker.size import target_range
-
     data = as_data(data)
     i = data.init_frame if frame is None else int(frame)
     f = data.frames[i]

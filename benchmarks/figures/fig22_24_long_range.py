@@ -9,11 +9,12 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import figure
-from .common import (RANGE_CMAP, TRACK_COLOUR, as_data, draw_box, draw_truth, frame_nearest_range,
-                     integer_ticks,
-                     plt, predictions, return_budget, robust_low, save, scene_of, show_intensity,
-                     tracker_result, true_range, zoom)
+from ..analysis import as_data, return_budget, tracker_result
+from ..harness import prediction_arrays
+from .common import (RANGE_CMAP, TRACK_COLOUR, draw_box, draw_truth, frame_nearest_range,
+                     integer_ticks, plt, robust_low, save, scene_of, show_intensity, true_range,
+                     zoom)
+from .registry import figure
 
 LONG_SCENES = ("elf4_long_range", "elf4_recede_100m_1500m")
 TRACKER = "improved-meanshift"
@@ -59,7 +60,7 @@ def draw_long_range(data, path, *, range_m: float, number: int, beyond: bool = F
     cb.set_label("range [m]", fontsize=8)
     for ax in axes:
         draw_truth(ax, f, box=False, ms=12)
-    pr = predictions(rec)
+    pr = prediction_arrays(rec)
     if True:
         if not pr["lost"][i] and np.isfinite(pr["center_px"][i]).all():
             for ax in (axes[0], axes[3]):

@@ -5,28 +5,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from . import figure
-from .common import as_data, cle, in_view, predictions, save, scene_of, tracker_result
+from ..analysis import as_data, in_view, loss_frame, tracker_result
+from ..harness import prediction_arrays
+from ..metrics import LOSS_MIN_FRAMES, LOSS_THRESHOLD_PX, center_location_error
+from .common import save, scene_of
 from .fig17_montage import montage
 from .fig22_24_long_range import LONG_SCENES
+from .registry import figure
 
 TRACKER = "improved-meanshift"
 LOSS_RANGE_M = 1200.0
-
-
-def loss_frame(data, rec, mask=None) -> int | None:
-    """Track-loss frame of ``rec`` (:func:`benchmarks.metrics.track_loss_frame` over the
-    frames of ``mask``, default the frames in view, :func:`~.common.in_view`), an index
-    into the sequence; None if never lost."""
-    from ..metrics import track_loss_frame
-
-    mask = in_view(data) if mask is None else np.asarray(mask, bool)
-    e = cle(predictions(rec)["center_px"], data, mask)
-    p = np.flatnonzero(mask)
-    if p.size == 0:
-        return None
-    k = track_loss_frame(e[p])
-    return None if k is None else int(p[k])
 
 
 @figure("fig25_long_montage", scenes=LONG_SCENES, trackers=(TRACKER,),
@@ -36,8 +24,6 @@ def draw_fig25(data, path, *, panels: int = 8, start_range_m: float = LOSS_RANGE
     sequence does not get there: ending at its last frame), the loss frame marked, and the
     CLE against true range below, over every frame with the drone in view (also those the
     simulator flags absent for returning less than one photoelectron)."""
-    from ..metrics import LOSS_MIN_FRAMES, LOSS_THRESHOLD_PX
-
     data = as_data(data)
     rec = tracker_result(data, TRACKER, results)
     rng = np.array([f.truth.range_m for f in data.frames], dtype=float)
@@ -54,7 +40,7 @@ def draw_fig25(data, path, *, panels: int = 8, start_range_m: float = LOSS_RANGE
     idx = np.arange(start, start + n)
     view = in_view(data)
     lost_at = loss_frame(data, rec, view)
-    err = cle(predictions(rec)["center_px"], data, view)
+    err = center_location_error(prediction_arrays(rec)["center_px"], data.center_px, present=view)
     absent = view & ~data.present
 
     def extra(ax):

@@ -1,52 +1,19 @@
 """Paper Table 1: the first-frame rectangle (corners, centre, sides w, h), the range L at the
 centroid pixel and the size W x H of Eq. 28, next to the paper's values and the truth.
 
-:func:`first_frame_box` computes it (also used by :mod:`benchmarks.claims`);
-:func:`draw_table1` draws it as a PNG table.
+:func:`benchmarks.analysis.first_frame_box` computes it (also used by
+:mod:`benchmarks.claims`); :func:`draw_table1` draws it as a PNG table, beside the paper's
+values (:mod:`benchmarks.paper`).
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
-from . import figure
-from .common import as_data, plt, rectangle_steps, save, scene_of
-
-
-def first_frame_box(data, frame=None) -> dict | None:
-    """The improved Mean-Shift's first-frame box on ``frame`` (default the sequence's
-    initialisation frame, the first with the target present), as its automatic start
-    computes it: target region, weighted centroid, Canny + PCA box, Eq. 28 size at the
-    centroid pixel's range. None when the frame holds no significant target region.
-
-    Returns
-    -------
-    dict with ``frame``, ``corners_px`` (4, 2), ``center_px`` (2,), ``w_px``, ``h_px``,
-    ``theta_deg``, ``range_m`` (None when no range), ``size_mm`` (2,) (NaN without range),
-    and the truth: ``true_center_px``, ``true_corners_px``, ``true_range_m``,
-    ``body_mm`` and ``deployed_mm`` (the store's projected sizes).
-    """
-    from tracker.size import size_from_extent, target_range
-
-    data = as_data(data)
-    i = data.init_frame if frame is None else int(frame)
-    f = data.frames[i]
-    steps = rectangle_steps(f.intensity)
-    if steps is None:
-        return None
-    box, c = steps["box"], steps["center"]
-    L = target_range(f.range_m, c, steps["region"].mask)
-    size = (size_from_extent(box.w, box.h, L, f.ifov_deg) * 1e3 if L is not None
-            else np.full(2, np.nan))
-    return {
-        "frame": i, "corners_px": box.corners, "center_px": np.asarray(c, float),
-        "w_px": box.w, "h_px": box.h, "theta_deg": math.degrees(box.theta), "range_m": L,
-        "size_mm": size, "true_center_px": np.asarray(f.truth.center_px, float),
-        "true_corners_px": np.asarray(f.truth.corners_px, float),
-        "true_range_m": float(f.truth.range_m), "body_mm": 1e3 * np.asarray(data.size_body_m[i]),
-        "deployed_mm": 1e3 * np.asarray(data.size_deployed_m[i]),
-    }
+from ..analysis import as_data, first_frame_box
+from ..paper import PAPER_ELF4_MM
+from ..paper import PAPER_TABLE1 as P
+from .common import plt, save, scene_of
+from .registry import figure
 
 
 def _xy(v) -> str:
@@ -55,8 +22,6 @@ def _xy(v) -> str:
 
 def table_rows(box: dict | None) -> list[list[str]]:
     """Rows (quantity, paper, simulated, truth) of Table 1."""
-    from ..claims import PAPER_ELF4_MM, PAPER_TABLE1 as P
-
     dash = "-"
     rows = []
     for k in range(4):

@@ -23,6 +23,11 @@ import time
 
 import numpy as np
 
+from sim import reconstruct as rc
+from sim.constants import C_M_PER_S
+from sim.detector import Detector
+from sim.scenario import DetectorConfig
+
 N_PIXELS = 64
 N_BINS = 1000
 PULSES = 200
@@ -34,10 +39,6 @@ TARGET_RANGE_M = 100.0
 def setup(*, crosstalk: float = 0.0, mode: str = "histogram"):
     """The benchmark detector and its inputs: ``(detector, signal_photons, background_rate_hz)``."""
     from scipy.special import ndtr
-
-    from sim.constants import C_M_PER_S
-    from sim.detector import Detector
-    from sim.scenario import DetectorConfig
 
     bin_m = C_M_PER_S * 500e-12 / 2
     cfg = DetectorConfig(gate_start_m=60.0, gate_width_m=N_BINS * bin_m, pulses_per_frame=PULSES,
@@ -103,8 +104,6 @@ def run(*, frames: int = 10, reference_pulses: int = PULSES) -> list[dict]:
         ``case``, ``crosstalk``, ``frame_ms`` (median), ``min_ms``, ``per_pulse_us``,
         ``detections`` (per frame), ``speedup`` (reference frame time / this one).
     """
-    from sim import reconstruct as rc
-
     rows = []
     rng = np.random.default_rng(1)
     for xt in (0.0, 0.02):

@@ -3,7 +3,7 @@
 :func:`run` times, in one process, on one suite (``default``: 300 frames of five
 sequences, every registered tracker and the oracle):
 
-* ``end_to_end_s``: :func:`benchmarks.harness.run` from nothing: simulate the suite's
+* ``end_to_end_s``: :func:`benchmarks.bench.run` from nothing: simulate the suite's
   stores, track every (tracker, sequence) pair, build and write the leaderboard, the
   plots and the HTML report (``simulate_s`` of it: the stores alone, timed first);
 * ``track_cached_s``: the same run again with ``force=True`` on the cached stores (every
@@ -23,30 +23,30 @@ import tempfile
 import time
 from pathlib import Path
 
+from benchmarks import bench
+
 
 def run(suite: str = "default", trackers=None) -> list[dict]:
-    from benchmarks import harness
-
     row = {"benchmark": "harness", "suite": suite}
     with tempfile.TemporaryDirectory() as tmp:
         out = Path(tmp) / "bench"
         t0 = time.perf_counter()
-        stores = harness.suite_stores(suite, out / "sequences", progress=False)
+        stores = bench.suite_stores(suite, out / "sequences", progress=False)
         row["simulate_s"] = time.perf_counter() - t0
-        res = harness.run(suite, trackers, out, progress=False)
+        res = bench.run(suite, trackers, out, progress=False)
         row["end_to_end_s"] = time.perf_counter() - t0
         row["track_board_s"] = row["end_to_end_s"] - row["simulate_s"]
         row["sequences"] = len(stores)
         row["pairs"] = len(res.ran)
         t0 = time.perf_counter()
-        harness.run(suite, trackers, out, progress=False, force=True)
+        bench.run(suite, trackers, out, progress=False, force=True)
         row["track_cached_s"] = time.perf_counter() - t0
         t0 = time.perf_counter()
-        res = harness.run(suite, trackers, out, progress=False)
+        res = bench.run(suite, trackers, out, progress=False)
         row["leaderboard_cached_s"] = time.perf_counter() - t0
         row["pairs_rerun_when_cached"] = len(res.ran)
         t0 = time.perf_counter()
-        harness.run(suite, trackers, out, progress=False, plots=False, report=False)
+        bench.run(suite, trackers, out, progress=False, plots=False, report=False)
         row["leaderboard_only_s"] = time.perf_counter() - t0
     row["end_to_end_over_leaderboard"] = row["end_to_end_s"] / row["leaderboard_cached_s"]
     return [row]

@@ -42,6 +42,13 @@ import tempfile
 import time
 from pathlib import Path
 
+import sim
+from sim import execution, reconstruct
+from sim.constants import C_M_PER_S
+from sim.pipeline import FrameSimulator, array_specs, frame_rng, preflight
+from sim.simulate import store_record
+from sim.store import SequenceWriter, _checked_arrays, _write_all
+
 GOAL_PIPELINE_OVER_RENDER = 1.3
 GOAL_PIPELINE_FPS = 25.0
 
@@ -65,13 +72,6 @@ def pipeline_rows(frames: int = 40, scene: str = "elf4_hover_100m", repeats: int
     import statistics
 
     import drjit as dr
-
-    import sim
-    from sim import execution, reconstruct
-    from sim.constants import C_M_PER_S
-    from sim.pipeline import FrameSimulator, array_specs, frame_rng
-    from sim.simulate import store_record
-    from sim.store import SequenceWriter
 
     scn = sim.with_overrides(sim.catalog.load(scene), **{"run.frames": frames + 1})
     fs = FrameSimulator(scn)
@@ -136,8 +136,6 @@ def pipeline_rows(frames: int = 40, scene: str = "elf4_hover_100m", repeats: int
             t["store"] = time.perf_counter() - t0
             t["write"] = t["store"] - t["encode"]
             # the store's former write path: zarr's own array[i] = value (for the record)
-            from sim.store import _checked_arrays, _write_all
-
             w = SequenceWriter(Path(tmp) / "z", array_specs(scn), frames + 1, store_record(scn))
             t0 = time.perf_counter()
             for r, (data, ev) in zip(rendered, done):
@@ -199,12 +197,6 @@ def scale_rows(frames: int = 24, scene: str = "elf4_hover_100m", chunk_size: int
     per frame under load average 9 (28-39 ms before, arrays received and written), the
     CPU bound 1.61 x; the wall ratio is set by the CPU share the machine leaves.
     """
-    import sim
-    from sim import execution
-    from sim.pipeline import array_specs, preflight
-    from sim.simulate import store_record
-    from sim.store import SequenceWriter
-
     scn = sim.with_overrides(sim.catalog.load(scene), **{"run.frames": frames})
     preflight(scn)
     scenario_json = json.dumps(scn.model_dump(mode="json"))

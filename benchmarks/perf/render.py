@@ -23,12 +23,14 @@ import time
 
 import numpy as np
 
+from sim import targets as target_registry
+from sim.render import Renderer, target_pose
+from sim.scenario import scenario_from_dict
+
 DEFAULT_TARGETS = ("sphere", "elf4")
 
 
 def _scenario(target: str, spp: int | None):
-    from sim.scenario import scenario_from_dict
-
     tgt = {"model": target, "position_m": [0.0, 51.0, 50.0]}
     if target in ("sphere", "plate"):
         tgt["size_m"] = 0.3
@@ -51,9 +53,6 @@ def run(*, frames: int = 10, targets=DEFAULT_TARGETS, spp: int | None = None) ->
         ``steady_frame_s`` (median over ``frames`` moved frames), ``steady_min_s``,
         ``frames``.
     """
-    from sim import targets as target_registry
-    from sim.render import Renderer, target_pose
-
     rows = []
     for name in targets:
         if name not in target_registry.names():

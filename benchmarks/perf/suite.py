@@ -14,6 +14,9 @@ import os
 import time
 from pathlib import Path
 
+from . import detector, pipeline, render, trackers
+from . import harness as harness_mod
+
 GOALS = {  # name: (goal, "min" = at least / "max" = at most)
     "detector_speedup": (100.0, "min"),
     "pipeline_over_render": (1.3, "max"),
@@ -46,9 +49,6 @@ def run_all(*, quick: bool = False, memory: tuple[int, int] | None = None, scale
     progress : callable, optional
         Called with a line of text before each module.
     """
-    from . import detector, pipeline, render, trackers
-    from . import harness as harness_mod
-
     say = progress or (lambda line: None)
     out: dict[str, list[dict]] = {}
     t0 = time.perf_counter()

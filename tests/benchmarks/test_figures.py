@@ -11,8 +11,9 @@ from PIL import Image
 
 import sim
 from benchmarks import figures
+from benchmarks import analysis, metrics
+from benchmarks.analysis import as_data
 from benchmarks.figures import common
-from benchmarks.figures.common import as_data
 
 HOVER_FRAMES = 4
 LONG_FRAMES = 3
@@ -90,7 +91,7 @@ def test_long_range_figure(name, long_range, tmp_path):
 
 
 def test_figure_accepts_a_store_path_and_reuses_results(stores, hover, tmp_path):
-    from benchmarks.figures.common import tracker_result
+    from benchmarks.analysis import tracker_result
 
     rec = tracker_result(hover, "improved-meanshift")
     marked = json.loads(json.dumps(rec))
@@ -119,8 +120,8 @@ def test_centre_table_is_the_tracker_methods_on_one_shared_region(hover):
     from tracker.centers import METHODS
     from tracker.region import target_region
 
-    tab = common.centre_table(hover, range(HOVER_FRAMES))
-    err = common.centre_errors(hover, range(HOVER_FRAMES), tab)
+    tab = analysis.centre_table(hover, range(HOVER_FRAMES))
+    err = analysis.centre_errors(hover, range(HOVER_FRAMES), tab)
     for i in range(HOVER_FRAMES):
         img = hover.frames[i].intensity
         reg = target_region(img)
@@ -137,12 +138,12 @@ def test_centre_table_is_the_tracker_methods_on_one_shared_region(hover):
 
 def test_corner_error_ignores_corner_order():
     box = np.array([[0, 0], [4, 0], [4, 2], [0, 2]], float)
-    assert common.corner_error(box, box) == 0.0
-    assert common.corner_error(box[::-1], box) == 0.0
-    assert common.corner_error(np.roll(box, 1, axis=0), box) == 0.0
-    assert common.corner_error(box + [1.0, 0.0], box) == pytest.approx(1.0)
-    assert common.corner_error(box * [1.5, 1.0], box) == pytest.approx((0 + 2 + 2 + 0) / 4)
-    assert math.isnan(common.corner_error(np.full((4, 2), np.nan), box))
+    assert metrics.corner_error(box, box) == 0.0
+    assert metrics.corner_error(box[::-1], box) == 0.0
+    assert metrics.corner_error(np.roll(box, 1, axis=0), box) == 0.0
+    assert metrics.corner_error(box + [1.0, 0.0], box) == pytest.approx(1.0)
+    assert metrics.corner_error(box * [1.5, 1.0], box) == pytest.approx((0 + 2 + 2 + 0) / 4)
+    assert math.isnan(metrics.corner_error(np.full((4, 2), np.nan), box))
 
 
 def test_return_budget_worked_out_by_hand():
@@ -151,7 +152,7 @@ def test_return_budget_worked_out_by_hand():
     s = np.zeros((5, 5), np.float32)
     s[2, 3] = 0.01
     f = SimpleNamespace(signal_photons=s, background_pe=np.ones((5, 5), np.float32))
-    b = common.return_budget(f, 1000)
+    b = analysis.return_budget(f, 1000)
     # excess = M e^-b (1 - e^-s); noise = sqrt(M p (1 - p)), p = 1 - e^-b
     assert b["pixel"] == (3.0, 2.0)
     assert b["excess"] == pytest.approx(1000 * math.exp(-1) * (1 - math.exp(-0.01)))
@@ -171,7 +172,8 @@ def test_frame_nearest_range_and_first_beyond(long_range):
 
 def test_first_frame_box_on_a_drawn_ellipse(drawn, tk):
     """A 10 x 6 px ellipse at 100 m rotated by 20 deg: Table 1's numbers come back."""
-    from benchmarks.figures.table1_box import first_frame_box, table_rows
+    from benchmarks.analysis import first_frame_box
+    from benchmarks.figures.table1_box import table_rows
     from tracker.base import DEFAULT_IFOV_DEG
 
     store = drawn("ellipse-s0", n_frames=3, path_fn=lambda i: ((30.0, 31.0), 20.0),
@@ -203,7 +205,7 @@ def test_most_oblique_frame_picks_the_largest_rotation(drawn):
 
 
 def test_loss_frame_follows_the_metric(drawn):
-    from benchmarks.figures.fig25_long_montage import loss_frame
+    from benchmarks.analysis import loss_frame
 
     d = as_data(drawn("loss-s0", n_frames=12))
     rec = {"frames": {"center_px": [list(c) for c in d.center_px], "corners_px": [None] * 12,

@@ -225,20 +225,18 @@ def test_suite_sequences_are_simulated_once(tk, tmp_path, monkeypatch):
     """A suite's (scene, seed) pairs become stores <scene>-s<seed> under --data, simulated
     only when missing; a store holding another sequence is refused. (The simulation is
     stood in for by drawn stores carrying the real scenario's record.)"""
-    import importlib
-
+    from benchmarks import bench
+    from sim.simulate import store_record
     from sim.store import StoreError
-
-    sim_simulate = importlib.import_module("sim.simulate")  # the module (sim.simulate is the function)
 
     calls = []
 
     def fake_simulate(scn, out, *, resume=False, progress=True, **kw):
         calls.append((scn.name, scn.run.seed, scn.run.frames, resume))
         tk.make_store(out, n_frames=scn.run.frames, seed=scn.run.seed, name=scn.name, scn=scn,
-                      record=sim_simulate.store_record(scn))
+                      record=store_record(scn))
 
-    monkeypatch.setattr(sim_simulate, "simulate", fake_simulate)
+    monkeypatch.setattr(bench, "simulate_scenario", fake_simulate)
     kw = dict(suite="default", trackers=["oracle"], out=tmp_path / "out", frames=3, seeds=[0],
               plots=False, report=False, progress=False)
     first = benchmarks.run(**kw)

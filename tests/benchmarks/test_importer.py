@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import benchmarks
-from benchmarks import harness, importer
+from benchmarks import boxes, harness, importer
 
 
 @pytest.mark.parametrize("conv, x, centre", [
@@ -19,27 +19,27 @@ from benchmarks import harness, importer
 def test_box_conventions(conv, x, centre):
     w = 1.0 if centre == 0.0 else 5.0
     b = np.array([[x, x, w, w]])
-    assert importer.xywh_to_centers(b, conv)[0] == pytest.approx([centre, centre])
-    k = importer.xywh_to_corners(b, conv)[0]
+    assert boxes.xywh_to_centers(b, conv)[0] == pytest.approx([centre, centre])
+    k = boxes.xywh_to_corners(b, conv)[0]
     assert k.min(axis=0) == pytest.approx([centre - w / 2] * 2)  # pixel edges at half-integers
-    assert importer.corners_to_xywh(k[None], conv)[0] == pytest.approx(b[0])
+    assert boxes.corners_to_xywh(k[None], conv)[0] == pytest.approx(b[0])
 
 
 def test_no_target_and_centre_only_lines(tmp_path):
     p = tmp_path / "r.txt"
     p.write_text("1,2,3,4\nNaN,NaN,NaN,NaN\n0,0,0,0\n5.5\t6.5\t0\t0\n 7 8 2 2 \n\n")
-    b = importer.read_boxes(p)
+    b = boxes.read_boxes(p)
     assert b.shape == (5, 4)
-    c = importer.xywh_to_centers(b, "got10k")
+    c = boxes.xywh_to_centers(b, "got10k")
     assert np.isnan(c[1]).all() and np.isnan(c[2]).all()
     assert c[3] == pytest.approx([5.0, 6.0])  # centre without a box
-    assert np.isnan(importer.xywh_to_corners(b, "got10k")[3]).all()
+    assert np.isnan(boxes.xywh_to_corners(b, "got10k")[3]).all()
     p.write_text("1,2,3\n")
     with pytest.raises(ValueError, match=r"r.txt:1: expected 4 values"):
-        importer.read_boxes(p)
+        boxes.read_boxes(p)
     p.write_text("1,2,3,x\n")
     with pytest.raises(ValueError, match=r"r.txt:1: not a number"):
-        importer.read_boxes(p)
+        boxes.read_boxes(p)
 
 
 def _built_in_and_imported(drawn, tk, tmp_path, **store_kw):
@@ -77,7 +77,7 @@ def test_imported_got10k_layout_reproduces_built_in_scores(drawn, tk, tmp_path):
     rec = [r for r in log.results if r["tracker"] == "centroid"][0]
     d = tmp_path / "got" / "outsider" / "drawn-s0"
     d.mkdir(parents=True)
-    (d / "drawn-s0_001.txt").write_text(importer.format_boxes(importer.result_boxes_xywh(rec, convention="got10k")))
+    (d / "drawn-s0_001.txt").write_text(boxes.format_boxes(boxes.result_boxes_xywh(rec, convention="got10k")))
     (d / "drawn-s0_time.txt").write_text("\n".join("0.01" for _ in range(data.n_frames)))
     (imp,) = importer.import_results(tmp_path / "got", [data])
     assert imp["tracker"] == "outsider" and imp["params"]["convention"] == "got10k"
@@ -131,11 +131,11 @@ def test_export_sequence_layout(drawn, tmp_path, fmt, cli):
     assert im.dtype == np.uint8 and im.shape == (64, 64)
     want = np.rint(data.frames[3].intensity * meta["intensity_scale"]).astype(np.uint8)
     np.testing.assert_array_equal(im, want)
-    gt = importer.read_boxes(out / ("groundtruth_rect.txt" if fmt == "otb" else "groundtruth.txt"))
+    gt = boxes.read_boxes(out / ("groundtruth_rect.txt" if fmt == "otb" else "groundtruth.txt"))
     assert np.isnan(gt[0]).all()
     # axis-aligned truth: the exported box maps back to the true centre and corners
-    assert importer.xywh_to_centers(gt[1:], fmt) == pytest.approx(data.center_px[1:])
-    iou = benchmarks.metrics.rotated_iou(importer.xywh_to_corners(gt[1:], fmt), data.corners_px[1:])
+    assert boxes.xywh_to_centers(gt[1:], fmt) == pytest.approx(data.center_px[1:])
+    iou = benchmarks.metrics.rotated_iou(boxes.xywh_to_corners(gt[1:], fmt), data.corners_px[1:])
     assert iou == pytest.approx(1.0)
     assert (out / "absence.label").read_text().split() == ["1", "0", "0", "0", "0", "0"]
     r = cli("export", store, "--format", fmt, "--out", out)

@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from benchmarks import harness, leaderboard, metrics
+from benchmarks import attributes, harness, leaderboard, metrics
 from benchmarks.stats import bootstrap_mean_ci
 
 
@@ -34,7 +34,7 @@ def test_frame_attributes_by_hand():
     bg = np.full((5, 64, 64), 0.05)   # 16 * 0.05 = 0.8 -> SBR 10 (high)
     bg[1] = 1.0                       # 16 -> SBR 0.5 (low)
     bg[2] = 0.25                      # 4 -> SBR 2 (medium)
-    a = leaderboard.frame_attributes(center_px=centers, corners_px=corners, true_range_m=rng,
+    a = attributes.frame_attributes(center_px=centers, corners_px=corners, true_range_m=rng,
                                      coverage=cov, signal_photons=sig, background_pe=bg,
                                      present=present, time_s=np.arange(5) * 0.1)
     assert list(a["range"]) == ["<150 m", "<150 m", "150-700 m", "", "700-1200 m"]
@@ -46,10 +46,10 @@ def test_frame_attributes_by_hand():
     # = 10 deg/s; constant aspect; frame 4 has no neighbour to compare with
     assert a["rotation_deg_s"][:3] == pytest.approx([5.0, 5.0, 10.0])
     assert a["aspect_rate_per_s"][:3] == pytest.approx([0.0, 0.0, 0.0], abs=1e-9)
-    turning = leaderboard.ATTITUDE_LABELS[1]
+    turning = attributes.ATTITUDE_LABELS[1]
     assert list(a["attitude"]) == ["steady", "steady", turning, "", ""]
     # a yaw seen from the side: same angle, aspect 2 -> 8/4.4 in 0.1 s = ln(1.1)/0.1 = 0.95 /s
-    b = leaderboard.frame_attributes(
+    b = attributes.frame_attributes(
         center_px=centers[:2], corners_px=np.stack([_box(10, 32, 8, 4, 0), _box(10, 32, 8, 4.4, 0)]),
         true_range_m=rng[:2], coverage=cov[:2], signal_photons=sig[:2], background_pe=bg[:2],
         present=present[:2], time_s=[0.0, 0.1])

@@ -1,9 +1,12 @@
 """The closed loop (sim.closed_loop): the steered sensor keeps a crossing drone nearer the
-centre than a fixed one; same seed, same bytes; resume replays; no Dask."""
+centre than a fixed one; same seed, same bytes; resume replays; no Dask; the loop is given
+its tracker (a registered one, or any object with init/update)."""
 import numpy as np
 import pytest
 
 import sim
+import tracker
+from sim.closed_loop import simulate_closed_loop
 from sim.scenario import scenario_from_dict
 from sim.store import manifest
 
@@ -28,10 +31,15 @@ def scene(servo: bool, **run):
     return scenario_from_dict(d)
 
 
+def closed_loop(scn, out, **kw):
+    """The closed loop steered by a fresh instance of the scenario's tracker."""
+    return simulate_closed_loop(scn, out, tracker.create(scn.servo.tracker), progress=False, **kw)
+
+
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
     root = tmp_path_factory.mktemp("closed_loop")
-    steered = sim.simulate(scene(True), root / "steered", progress=False)
+    steered = closed_loop(scene(True), root / "steered")
     fixed = sim.simulate(scene(False), root / "fixed", progress=False)
     return root, steered, fixed
 
@@ -70,7 +78,7 @@ def test_same_seed_same_bytes_and_resume_replays(runs, monkeypatch):
 
     root, _, _ = runs
     scn = scene(True, frames=8)
-    sim.simulate(scn, root / "a", progress=False)
+    closed_loop(scn, root / "a")
     orig = cl._run
 
     def interrupted(writer, loop, scn, todo, progress):
@@ -79,10 +87,10 @@ def test_same_seed_same_bytes_and_resume_replays(runs, monkeypatch):
 
     monkeypatch.setattr(cl, "_run", interrupted)
     with pytest.raises(KeyboardInterrupt):
-        sim.simulate(scn, root / "b", progress=False)
+        closed_loop(scn, root / "b")
     monkeypatch.setattr(cl, "_run", orig)
     assert sum(bool(h) for h in manifest(root / "b")) == 4
-    sim.simulate(scn, root / "b", resume=True, progress=False)
+    closed_loop(scn, root / "b", resume=True)
     assert manifest(root / "b") == manifest(root / "a")
     # the first 8 frames of the 30-frame run are those too (frames depend on the past only)
     # (a different frame count is a different store: compare the frame arrays)
@@ -98,18 +106,55 @@ def test_resume_refuses_a_store_whose_replay_differs(runs):
 
     root, _, _ = runs
     scn = scene(True, frames=3)
-    sim.simulate(scn, root / "c", progress=False)
+    closed_loop(scn, root / "c")
     g = zarr.open_group(str(root / "c"), mode="r+")
     g["servo_look_at_m"][1] = np.array([0.0, 51.0, 50.5])
     g["checksum"][2] = np.zeros(32, np.uint8)  # frame 2 "not written": resume replays 0, 1
     with pytest.raises(StoreError, match="frame 1: replaying the closed loop to resume gives a different servo_look_at_m"):
-        sim.simulate(scn, root / "c", resume=True, progress=False)
+        closed_loop(scn, root / "c", resume=True)
 
 
 def test_servo_scenario_refuses_dask(tmp_path):
     with pytest.raises(ValueError, match="servo: a closed-loop scenario runs in order in one process"):
-        sim.simulate(scene(True, frames=2), tmp_path / "x", workers=2, progress=False)
+        closed_loop(scene(True, frames=2), tmp_path / "x", workers=2)
     assert not (tmp_path / "x").exists()
+
+
+def test_open_loop_simulate_refuses_a_servo_scenario(tmp_path):
+    # sim.simulate knows no tracker: a [servo] scenario needs the closed loop and its tracker
+    with pytest.raises(ValueError, match="servo: a closed-loop scenario needs its in-loop tracker"):
+        sim.simulate(scene(True, frames=2), tmp_path / "x", progress=False)
+    assert not (tmp_path / "x").exists()
+
+
+class TruthTracker:
+    """A test double steering the loop: reports the true centre of every frame (the
+    oracle an outside tracker could be), so the loop's steering is that of the servo alone."""
+
+    needs_box = False
+
+    def __init__(self):
+        self.frames = []
+
+    def init(self, frame):
+        return self.update(frame)
+
+    def update(self, frame):
+        self.frames.append(frame.index)
+        t = frame.truth
+        return tracker.TrackState(np.array(t.center_px, float), None, None, not t.visible, 1.0)
+
+
+def test_an_outside_tracker_instance_steers_the_loop(runs, tmp_path):
+    root, steered, _ = runs
+    double = TruthTracker()
+    seq = simulate_closed_loop(scene(True, frames=12), tmp_path / "d", double, progress=False)
+    assert double.frames == list(range(12))  # every frame, in order, once
+    c = (64 - 1) / 2
+    d = np.hypot(*(seq.array("center_px") - c).T)
+    assert d[8:].max() < 2.0  # the servo on the truth: 0.9 px at most after 8 frames (measured)
+    # the loop recorded the double's centres as its measurements
+    np.testing.assert_array_equal(seq.array("servo_track_center_px"), seq.array("center_px"))
 
 
 def test_cli_workers_with_servo_exits_2(tmp_path, cli):
@@ -139,7 +184,7 @@ def test_in_loop_tracker_sees_the_frame_a_reader_of_the_store_gets(tmp_path, mon
     monkeypatch.setattr(cl, "frame_from_arrays", capture)
     d = {**SCENE, "servo": SERVO, "run": {"frames": 2, "seed": 0},
          "objects": [{"name": "b", "target": {"model": "elf4", "position_m": [0.6, 62.0, 50.0]}}]}
-    seq = sim.simulate(scenario_from_dict(d), tmp_path / "o", progress=False)
+    seq = closed_loop(scenario_from_dict(d), tmp_path / "o")
     assert len(seen) == 2
     for k, live in enumerate(seen):
         stored = seq[k]

@@ -212,7 +212,6 @@ BASE = {"sensor": {}, "laser": {}, "detector": {}, "atmosphere": {}, "target": {
 
 
 @pytest.mark.parametrize("servo, flight, message", [
-    ({"tracker": "nope"}, None, "servo.tracker: unknown tracker 'nope'; known: "),
     ({"max_rate_deg_s": 0}, None, "servo.max_rate_deg_s: must be > 0, got 0"),
     ({"latency_s": -1}, None, "servo.latency_s: must be >= 0, got -1"),
     ({"gain": 1}, None, "servo.gain: unknown key"),

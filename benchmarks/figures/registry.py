@@ -1,0 +1,42 @@
+"""The figure registry: each figure module registers its drawing function with
+:func:`figure`; :func:`benchmarks.figures.draw_all` draws them in this order."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Callable
+
+@dataclass(frozen=True)
+class Figure:
+    """A registered figure: file stem ``name``, ``caption``, the ``scenes`` it can be drawn
+    from (first present wins), the ``trackers`` whose results it reads, the function and
+    the keyword ``options`` it is called with."""
+
+    name: str
+    caption: str
+    scenes: tuple[str, ...]
+    draw: Callable
+    trackers: tuple[str, ...] = ()
+    options: dict = field(default_factory=dict)
+
+
+FIGURES: dict[str, Figure] = {}
+"""Registered figures by name, in drawing order."""
+
+
+def figure(name: str, *, caption: str, scenes, trackers=(), **options):
+    """Decorator: register ``fn`` as figure ``name`` (may be stacked to register one
+    function several times with other ``options``)."""
+    scenes = (scenes,) if isinstance(scenes, str) else tuple(scenes)
+
+    def deco(fn):
+        if name in FIGURES and FIGURES[name].draw is not fn:
+            raise ValueError(f"figure {name!r} is already registered")
+        FIGURES[name] = Figure(name, caption, scenes, fn, tuple(trackers), dict(options))
+        return fn
+
+    return deco
+
+
+def names() -> list[str]:
+    """Registered figure names, in drawing order."""
+    return list(FIGURES)
