@@ -146,15 +146,20 @@ class TruthTracker:
 
 
 def test_an_outside_tracker_instance_steers_the_loop(runs, tmp_path):
-    root, steered, _ = runs
+    _, steered, fixed = runs
     double = TruthTracker()
-    seq = simulate_closed_loop(scene(True, frames=12), tmp_path / "d", double, progress=False)
-    assert double.frames == list(range(12))  # every frame, in order, once
+    seq = simulate_closed_loop(scene(True, frames=20), tmp_path / "d", double, progress=False)
+    assert double.frames == list(range(20))  # every frame, in order, once
+    # the loop recorded the double's centres as its measurements and tracked throughout
+    np.testing.assert_array_equal(seq.array("servo_track_center_px"), seq.array("center_px"))
+    assert (seq.array("servo_mode") == 1).all()
     c = (64 - 1) / 2
     d = np.hypot(*(seq.array("center_px") - c).T)
-    assert d[8:].max() < 2.0  # the servo on the truth: 0.9 px at most after 8 frames (measured)
-    # the loop recorded the double's centres as its measurements
-    np.testing.assert_array_equal(seq.array("servo_track_center_px"), seq.array("center_px"))
+    d_ms = np.hypot(*(steered.array("center_px")[:20] - c).T)  # improved Mean-Shift in the loop
+    d_fixed = np.hypot(*(fixed.array("center_px")[:20] - c).T)
+    assert d[-1] < 1.0 and d_fixed[-1] > 30.0  # measured 0.62 against 33.1 px
+    # steered by the truth, the servo centres the drone at least as well (measured 0.62 vs 1.08 px)
+    assert (d[12:] <= d_ms[12:] + 1e-9).all()
 
 
 def test_cli_workers_with_servo_exits_2(tmp_path, cli):
