@@ -301,7 +301,8 @@ def _edge_fov(ctx):
         why=_why_generic)
 def _track_cle(ctx):
     t = ctx.track()
-    e = center_location_error(t["pred"]["center_px"], ctx.data.center_px, present=ctx.data.present)[t["scored"] & t["reported"]]
+    e = center_location_error(t["pred"]["center_px"], ctx.data.center_px, present=ctx.data.present)
+    e = e[t["scored"] & t["reported"]]
     return float(np.mean(e)) if e.size else math.nan
 
 

@@ -36,7 +36,8 @@ import numpy as np
 
 from sim.sequence import open_sequence
 
-from .boxes import check_convention, corners_to_xywh, format_boxes, read_boxes, read_times, xywh_to_centers, xywh_to_corners
+from .boxes import (check_convention, corners_to_xywh, format_boxes, read_boxes, read_times, xywh_to_centers,
+                    xywh_to_corners)
 from .harness import FORMAT, FORMAT_VERSION, score
 
 def record_from_boxes(xywh, data, *, tracker_name: str, convention: str, times=None,

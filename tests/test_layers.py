@@ -90,9 +90,13 @@ def test_no_function_local_project_imports():
                 if not isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef)):
                     continue
                 for node in ast.walk(fn):
-                    if isinstance(node, ast.ImportFrom) and (node.level or (node.module or "").split(".")[0] in PACKAGES):
-                        found.append(f"{rel}:{node.lineno}")
-                    elif isinstance(node, ast.Import) and any(a.name.split(".")[0] in PACKAGES for a in node.names):
+                    if isinstance(node, ast.ImportFrom):
+                        ours = node.level > 0 or (node.module or "").split(".")[0] in PACKAGES
+                    elif isinstance(node, ast.Import):
+                        ours = any(a.name.split(".")[0] in PACKAGES for a in node.names)
+                    else:
+                        continue
+                    if ours:
                         found.append(f"{rel}:{node.lineno}")
     assert found == []
 

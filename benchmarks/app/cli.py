@@ -131,7 +131,6 @@ def demo(out: Path = typer.Option(Path("gmapd-out"), "--out", help="output direc
     run_demo(out, suite=suite)
 
 
-
 # --- benchmark commands (benchmarks/): bench, track, view, export -------------------------
 
 def _int_list(text: str | None, option: str) -> list[int] | None:
@@ -268,7 +267,8 @@ def dataset(spec: Path = typer.Argument(..., help="dataset spec TOML (see scenes
     from benchmarks.simulation import loop_tracker
     from sim.dataset import make_dataset
 
-    card = make_dataset(spec, out, loop_tracker=loop_tracker, workers=workers, scheduler=scheduler, resume=resume, force=force, progress=not quiet)
+    card = make_dataset(spec, out, loop_tracker=loop_tracker, workers=workers, scheduler=scheduler,
+                        resume=resume, force=force, progress=not quiet)
     print(f"wrote {len(card['sequences'])} sequences and {out / 'dataset.md'}")
 
 

@@ -1,5 +1,6 @@
-"""What the paper figures share: loading a sequence, drawing an intensity image as the paper
-does, the five centre methods over frames, tracker results, frame selection by range.
+"""What the paper figures share in drawing: an intensity image drawn as the paper does,
+boxes, truth and method markers, frame selection by index or range. What they draw is
+computed in :mod:`benchmarks.analysis` (and the metrics in :mod:`benchmarks.metrics`).
 
 Drawing conventions (every figure)
 ----------------------------------
@@ -64,8 +65,7 @@ def save(fig, path) -> Path:
     return path
 
 
-# ------------------------------------------------------------------------- sequences
-
+# ------------------------------------------------------------------ frame selection
 
 def scene_of(data) -> str:
     return f"{data.scenario} seed {data.seed}"
@@ -188,11 +188,4 @@ def method_marker(ax, method: str, xy, *, ms: float = 8) -> None:
     else:
         ax.plot(xy[0], xy[1], marker, ms=ms * (1.4 if marker == "*" else 1.0), mfc=colour,
                 mec="black", mew=0.8, ls="none", label=label, zorder=7 if marker == "*" else 5)
-
-
-# ------------------------------------------------------------------- centre methods
-
-
-# ------------------------------------------------------------------------- trackers
-
 
