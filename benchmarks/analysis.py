@@ -172,8 +172,8 @@ def first_frame_box(data, frame=None) -> dict | None:
 
 
 def return_budget(frame, pulses: int) -> dict:
-    """Expected detections of the target's brightest pixel against the background (MODEL.md
-    §5, one pixel, ``pulses`` pulses): ``signal_pe`` [pe/pulse] (truth), ``background_pe``
+    """Expected detections of the target's brightest pixel against the background
+    (docs/physics.md#first-photon-law, one pixel, ``pulses`` pulses): ``signal_pe`` [pe/pulse] (truth), ``background_pe``
     [primary events/gate] at that pixel, ``excess`` = M e^-b (1 - e^-s) [detections/frame],
     ``noise`` = sqrt(M p (1 - p)) with p = 1 - e^-b, ``snr`` = excess / noise, ``pixel``
     (x, y). NaN when the frame holds no signal."""

@@ -1,8 +1,8 @@
 """Toolkit box text files (OTB, GOT-10k): the box conventions, reading and writing
 ``x,y,w,h`` lines, time files, and the boxes of a harness result record.
 
-This project (MODEL.md §1) uses continuous image coordinates with x = column, y = row and
-*pixel centres at integers*: pixel (row i, col j) covers ``[j - 0.5, j + 0.5] x
+This project (docs/architecture.md#image-coordinates) uses continuous image coordinates
+with x = column, y = row and *pixel centres at integers*: pixel (row i, col j) covers ``[j - 0.5, j + 0.5] x
 [i - 0.5, i + 0.5]``. The toolkits' text files hold axis-aligned boxes ``x,y,w,h`` whose
 ``(x, y)`` is the top-left corner given as a *pixel index*:
 

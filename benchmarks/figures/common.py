@@ -4,7 +4,7 @@ computed in :mod:`benchmarks.analysis` (and the metrics in :mod:`benchmarks.metr
 
 Drawing conventions (every figure)
 ----------------------------------
-* Images in image coordinates (MODEL.md §1): origin top-left, x = column to the right,
+* Images in image coordinates (docs/architecture.md#image-coordinates): origin top-left, x = column to the right,
   y = row downwards, pixel centres at integers (``imshow`` extent -0.5 .. W - 0.5).
 * Intensity (detections per pixel and frame) in false colour (``jet``, as the paper
   draws its intensity images) with a colour bar; range in ``turbo`` with "no return"
