@@ -23,7 +23,6 @@ from typing import Annotated, ClassVar, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
-from . import targets
 from .constants import C_M_PER_S
 from .flight import FlightConfig
 
@@ -190,8 +189,14 @@ class TargetConfig(_Section):
     def _one_source(self):
         if (self.model is None) == (self.mesh is None):
             raise ValueError("model: give exactly one of target.model or target.mesh")
-        if self.model is not None and self.model not in targets.names():  # registry lives with the generators
-            raise ValueError(f"model: unknown target model {self.model!r}; known: {', '.join(targets.names())}")
+        if self.model is not None:
+            # start-up: sim.targets (the registry lives with the generators) imports trimesh,
+            # 3-4 s of `python -X importtime -c "import sim.targets"` on the 2-core machine,
+            # which `import sim`, `gmapd scenes` and store readers do not need
+            from . import targets
+
+            if self.model not in targets.names():
+                raise ValueError(f"model: unknown target model {self.model!r}; known: {', '.join(targets.names())}")
         if self.mesh is not None and not Path(self.mesh).is_file():
             raise ValueError(f"mesh: file does not exist: {self.mesh}")
         for name, models in self._CLUTTER_FIELDS.items():

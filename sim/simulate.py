@@ -7,8 +7,6 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from . import execution
-from .pipeline import array_specs, preflight
 from .progress import write_frames
 from .scenario import Scenario, with_overrides
 from .sequence import Sequence, open_sequence
@@ -55,6 +53,12 @@ def simulate(scn: Scenario, out, *, frames: int | None = None, seed: int | None 
         A ``[servo]`` scenario (its frames need the in-loop tracker:
         :func:`sim.closed_loop.simulate_closed_loop`), or ``workers`` < 1.
     """
+    # start-up: the frame pipeline imports the renderer, the targets (trimesh) and the detector,
+    # 3-4 s of `python -X importtime -c "import sim.pipeline"` on the 2-core machine that
+    # `import sim` (store readers, `gmapd inspect`, `gmapd scenes`) does not need
+    from . import execution
+    from .pipeline import array_specs, preflight
+
     scn = with_run(scn, frames=frames, seed=seed)
     if workers is not None and workers < 1:
         raise ValueError(f"workers: must be >= 1, got {workers}")

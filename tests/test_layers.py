@@ -14,9 +14,12 @@ import grimp
 
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = ("sim", "tracker", "benchmarks")
-# The one module allowed function-local imports of the project: the command line imports
-# each command's implementation in its body (start-up; measured in its module docstring).
-LOCAL_IMPORTS_ALLOWED = {"benchmarks/app/cli.py"}
+# Function-local imports of the project, each for a start-up cost measured where it is made:
+# the command line imports each command's implementation in its body (its module
+# docstring); a scenario's target check imports the target registry (trimesh); simulate
+# imports the frame pipeline (renderer, targets). None means any module.
+LOCAL_IMPORTS_ALLOWED = {"benchmarks/app/cli.py": None, "sim/scenario.py": {"targets"},
+                         "sim/simulate.py": {"execution", "pipeline"}}
 
 
 def lint_imports(cwd: Path, pythonpath: Path) -> subprocess.CompletedProcess:
@@ -84,7 +87,8 @@ def test_no_function_local_project_imports():
     for pkg in PACKAGES:
         for path in sorted((ROOT / pkg).rglob("*.py")):
             rel = path.relative_to(ROOT).as_posix()
-            if rel in LOCAL_IMPORTS_ALLOWED:
+            allowed = LOCAL_IMPORTS_ALLOWED.get(rel, set())
+            if allowed is None:
                 continue
             for fn in ast.walk(ast.parse(path.read_text())):
                 if not isinstance(fn, (ast.FunctionDef, ast.AsyncFunctionDef)):
@@ -92,11 +96,13 @@ def test_no_function_local_project_imports():
                 for node in ast.walk(fn):
                     if isinstance(node, ast.ImportFrom):
                         ours = node.level > 0 or (node.module or "").split(".")[0] in PACKAGES
+                        names = {node.module} if node.module else {a.name for a in node.names}
                     elif isinstance(node, ast.Import):
                         ours = any(a.name.split(".")[0] in PACKAGES for a in node.names)
+                        names = {a.name for a in node.names}
                     else:
                         continue
-                    if ours:
+                    if ours and not names <= allowed:
                         found.append(f"{rel}:{node.lineno}")
     assert found == []
 
