@@ -9,7 +9,7 @@ Python entry of ``gmapd bench``; see :func:`benchmarks.bench.run`.
 The names below are loaded on first use (PEP 562): the application layer lives in this
 package (``benchmarks.app``), so ``gmapd --help`` imports this file, and importing
 ``sim`` and ``tracker`` here would add their start-up (measured with ``python -X
-importtime -c "import benchmarks.bench"``: 2-4 s on the 2-core machine, mostly trimesh,
+importtime -c "import benchmarks.bench"``: 3-9 s on the shared 2-core machine, mostly trimesh,
 zarr, scipy.special and cv2) to every command, ``--help`` included.
 """
 from importlib import import_module

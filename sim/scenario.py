@@ -191,7 +191,7 @@ class TargetConfig(_Section):
             raise ValueError("model: give exactly one of target.model or target.mesh")
         if self.model is not None:
             # start-up: sim.targets (the registry lives with the generators) imports trimesh,
-            # 3-4 s of `python -X importtime -c "import sim.targets"` on the 2-core machine,
+            # 3-5 s of `python -X importtime -c "import sim.targets"` on the shared 2-core machine,
             # which `import sim`, `gmapd scenes` and store readers do not need
             from . import targets
 

@@ -54,7 +54,7 @@ def simulate(scn: Scenario, out, *, frames: int | None = None, seed: int | None 
         :func:`sim.closed_loop.simulate_closed_loop`), or ``workers`` < 1.
     """
     # start-up: the frame pipeline imports the renderer, the targets (trimesh) and the detector,
-    # 3-4 s of `python -X importtime -c "import sim.pipeline"` on the 2-core machine that
+    # 3-5 s of `python -X importtime -c "import sim.pipeline"` on the shared 2-core machine that
     # `import sim` (store readers, `gmapd inspect`, `gmapd scenes`) does not need
     from . import execution
     from .pipeline import array_specs, preflight

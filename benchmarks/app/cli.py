@@ -1,9 +1,9 @@
 """The ``gmapd`` command line (typer). Bad input exits 2 with one ``error: ...`` line.
 
-Each command imports what it runs in its body, the one place in the project with
-function-local imports of its own modules: start-up. ``python -X importtime -c "import
+Each command imports what it runs in its body (function-local imports of the project's own
+modules, kept for start-up). ``python -X importtime -c "import
 benchmarks.app.cli"`` takes 0.2-0.3 s (typer); importing ``sim``, ``tracker`` and the rest
-of ``benchmarks`` at the top would add 2-4 s (trimesh, zarr, scipy.special, cv2, measured
+of ``benchmarks`` at the top would add 3-9 s (trimesh, zarr, scipy.special, cv2, measured
 the same way on ``import benchmarks.bench``) to every command, ``gmapd --help``,
 ``gmapd scenes`` and ``gmapd trackers`` included.
 """
