@@ -107,7 +107,6 @@ from . import radiometry, targets
 from .atmosphere import extinction_per_m
 from .backend import set_variant
 from .constants import C_M_PER_S
-from . import targets
 from .frame import Truth
 from .targets import Part, Target
 from .camera import Camera
