@@ -11,6 +11,11 @@ filled by the drone's body at 51 m (saturating the Gm-APD) and ~5e-3 at 700 m in
 single pixel the drone then covers, against ~0.7 (2219 lux) to ~1.1 (3600 lux)
 background events per 200 ns gate.
 
+Mesh paths (``target.mesh``): an absolute path is used as it is; a relative one resolves
+against the repository root first (``mesh = "meshes/iris.stl"``, the meshes shipped in
+``meshes/``), then against the scenario file's directory (or, for a mapping validated
+without a file, the working directory). The validated scenario holds the resolved path.
+
 Errors are :class:`ScenarioError` whose message names the field path and the reason,
 e.g. ``laser.pulse_width_ns: must be > 0, got -5``.
 """
@@ -21,10 +26,14 @@ import tomllib
 from pathlib import Path
 from typing import Annotated, ClassVar, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from .constants import C_M_PER_S
 from .flight import FlightConfig
+
+
+REPOSITORY_ROOT = Path(__file__).resolve().parent.parent
+"""The repository root (``scenes/``, ``meshes/``): relative mesh paths resolve against it first."""
 
 
 class ScenarioError(ValueError):
@@ -90,6 +99,17 @@ class SensorConfig(_Section):
     def ifov_rad(self) -> float:
         """Instantaneous FOV of one pixel [rad]: fov / pixels (paper Eq. 18)."""
         return math.radians(self.fov_deg) / self.pixels
+
+    @property
+    def ifov_deg(self) -> float:
+        """Instantaneous FOV of one pixel [deg]: fov / pixels (what a tracker's frame carries)."""
+        return self.fov_deg / self.pixels
+
+    @property
+    def pixel_solid_angle_sr(self) -> float:
+        """Solid angle of one pixel ``Omega_pix = ifov^2`` [sr]."""
+        ifov = self.ifov_rad
+        return ifov * ifov
 
     @property
     def aperture_area_m2(self) -> float:
@@ -187,12 +207,18 @@ class DetectorConfig(_Section):
 
     @property
     def tdc_bin_s(self) -> float:
+        """TDC bin width [s]."""
         return self.tdc_bin_ps * 1e-12
 
     @property
+    def bin_width_m(self) -> float:
+        """Range extent of one TDC bin, ``c dt / 2`` [m]."""
+        return C_M_PER_S * self.tdc_bin_s / 2
+
+    @property
     def n_bins(self) -> int:
-        """K = gate width / TDC bin (range bin = c dt / 2)."""
-        return int(round(self.gate_width_m / (C_M_PER_S * self.tdc_bin_s / 2)))
+        """K = gate width / range bin (``bin_width_m``)."""
+        return int(round(self.gate_width_m / self.bin_width_m))
 
     @property
     def gate_start_s(self) -> float:
@@ -200,7 +226,7 @@ class DetectorConfig(_Section):
 
     @model_validator(mode="after")
     def _gate_holds_bins(self):
-        bin_m = C_M_PER_S * self.tdc_bin_s / 2
+        bin_m = self.bin_width_m
         if self.gate_width_m < bin_m:
             raise ValueError(f"gate_width_m: gate shorter than one TDC bin ({bin_m:.4g} m), got {self.gate_width_m}")
         if self.n_bins > 100_000:
@@ -250,12 +276,16 @@ class TargetConfig(_Section):
         if (self.model is None) == (self.mesh is None):
             raise ValueError("model: give exactly one of target.model or target.mesh")
         if self.model is not None:
-            from .targets import names  # registry lives with the generators
+            # start-up: sim.targets (the registry lives with the generators) imports trimesh,
+            # 3-5 s of `python -X importtime -c "import sim.targets"` on the shared 2-core machine,
+            # which `import sim`, `gmapd scenes` and store readers do not need
+            from . import targets
 
-            if self.model not in names():
-                raise ValueError(f"model: unknown target model {self.model!r}; known: {', '.join(names())}")
+            if self.model not in targets.names():
+                raise ValueError(f"model: unknown target model {self.model!r}; known: {', '.join(targets.names())}")
         if self.mesh is not None and not Path(self.mesh).is_file():
-            raise ValueError(f"mesh: file does not exist: {self.mesh}")
+            where = "" if Path(self.mesh).is_absolute() else " (relative to the repository root or the scenario's directory)"
+            raise ValueError(f"mesh: file does not exist: {self.mesh}{where}")
         for name, models in self._CLUTTER_FIELDS.items():
             if getattr(self, name) is not None and self.model not in models:
                 got = f"model {self.model!r}" if self.model is not None else "a mesh"
@@ -311,7 +341,9 @@ class ServoConfig(_Section):
     """The ``[servo]`` table: a closed-loop pointing servo (:mod:`sim.servo`,
     :mod:`sim.closed_loop`). The in-loop ``tracker`` runs on each frame as it is simulated
     and its estimate steers a two-axis (azimuth, elevation) gimbal; frames then depend on
-    each other and are simulated in order, in-process. Unset: the open-loop sensor."""
+    each other and are simulated in order, in-process. Unset: the open-loop sensor.
+    The simulator knows no tracker registry: the name is checked, and the tracker created,
+    where trackers are known (:func:`benchmarks.simulation.loop_tracker`)."""
 
     tracker: str = Field("range-gated", description="registered tracker that steers the sensor (tracker.names()); one that needs a first box gets the true box of the first frame the target is visible in (an operator's designation)")
     max_rate_deg_s: float = Field(20.0, gt=0, le=1000, description="gimbal rate limit per axis [deg/s] (assumption: a light counter-UAS pan-tilt head)")
@@ -323,15 +355,6 @@ class ServoConfig(_Section):
     feedforward: bool = Field(True, description="feed the filtered target rate forward and extrapolate the reference over the latency; false: position loop on the last measured angle (no rate, no extrapolation), held while coasting")
     coast_s: float = Field(0.5, ge=0, le=60, description="after the tracker loses the target, follow the predicted motion this long [s], then brake and hold")
     substep_s: float = Field(1e-3, gt=0, le=0.1, description="integration step of the gimbal [s]")
-
-    @field_validator("tracker")
-    @classmethod
-    def _known_tracker(cls, v: str) -> str:
-        import tracker  # registry of the trackers (imported only for a servo)
-
-        if v not in tracker.names():
-            raise ValueError(f"unknown tracker {v!r}; known: {', '.join(tracker.names())}")
-        return v
 
 
 class Scenario(_Section):
@@ -394,7 +417,9 @@ def _format_error(err: dict) -> str:
 
 
 def scenario_from_dict(data: dict, *, source: str = "<dict>", base_dir: Path | None = None) -> Scenario:
-    """Validate a parsed scenario mapping. Relative mesh paths resolve against ``base_dir``.
+    """Validate a parsed scenario mapping. Relative mesh paths resolve against the
+    repository root, then ``base_dir`` (default: the working directory; see the module
+    docstring).
 
     Raises
     ------
@@ -408,10 +433,8 @@ def scenario_from_dict(data: dict, *, source: str = "<dict>", base_dir: Path | N
             raise ScenarioError(f"{source}: {section}: required section is missing")
 
     def resolve(tgt):
-        if isinstance(tgt, dict) and isinstance(tgt.get("mesh"), str) and base_dir is not None:
-            p = Path(tgt["mesh"])
-            if not p.is_absolute() and not p.is_file():
-                return {**tgt, "mesh": str(base_dir / p)}
+        if isinstance(tgt, dict) and isinstance(tgt.get("mesh"), str):
+            return {**tgt, "mesh": resolve_mesh_path(tgt["mesh"], base_dir)}
         return tgt
 
     data = {**data, "target": resolve(data.get("target"))}
@@ -422,6 +445,19 @@ def scenario_from_dict(data: dict, *, source: str = "<dict>", base_dir: Path | N
         return Scenario.model_validate(data)
     except ValidationError as exc:
         raise ScenarioError(f"{source}: {_format_error(exc.errors()[0])}") from None
+
+
+def resolve_mesh_path(mesh: str, base_dir: Path | None = None) -> str:
+    """``mesh`` as it is when absolute; else the first existing of ``REPOSITORY_ROOT /
+    mesh`` and ``base_dir / mesh`` (``base_dir`` None: the working directory); else
+    ``mesh`` unchanged (validation then names it as missing)."""
+    p = Path(mesh)
+    if p.is_absolute():
+        return mesh
+    for root in (REPOSITORY_ROOT, Path.cwd() if base_dir is None else Path(base_dir)):
+        if (root / p).is_file():
+            return str(root / p)
+    return mesh
 
 
 def load_scenario(path: str | Path, **overrides) -> Scenario:

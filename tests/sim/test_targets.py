@@ -7,11 +7,12 @@ import numpy as np
 import pytest
 
 from sim import targets
-from sim.pose import apply, rotation_ypr, transform, world_to_pixel
+from sim.camera import Camera
+from sim.pose import apply, rotation_ypr, transform
 from sim.scenario import SensorConfig, TargetConfig
 from sim.targets import ELF4_BODY_SIDE_M, ELF4_DEPLOYED_SIDE_M, side_extent_m
 
-IRIS = Path(__file__).resolve().parents[2] / "meshes" / "iris.stl"
+IRIS = Path(__file__).resolve().parents[2] / "meshes" / "iris.stl"  # meshes/README.md
 SIDE_ON = rotation_ypr(-90.0, 0.0, 0.0)  # nose east: the default sensor (looking north) sees the right side
 
 
@@ -54,7 +55,7 @@ def test_elf4_image_extent_side_on_equals_the_side_view(elf4):
 def _pixel_span(target, range_m, which="body"):
     sensor = SensorConfig()
     p = np.array([0.0, range_m, 50.0])
-    px, _ = world_to_pixel(sensor, apply(transform(SIDE_ON, p), target.points(0.0, which=which)))
+    px, _ = Camera.from_sensor(sensor).project(apply(transform(SIDE_ON, p), target.points(0.0, which=which)))
     return np.ptp(px[:, 0]), np.ptp(px[:, 1])
 
 
@@ -235,11 +236,10 @@ def test_from_config_applies_the_target_fields():
     assert plate.parts[0].reflectance == 0.8 and plate.extent_body_m == pytest.approx((0.0, 0.5))
 
 
-@pytest.mark.skipif(not IRIS.is_file(), reason="meshes/iris.stl not present")
 def test_iris_mesh_loads_in_metres():
     (part,) = targets.load_mesh(IRIS)
     ext = np.sort(np.ptp(part.mesh.vertices, axis=0))
-    assert ext == pytest.approx([0.114, 0.299, 0.478], abs=0.005)  # NOTICE.md: 0.30 x 0.48 x 0.11 m
+    assert ext == pytest.approx([0.114, 0.299, 0.478], abs=0.005)  # meshes/README.md: 0.30 x 0.48 x 0.11 m
     assert np.allclose(part.mesh.bounds.mean(axis=0), 0, atol=1e-9)
     (mm,) = targets.load_mesh(IRIS, unit="mm", scale=2.0)
     assert np.ptp(mm.mesh.vertices, axis=0) == pytest.approx(np.ptp(part.mesh.vertices, axis=0) * 2e-3)
