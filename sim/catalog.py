@@ -32,8 +32,8 @@ def scene_names() -> list[str]:
     out = []
     for p in sorted(SCENES_DIR.rglob("*.toml")):
         rel = p.relative_to(SCENES_DIR)
-        if rel.parts[0] == "suites" or rel.parts[0].startswith("dataset"):
-            continue
+        if rel.parts[0] == "suites" or rel.parts[0].startswith("dataset") or p.name.endswith(".obs.toml"):
+            continue  # suites, datasets, calibration observations (gmapd calibrate)
         out.append(str(rel.with_suffix("")))
     return out
 
