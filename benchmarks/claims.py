@@ -95,9 +95,20 @@ class Claim:
 CLAIMS: list[Claim] = []
 
 
+PROFILE = "paper_profile/"
+"""Scenes of the paper profile (scenes/paper_profile/, docs/paper_profile.md): each claim also
+measures on its scene's profile variant, the same experiment at the calibrated settings."""
+
+
+def _base_scene(scene: str) -> str:
+    """The paper scene a (profile) scene name stands for."""
+    return scene.removeprefix(PROFILE)
+
+
 def _claim(**kw):
     def deco(fn):
-        kw["scenes"] = (kw["scenes"],) if isinstance(kw["scenes"], str) else tuple(kw["scenes"])
+        scenes = (kw["scenes"],) if isinstance(kw["scenes"], str) else tuple(kw["scenes"])
+        kw["scenes"] = scenes + tuple(PROFILE + s for s in scenes)
         CLAIMS.append(Claim(measure=fn, **kw))
         return fn
     return deco
@@ -611,14 +622,14 @@ def _diagnostics(ctx, scene: str) -> dict:
         out[f"deployed_mm_{ax}"] = float(1e3 * np.nanmedian(d.size_deployed_m[:, j]))
         for kind, size in (("body", d.size_body_m), ("deployed", d.size_deployed_m)):
             out[f"{kind}_{ax.lower()}_px"] = float(np.nanmedian(size[:, j] / (ifov * r)))
-    if scene == HOVER:
+    if _base_scene(scene) == HOVER:
         out.update(_hover_diagnostics(ctx))
-    if scene == FOV_EDGE:
+    if _base_scene(scene) == FOV_EDGE:
         e = ctx.centre_errors(WINDOWS["fov_edge_frames"])
         if e is not None:
             for m, v in e.items():
                 out[f"fail_{m}"] = _frac(~(np.nan_to_num(v, nan=np.inf) <= 2.0))
-    if scene in LONG:
+    if _base_scene(scene) in LONG:
         det = ctx.detection()
         if det["budgets"]:
             for k in ("signal_pe", "background_pe", "excess", "noise", "snr"):
@@ -791,7 +802,7 @@ def evaluate(stores, *, results=None, claims=None) -> dict:
                 per[c.id]["seqs"].append(sid)
                 per[c.id]["vals"].append(float(v) if v is not None else math.nan)
                 per[c.id]["diag"].append(diag)
-            if scene == HOVER:
+            if _base_scene(scene) == HOVER:
                 b = ctx.first_box()
                 table1.append({"sequence": sid, "seed": data.seed,
                                **({} if b is None else jsonable(b))})
