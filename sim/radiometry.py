@@ -43,7 +43,7 @@ from .constants import LUMINOUS_EFFICACY_LM_PER_W, photon_energy_j
 
 __all__ = [
     "photon_energy_j", "photons_per_pulse", "beam_solid_angle_sr", "beam_profile",
-    "beam_cutoff_rad", "radiant_intensity_j_per_sr", "pixel_solid_angle_sr",
+    "beam_cutoff_rad", "radiant_intensity_j_per_sr",
     "lidar_signal_photons", "photons_per_exposure", "solar_spectral_irradiance",
     "SkyModel", "sky_model", "sun_direction", "background_rate_hz", "CLEAR_SKY_RADIANCE",
     "SOLAR_IRRADIANCE_1064_PER_KW", "scenario_intensity_j_per_sr", "scenario_photons_per_exposure",
@@ -108,12 +108,6 @@ def radiant_intensity_j_per_sr(pulse_energy_j: float, transmission: float, diver
                                profile: str = "tophat") -> float:
     """On-axis radiant intensity per pulse ``I_0 = E_p eta_tx / Omega_beam`` [J/sr]."""
     return pulse_energy_j * transmission / beam_solid_angle_sr(divergence_deg, profile)
-
-
-def pixel_solid_angle_sr(fov_deg: float, pixels: int) -> float:
-    """Solid angle of one pixel ``Omega_pix = ifov^2`` [sr], ``ifov = fov / pixels``."""
-    ifov = math.radians(fov_deg) / pixels
-    return ifov * ifov
 
 
 def lidar_signal_photons(*, intensity_j_per_sr, range_m, incidence_rad, reflectance,
@@ -236,7 +230,7 @@ def scenario_photons_per_exposure(scn) -> float:
     """``A_rx Omega_pix eta_rx / (h nu)`` for ``scn.sensor`` at ``scn.laser.wavelength_nm``."""
     s = scn.sensor
     return photons_per_exposure(aperture_area_m2=s.aperture_area_m2,
-                                pixel_solid_angle_sr=pixel_solid_angle_sr(s.fov_deg, s.pixels),
+                                pixel_solid_angle_sr=s.pixel_solid_angle_sr,
                                 optics_transmission=s.receiver_transmission,
                                 wavelength_nm=scn.laser.wavelength_nm)
 

@@ -45,6 +45,31 @@ def test_first_frame_of_the_hover_sequence_at_51_m(hover_seq):
     assert cv2.pointPolygonTest(f.truth.corners_px.astype(np.float32), tuple(map(float, f.truth.center_px)), False) > 0
 
 
+def test_frames_from_whole_reads_are_the_frames_of_seq_i_and_read_histograms_lazily(hover_seq):
+    """The one Frame builder: Sequence.frames() (whole-array reads, what the harness
+    uses) and seq[i] (one chunk per array) give the same Frame; a frame's histogram is
+    read from its chunk when accessed and not kept (frames held for every tracker stay
+    small)."""
+    import dataclasses
+
+    seq = open_sequence(hover_seq.path)
+    frames = seq.frames()
+    assert len(frames) == len(seq) == 3
+    assert all("_histogram" in vars(f) and callable(vars(f)["_histogram"]) for f in frames)
+    for i, f in enumerate(frames):
+        g = seq[i]
+        for fld in dataclasses.fields(f):
+            a, b = getattr(f, fld.name), getattr(g, fld.name)
+            if fld.name == "truth":
+                for tf in dataclasses.fields(a):
+                    np.testing.assert_array_equal(getattr(a, tf.name), getattr(b, tf.name), err_msg=tf.name)
+            elif fld.name != "extras":
+                np.testing.assert_array_equal(a, b, err_msg=fld.name)
+                assert np.asarray(a).dtype == np.asarray(b).dtype, fld.name
+        assert callable(vars(f)["_histogram"])  # read, not kept
+    assert frames[0].histogram.shape == (64, 64, seq.scenario.detector.n_bins)
+
+
 def test_beyond_700_m_the_target_covers_at_most_one_pixel(tmp_path):
     seq = simulate(sim.load_scenario("scenes/elf4_long_range.toml"), tmp_path / "lr", frames=1, progress=False)
     f = seq[0]
@@ -164,59 +189,3 @@ def test_dataset_spec_draws_validates_and_writes_a_card(tmp_path, cli):
     bad.write_text('sequences = 2\nframes = 2\nscenes = ["elf4_hover_100m"]\n[draw]\n"atmosphere.visibility_km" = { uniform = [-3.0, -1.0] }\n')
     r = cli("dataset", bad, "--out", tmp_path / "bad")
     assert r.returncode == 2 and "atmosphere.visibility_km: must be > 0" in r.stderr and not (tmp_path / "bad").exists()
-
-
-@pytest.mark.timeout(180, func_only=True)  # a deadlock between the parent and the helper fails, not hangs
-def test_frames_finished_in_the_helper_process_give_the_same_bytes(hover_seq, tmp_path, monkeypatch):
-    """With GMAPD_FINISH_PROCESS=1, in-process runs from FINISH_PROCESS_MIN_FRAMES frames on
-    finish and encode their frames in a helper process (sim.execution.pipelined_process): same manifest and
-    histogram as the in-thread pipeline that made hover_seq (3 frames, under the limit)."""
-    from sim import execution
-
-    monkeypatch.setattr(execution, "FINISH_PROCESS_MIN_FRAMES", 2)
-    monkeypatch.setenv("GMAPD_FINISH_PROCESS", "1")
-    n0 = execution.FINISH_STATS["frames"]
-    seq = simulate(hover(), tmp_path / "p", frames=3, progress=False)
-    assert execution.FINISH_STATS["frames"] == n0 + 3  # all three went through the helper
-    assert manifest(seq.path) == manifest(hover_seq.path)
-    np.testing.assert_array_equal(seq.array("histogram"), hover_seq.array("histogram"))
-
-
-class _NoFinish:
-    """A stand-in simulator for :func:`sim.execution.pipelined_process`: renders nothing;
-    its state lacks what ``FrameSimulator.finish`` needs, so the finish in the helper raises."""
-
-    def render(self, i):
-        from sim.pipeline import RenderedFrame
-
-        return RenderedFrame(int(i), 0.0, 0.0, None)
-
-
-class _ExitOnLoad:
-    """Unpickled in the helper process, ends it at once (os._exit(3)): the helper dies with
-    a frame in flight and the parent reads EOF."""
-
-    def __reduce__(self):
-        return (os._exit, (3,))
-
-
-@pytest.mark.timeout(60)
-def test_an_error_in_the_helper_process_finish_propagates():
-    from sim import execution
-
-    with pytest.raises(AttributeError, match="scn") as exc:
-        list(execution.pipelined_process(_NoFinish(), [0, 1, 2]))
-    assert "in the finishing process" in str(exc.value.__cause__)
-
-
-@pytest.mark.timeout(60)
-def test_a_helper_process_that_dies_is_an_error_not_a_hang():
-    from sim import execution
-    from sim.pipeline import RenderedFrame
-
-    class Dies(_NoFinish):
-        def render(self, i):
-            return RenderedFrame(int(i), 0.0, 0.0, _ExitOnLoad())
-
-    with pytest.raises(RuntimeError, match="the finishing process exited"):
-        list(execution.pipelined_process(Dies(), [0]))
