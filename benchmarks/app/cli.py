@@ -1,4 +1,12 @@
-"""The ``gmapd`` command line (typer). Bad input exits 2 with one ``error: ...`` line."""
+"""The ``gmapd`` command line (typer). Bad input exits 2 with one ``error: ...`` line.
+
+Each command imports what it runs in its body (function-local imports of the project's own
+modules, kept for start-up). ``python -X importtime -c "import
+benchmarks.app.cli"`` takes 0.2-0.3 s (typer); importing ``sim``, ``tracker`` and the rest
+of ``benchmarks`` at the top would add 3-9 s (trimesh, zarr, scipy.special, cv2, measured
+the same way on ``import benchmarks.bench``) to every command, ``gmapd --help``,
+``gmapd scenes`` and ``gmapd trackers`` included.
+"""
 from __future__ import annotations
 
 import json
@@ -66,8 +74,8 @@ def simulate(
     quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
 ):
     """Simulate a scenario into a sequence store."""
+    from benchmarks.simulation import simulate as run_sim
     from sim import catalog
-    from sim.simulate import simulate as run_sim
 
     scn = catalog.load(scenario)
     out = out or Path("runs") / scn.name
@@ -123,7 +131,6 @@ def demo(out: Path = typer.Option(Path("gmapd-out"), "--out", help="output direc
     run_demo(out, suite=suite)
 
 
-
 # --- benchmark commands (benchmarks/): bench, track, view, export -------------------------
 
 def _int_list(text: str | None, option: str) -> list[int] | None:
@@ -174,7 +181,7 @@ def track(directory: Path = typer.Argument(..., help="sequence store"),
           out: Optional[Path] = typer.Option(None, "--out", help="result JSON (default ./<store>-<tracker>.json); an OTB .txt is written beside it")):
     """Run one tracker over a sequence store (one pass) and write its result file."""
     from benchmarks import harness
-    from benchmarks.importer import format_boxes, result_boxes_xywh
+    from benchmarks.boxes import format_boxes, result_boxes_xywh
 
     spec = harness.resolve_trackers([tracker_name])[0]
     data = harness.load_sequence(directory)
@@ -257,9 +264,11 @@ def dataset(spec: Path = typer.Argument(..., help="dataset spec TOML (see scenes
             force: bool = typer.Option(False, "--force", help="overwrite an existing dataset"),
             quiet: bool = typer.Option(False, "--quiet", help="no progress bars")):
     """Draw N sequences from the spec's distributions and simulate them, with a dataset card."""
+    from benchmarks.simulation import loop_tracker
     from sim.dataset import make_dataset
 
-    card = make_dataset(spec, out, workers=workers, scheduler=scheduler, resume=resume, force=force, progress=not quiet)
+    card = make_dataset(spec, out, loop_tracker=loop_tracker, workers=workers, scheduler=scheduler,
+                        resume=resume, force=force, progress=not quiet)
     print(f"wrote {len(card['sequences'])} sequences and {out / 'dataset.md'}")
 
 
