@@ -18,6 +18,12 @@ from pathlib import Path
 
 import numpy as np
 
+import sim
+from sim.scenario import scenario_from_dict, with_overrides
+from sim.simulate import simulate
+
+from . import harness
+
 CONFIGS = [
     ("off", {}),
     ("backscatter", {"atmosphere.backscatter": True}),
@@ -32,11 +38,6 @@ SCENE = Path(__file__).resolve().parents[1] / "scenes" / "elf4_hover_100m.toml"
 
 def measure(out: Path, frames: int = 20, *, energies=(None, 0.5e-3), ranges=(51.0, 98.0), configs=CONFIGS):
     """Yield one row dict per (energy [J] or None: the default, range [m], configuration)."""
-    import sim
-    from benchmarks import harness
-    from sim.scenario import scenario_from_dict, with_overrides
-    from sim.simulate import simulate
-
     data = sim.load_scenario(SCENE).model_dump(mode="python")
     data.pop("flight")
     spec = harness.resolve_trackers(["improved-meanshift"])[0]

@@ -104,7 +104,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import backscatter as haze
-from . import optics, radiometry, targets
+from . import optics, radiometry, sky, targets
 from .atmosphere import extinction_per_m
 from .backend import set_variant
 from .constants import C_M_PER_S
@@ -268,9 +268,7 @@ class Renderer:
         self.sky_distribution = None
         self._sky_map = None
         if atm.sky_distribution == "cie":
-            from .sky import scenario_sky_distribution
-
-            self.sky_distribution = scenario_sky_distribution(scenario)
+            self.sky_distribution = sky.scenario_sky_distribution(scenario)
             self._sky_map = self._pixel_sky_map()
         self.backscatter_on = bool(atm.backscatter)
         self.blur_on = optics.blur_enabled(scenario)
@@ -338,11 +336,9 @@ class Renderer:
 
     def _pixel_sky_map(self) -> np.ndarray:
         """(H, W) float64 radiance of the CIE sky (or the ground) over each pixel."""
-        from .sky import horizon_sun_cosine
-
         d = self._subpixel_directions()
         sun = np.asarray(self.sky_distribution.sun_direction, float)
-        lum = self.sky_distribution.radiance(d[..., 2], d @ sun, horizon_sun_cosine(d, sun))
+        lum = self.sky_distribution.radiance(d[..., 2], d @ sun, sky.horizon_sun_cosine(d, sun))
         return lum.mean(axis=-1)
 
     def _pixel_overlap(self) -> np.ndarray:
@@ -868,9 +864,7 @@ class Renderer:
             l_sky = dr.opaque(mi.Float, self.sky.sky_radiance)
             l_tgt = rho * l_sky  # uniform dome over the sphere: rho / pi * (pi L_sky)
         else:  # CIE sky + ground (sim.sky), in the frame the sensor moved into (inv)
-            from .sky import drjit_ops
-
-            ops = drjit_ops()
+            ops = sky.drjit_ops()
             n = dr.select(dr.dot(si.n, ray.d) > 0, -si.n, si.n)  # normal towards the viewer
             dist_sky = self.sky_distribution.opaque(lambda v: dr.opaque(mi.Float, v))
             up = mi.Vector3f(*(dr.opaque(mi.Float, float(c)) for c in inv[:3, :3] @ np.array([0.0, 0.0, 1.0])))

@@ -46,6 +46,9 @@ from types import SimpleNamespace
 
 import numpy as np
 
+from .atmosphere import extinction_per_m
+from .radiometry import scenario_sky, solar_spectral_irradiance
+
 CIE_CLEAR = dict(a=-1.0, b=-0.32, c=10.0, d=-3.0, e=0.45)  # CIE S 011 type 12
 _COS_EPS = 1e-6
 
@@ -204,9 +207,6 @@ def clear_normalisation(sun_direction) -> float:
 def scenario_sky_distribution(scn) -> SkyDistribution:
     """The :class:`SkyDistribution` of ``scn.atmosphere`` (levels of
     :func:`sim.radiometry.scenario_sky`)."""
-    from .atmosphere import extinction_per_m
-    from .radiometry import scenario_sky, solar_spectral_irradiance
-
     a = scn.atmosphere
     base = scenario_sky(scn)
     e_h = solar_spectral_irradiance(a.illuminance_lux, scn.laser.wavelength_nm)
