@@ -8,7 +8,7 @@ import pytest
 
 import sim
 from sim import radiometry, sky
-from sim.truth import pose_matrix
+from sim.pose import pose_matrix
 
 SCENES = Path(__file__).resolve().parents[2] / "scenes" / "validation"
 
