@@ -24,10 +24,55 @@ def _input_errors():
     return (ScenarioError, StoreError, BackendError, InputError, FileNotFoundError)
 
 
+def _click_modules() -> list:
+    """The exception modules of the click that typer runs on: ``click`` itself (typer < 0.24)
+    and the copy typer vendors as ``typer._click`` (later typer; its exceptions are not
+    click's classes). Both are looked up so that either resolution of the pin works."""
+    import importlib
+
+    mods = []
+    for name in ("typer._click.exceptions", "click.exceptions"):
+        try:
+            mods.append(importlib.import_module(name))
+        except ImportError:
+            pass
+    return mods
+
+
+def _usage_error(exc: BaseException) -> int | None:
+    """Report a click/typer usage error (bad option, missing argument, bad value, unknown
+    command) as one ``error:`` line and the usage hint on stderr; its exit status (2), or
+    None when ``exc`` is no such error."""
+    mods = _click_modules()
+    if any(isinstance(exc, m.UsageError) for m in mods):
+        print(f"error: {exc.format_message()}", file=sys.stderr)
+        ctx = getattr(exc, "ctx", None)
+        if ctx is not None:
+            print(ctx.get_usage(), file=sys.stderr)
+            if ctx.command.get_help_option(ctx) is not None:
+                print(f"Try '{ctx.command_path} {ctx.help_option_names[0]}' for help.", file=sys.stderr)
+        return 2
+    if any(isinstance(exc, m.ClickException) for m in mods):
+        print(f"error: {exc.format_message()}", file=sys.stderr)
+        return exc.exit_code
+    return None
+
+
+def _is_abort(exc: BaseException) -> bool:
+    return isinstance(exc, typer.Abort) or any(isinstance(exc, m.Abort) for m in _click_modules() if hasattr(m, "Abort"))
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Console-script entry point."""
+    """Console-script entry point: the command's exit status. User errors exit 2 with one
+    ``error: ...`` line on stderr (usage errors add the usage hint), never a traceback."""
+    args = sys.argv[1:] if argv is None else list(argv)
+    if not args:  # the same on every click: the help, then the error line
+        group = typer.main.get_command(app)
+        print(group.get_help(typer.Context(group, info_name="gmapd")), file=sys.stderr)
+        print("error: missing command (the commands are listed above)", file=sys.stderr)
+        return _exit(2)
     try:
-        rv = app(args=argv, standalone_mode=False)
+        rv = app(args=args, prog_name="gmapd", standalone_mode=False)
         if isinstance(rv, int) and rv:
             return rv
     except _input_errors() as exc:
@@ -41,13 +86,12 @@ def main(argv: list[str] | None = None) -> int:
         return _exit(130)
     except SystemExit as exc:
         return _exit(exc.code if isinstance(exc.code, int) else 0)
-    except Exception as exc:  # click usage errors
-        import click
-
-        if isinstance(exc, click.exceptions.UsageError):
-            print(f"error: {exc.format_message()}", file=sys.stderr)
-            return _exit(2)
-        if isinstance(exc, click.exceptions.Abort):
+    except Exception as exc:  # click/typer usage errors, an abort
+        code = _usage_error(exc)
+        if code is not None:
+            return _exit(code)
+        if _is_abort(exc):
+            print("error: aborted", file=sys.stderr)
             return _exit(1)
         raise
     return _exit(0)
