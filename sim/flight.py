@@ -92,7 +92,7 @@ _SPECIFIC = set().union(*_KIND_FIELDS.values())
 class FlightConfig(BaseModel):
     """The ``[flight]`` table of a scenario (see the module docstring)."""
 
-    model_config = ConfigDict(extra="forbid", validate_default=True, frozen=True)
+    model_config = ConfigDict(extra="forbid", validate_default=True, frozen=True, allow_inf_nan=False)
 
     kind: Kind = Field(description="trajectory kind: waypoints, hover, turn, drift, approach, recede")
     # --- kind-specific (None: unset; each kind accepts only its own, see _KIND_FIELDS)

@@ -21,7 +21,7 @@ import tomllib
 from pathlib import Path
 from typing import Annotated, ClassVar, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, field_validator, model_validator
 
 from .constants import C_M_PER_S
 from .flight import FlightConfig
@@ -37,7 +37,9 @@ Frac = Annotated[float, Field(gt=0, le=1)]
 
 
 class _Section(BaseModel):
-    model_config = ConfigDict(extra="forbid", validate_default=True, frozen=True)
+    # allow_inf_nan=False: every float field and every vector element must be finite (TOML
+    # reads ``inf`` and ``nan``); the one field where inf means something opts back in
+    model_config = ConfigDict(extra="forbid", validate_default=True, frozen=True, allow_inf_nan=False)
     # Fields added after stores existed: left out of model_dump while they hold their
     # default, so that the dump (and a store's fingerprint) of an older scenario is unchanged.
     _omit_if_default: ClassVar[frozenset[str]] = frozenset()
@@ -155,7 +157,7 @@ class DetectorConfig(_Section):
 
 
 class AtmosphereConfig(_Section):
-    visibility_km: float = Field(3.0, gt=0, description="meteorological visibility [km]; inf for no extinction (paper: < 3 km)")
+    visibility_km: float = Field(3.0, gt=0, allow_inf_nan=True, description="meteorological visibility [km]; inf for no extinction (paper: < 3 km)")
     illuminance_lux: float = Field(2219.0, ge=0, le=200_000, description="ambient illuminance [lux] (paper: 2219, cloudy)")
     sky: Literal["overcast", "clear"] = "overcast"
     sun_elevation_deg: float = Field(45.0, ge=-90, le=90, description="sun elevation for a clear sky [deg]")
@@ -297,7 +299,7 @@ class Scenario(_Section):
         return self.detector.pulses_per_frame / self.laser.repetition_hz
 
     @model_validator(mode="after")
-    def _cross_checks(self):
+    def _cross_checks(self, info: ValidationInfo):
         period_m = C_M_PER_S / self.laser.repetition_hz / 2
         gate_end = self.detector.gate_start_m + self.detector.gate_width_m
         if gate_end > period_m:
@@ -305,7 +307,85 @@ class Scenario(_Section):
         name = _pointing_field(self.flight)
         if self.servo is not None and name is not None:
             raise ValueError(f"servo: cannot be combined with flight.{name} (the servo steers the sensor); remove one of them")
+        if (info.context or {}).get("geometry", True):
+            _check_geometry(self)
         return self
+
+
+MIN_RANGE_M = 1.0
+"""Nearest the target may come to the sensor [m]: nearer, the aperture is inside or against
+the target (and the lidar equation's far field is long gone)."""
+GATE_MARGIN_M = 5.0
+"""How far the target's reference point may lie outside the range gate and still return
+into it [m]: its own depth and the pulse's tail (a 5 ns pulse is 0.75 m FWHM)."""
+_EXTENDED_MODELS = ("building", "tree-line")  # surfaces, not a point to range to
+_GEOMETRY_SAMPLES = 2000  # frame times sampled over the run for the checks below
+
+
+def _where_field(scn: "Scenario") -> str:
+    """The scenario field that says where the target is (named in geometry errors)."""
+    f = scn.flight
+    if f is None:
+        return "target.position_m"
+    if f.kind == "waypoints":
+        return "flight.waypoints_m"
+    if f.kind in ("hover", "turn"):
+        return "flight.position_m" if f.position_m is not None else "target.position_m"
+    if f.kind == "drift":
+        return "flight.range_m" if f.range_m is not None else "target.position_m"
+    return "flight.start_range_m" if f.kind == "approach" else "flight.end_range_m"
+
+
+def _check_geometry(scn: "Scenario") -> None:
+    """Reject geometry that cannot render, before any output: the target's path (its flight,
+    or its static position), sampled at up to ``_GEOMETRY_SAMPLES`` frame times over the
+    run, must keep ``MIN_RANGE_M`` from the sensor, be in front of the sensor (the pointing
+    of that frame; a servo's initial pointing) in at least one frame and, with a fixed gate,
+    come within ``GATE_MARGIN_M`` of the range gate in at least one frame.
+
+    Raises
+    ------
+    ValueError
+        Naming the field that places the target (or the gate field) and the distances.
+    """
+    import numpy as np
+
+    from .flight import frame_time_s, trajectory
+
+    where = _where_field(scn)
+    traj = trajectory(scn)  # a flight whose path cannot be built raises, naming its field
+    n = scn.run.frames
+    k = np.unique(np.linspace(0, n - 1, min(n, _GEOMETRY_SAMPLES)).round())
+    t = (k + 0.5) * frame_time_s(scn)
+    p = traj.sample(t)["position_m"]
+    s = np.asarray(scn.sensor.position_m, float)
+    rng_m = np.linalg.norm(p - s, axis=1)
+    i = int(np.argmin(rng_m))
+    if rng_m[i] < MIN_RANGE_M:
+        at = "" if scn.flight is None else f" at t = {t[i]:.3g} s"
+        raise ValueError(f"{where}: the target is {rng_m[i]:.3g} m from the sensor (sensor.position_m){at}; "
+                         f"it must stay at least {MIN_RANGE_M:g} m away")
+    if scn.target.model in _EXTENDED_MODELS:
+        return
+    if scn.servo is None:
+        look = np.array([traj.look_at(float(ti)) for ti in t])
+    else:
+        look = np.broadcast_to(np.asarray(scn.sensor.look_at_m, float), p.shape)
+    if not np.any(np.einsum("ij,ij->i", p - s, look - s) > 0):
+        pointing = "flight.look_at_schedule" if scn.flight is not None and scn.flight.look_at_schedule else "sensor.look_at_m"
+        raise ValueError(f"{where}: the target is behind the sensor (sensor.position_m, looking at "
+                         f"{pointing}) in every frame")
+    det = scn.detector
+    if det.gate_tracking:
+        return
+    g0, g1 = det.gate_start_m, det.gate_start_m + det.gate_width_m
+    if rng_m.min() > g1 + GATE_MARGIN_M:
+        raise ValueError(f"detector.gate_width_m: the gate ends at {g1:.4g} m (gate_start_m + gate_width_m), "
+                         f"before the target ({where}) comes nearer than {rng_m.min():.4g} m; widen the gate, "
+                         f"move it or set detector.gate_tracking")
+    if rng_m.max() < g0 - GATE_MARGIN_M:
+        raise ValueError(f"detector.gate_start_m: the gate starts at {g0:.4g} m, beyond the target ({where}), "
+                         f"which is never farther than {rng_m.max():.4g} m; move the gate or set detector.gate_tracking")
 
 
 _REQUIRED = ("sensor", "laser", "detector", "atmosphere", "target")
@@ -316,6 +396,8 @@ def _format_error(err: dict) -> str:
     kind = err["type"]
     ctx = err.get("ctx") or {}
     got = err.get("input")
+    if kind == "finite_number":
+        return f"{loc}: must be a finite number, got {got!r}"
     if kind == "missing":
         return f"{loc}: required field is missing"
     if kind == "extra_forbidden":
@@ -333,8 +415,11 @@ def _format_error(err: dict) -> str:
     return f"{loc}: {err['msg'].lower()}, got {got!r}"
 
 
-def scenario_from_dict(data: dict, *, source: str = "<dict>", base_dir: Path | None = None) -> Scenario:
+def scenario_from_dict(data: dict, *, source: str = "<dict>", base_dir: Path | None = None,
+                       geometry: bool = True) -> Scenario:
     """Validate a parsed scenario mapping. Relative mesh paths resolve against ``base_dir``.
+    ``geometry=False`` skips the checks that the geometry can render (sensor clear of the
+    target, target in front, gate reaching it): for a scenario a store already holds.
 
     Raises
     ------
@@ -359,7 +444,7 @@ def scenario_from_dict(data: dict, *, source: str = "<dict>", base_dir: Path | N
         data["objects"] = [{**o, "target": resolve(o.get("target"))} if isinstance(o, dict) and "target" in o else o
                            for o in data["objects"]]
     try:
-        return Scenario.model_validate(data)
+        return Scenario.model_validate(data, context={"geometry": geometry})
     except ValidationError as exc:
         raise ScenarioError(f"{source}: {_format_error(exc.errors()[0])}") from None
 

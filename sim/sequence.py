@@ -66,7 +66,8 @@ class Sequence:
         self._g = open_group(self.path, allow_partial=allow_partial)
         self.meta = dict(self._g.attrs["gmapd"])
         try:
-            self.scenario: Scenario = scenario_from_dict(self.meta["scenario"], source=f"{self.path} (stored scenario)")
+            self.scenario: Scenario = scenario_from_dict(self.meta["scenario"], source=f"{self.path} (stored scenario)",
+                                                          geometry=False)
         except KeyError:
             raise StoreError(f"{self.path}: store record has no scenario") from None
         self.seed = int(self.meta["seed"])

@@ -81,6 +81,9 @@ def main(argv: list[str] | None = None) -> int:
     except ValueError as exc:  # validation errors raised by library functions on user input
         print(f"error: {exc}", file=sys.stderr)
         return _exit(2)
+    except (NotADirectoryError, IsADirectoryError, PermissionError) as exc:  # an output path the user gave
+        print(f"error: {exc.filename}: {exc.strerror.lower()}", file=sys.stderr)
+        return _exit(2)
     except KeyboardInterrupt:
         print("error: interrupted", file=sys.stderr)
         return _exit(130)
@@ -101,6 +104,20 @@ def _exit(code: int) -> int:
     return code
 
 
+def _out_path(path: Path | None, option: str = "--out", *, directory: bool = False) -> Path | None:
+    """``path`` if it can be written: none of its parents may be an existing file, nor
+    ``path`` itself where it names a ``directory``."""
+    if path is not None:
+        if directory and Path(path).exists() and not Path(path).is_dir():
+            raise InputError(f"{option}: {path} is a file, not a directory")
+        for parent in Path(path).parents:
+            if parent.exists():
+                if not parent.is_dir():
+                    raise InputError(f"{option}: {parent} is a file, not a directory (in {path})")
+                break
+    return path
+
+
 @app.command()
 def simulate(
     scenario: str = typer.Argument(..., help="scenario TOML file or scene name (see `gmapd scenes`)"),
@@ -112,13 +129,17 @@ def simulate(
     resume: bool = typer.Option(False, "--resume", help="continue an interrupted store"),
     force: bool = typer.Option(False, "--force", help="overwrite an existing store"),
     quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
+    yes: bool = typer.Option(False, "--yes", help="run even if the estimate says it takes over an hour"),
 ):
     """Simulate a scenario into a sequence store."""
-    from sim import catalog
+    from sim import catalog, workload
+    from sim.scenario import with_overrides
     from sim.simulate import simulate as run_sim
 
     scn = catalog.load(scenario)
-    out = out or Path("runs") / scn.name
+    out = _out_path(out or Path("runs") / scn.name, directory=True)
+    over = {k: v for k, v in (("run.frames", frames), ("run.seed", seed)) if v is not None}
+    workload.check([with_overrides(scn, **over) if over else scn], workers=workers, yes=yes)
     seq = run_sim(scn, out, frames=frames, seed=seed, workers=workers, scheduler=scheduler,
                   resume=resume, force=force, progress=not quiet)
     print(f"wrote {len(seq)} frames to {out}")
@@ -168,7 +189,7 @@ def demo(out: Path = typer.Option(Path("gmapd-out"), "--out", help="output direc
     figures and HTML report under ./gmapd-out/, print the leaderboard."""
     from benchmarks.app.demo import run_demo
 
-    run_demo(out, suite=suite)
+    run_demo(_out_path(out, directory=True), suite=suite)
 
 
 
@@ -205,6 +226,8 @@ def bench(
 
     if frames is not None and frames < 2:
         raise InputError(f"--frames: must be >= 2, got {frames}")
+    _out_path(out, directory=True)
+    _out_path(data, "--data", directory=True)
     res = benchmarks.run(suite=suite, trackers=trackers, out=out, seeds=_int_list(seeds, "--seeds"),
                          frames=frames, sequences=sequence or None, data=data, import_dir=import_dir,
                          force=force, progress=not quiet)
@@ -224,9 +247,10 @@ def track(directory: Path = typer.Argument(..., help="sequence store"),
     from benchmarks import harness
     from benchmarks.importer import format_boxes, result_boxes_xywh
 
+    _out_path(out)
     spec = harness.resolve_trackers([tracker_name])[0]
     data = harness.load_sequence(directory)
-    out = out or Path(f"{data.id}-{spec.name}.json")
+    out = _out_path(out or Path(f"{data.id}-{spec.name}.json"))
     rec = harness.track_sequence(spec, data)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.with_suffix(".txt").write_text(format_boxes(result_boxes_xywh(rec, convention="otb")))
@@ -262,6 +286,7 @@ def view(directory: Path = typer.Argument(..., help="sequence store"),
         raise InputError("--tracker and --result: give one of them")
     if panels < 1:
         raise InputError(f"--panels: must be >= 1, got {panels}")
+    _out_path(out)
     data = harness.load_sequence(directory)
     intensity = np.stack([f.intensity for f in data.frames])
     rec = None
@@ -284,6 +309,7 @@ def export(directory: Path = typer.Argument(..., help="sequence store"),
     frames (intensity, range, truth, transient)."""
     if fmt not in ("otb", "got10k", "exr"):
         raise InputError(f"--format: must be otb, got10k or exr, got {fmt!r}")
+    _out_path(out, directory=True)
     if fmt == "exr":
         from sim.export_exr import export_exr
 
@@ -303,9 +329,14 @@ def dataset(spec: Path = typer.Argument(..., help="dataset spec TOML (see scenes
             scheduler: Optional[str] = typer.Option(None, "--scheduler", help="address of a Dask scheduler"),
             resume: bool = typer.Option(False, "--resume", help="keep finished sequences, resume a partial one"),
             force: bool = typer.Option(False, "--force", help="overwrite an existing dataset"),
-            quiet: bool = typer.Option(False, "--quiet", help="no progress bars")):
+            quiet: bool = typer.Option(False, "--quiet", help="no progress bars"),
+            yes: bool = typer.Option(False, "--yes", help="run even if the estimate says it takes over an hour")):
     """Draw N sequences from the spec's distributions and simulate them, with a dataset card."""
-    from sim.dataset import make_dataset
+    from sim import workload
+    from sim.dataset import draw, load_spec, make_dataset
+
+    _out_path(out, directory=True)
+    workload.check([scn for _, _, scn in draw(load_spec(spec))], workers=workers, yes=yes)
 
     card = make_dataset(spec, out, workers=workers, scheduler=scheduler, resume=resume, force=force, progress=not quiet)
     print(f"wrote {len(card['sequences'])} sequences and {out / 'dataset.md'}")
@@ -325,6 +356,8 @@ def figures(out: Path = typer.Option(Path("gmapd-out"), "--out", help="output di
 
     if frames is not None and frames < 2:
         raise InputError(f"--frames: must be >= 2, got {frames}")
+    _out_path(out, directory=True)
+    _out_path(data, "--data", directory=True)
     names = [n.strip() for n in only.split(",") if n.strip()] if only else None
     res = draw_all(out, suite=suite, cache_dir=data, frames=frames, seeds=_int_list(seeds, "--seeds"),
                    only=names, progress=not quiet)
@@ -348,6 +381,7 @@ def perf(out: Optional[Path] = typer.Option(None, "--out", help="write every ben
     """Run every performance benchmark (benchmarks/perf) and print one table of the goals."""
     from benchmarks.perf import suite
 
+    _out_path(out)
     counts = _int_list(memory, "--memory")
     if counts is not None and (len(counts) != 2 or min(counts) < 1):
         raise InputError(f"--memory: expected two positive frame counts N1,N2, got {memory!r}")

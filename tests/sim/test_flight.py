@@ -10,7 +10,7 @@ from sim.flight import FlightConfig, Trajectory
 from sim.pose import pixel_to_world, rotation_ypr, world_to_pixel, ypr_from_rotation
 from sim.scenario import ScenarioError, SensorConfig, scenario_from_dict
 
-BASE = {"sensor": {}, "laser": {}, "detector": {}, "atmosphere": {}, "target": {"model": "elf4"}}
+BASE = {"sensor": {}, "laser": {}, "detector": {"gate_tracking": True}, "atmosphere": {}, "target": {"model": "elf4"}}  # gate follows: any range
 SENSOR = SensorConfig()
 IFOV = math.radians(1.8) / 64
 
