@@ -11,6 +11,7 @@
 """
 from __future__ import annotations
 
+from fractions import Fraction
 from pathlib import Path
 
 import numpy as np
@@ -283,12 +284,36 @@ def _raster_frames(frames_idx, data, intensity, rec, scale: int = 6):
     return out
 
 
+def _write_h264(images, out: Path, fps: float) -> Path:
+    """Encode RGB ``images`` (PIL, all one size) as H.264 in MP4 with PyAV (libx264): yuv420p
+    (what browsers decode), even dimensions (4:2:0 needs them; odd ones are padded by one
+    black row/column), the index at the front (``+faststart``, plays while loading)."""
+    import av
+
+    w, h = images[0].size
+    W, H = w + w % 2, h + h % 2
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with av.open(str(out), mode="w", options={"movflags": "+faststart"}) as container:
+        stream = container.add_stream("libx264", rate=Fraction(fps).limit_denominator(1001))
+        stream.width, stream.height, stream.pix_fmt = W, H, "yuv420p"
+        stream.options = {"crf": "18", "preset": "medium"}
+        for im in images:
+            a = np.zeros((H, W, 3), np.uint8)
+            a[:h, :w] = np.asarray(im.convert("RGB"))
+            for packet in stream.encode(av.VideoFrame.from_ndarray(a, format="rgb24")):
+                container.mux(packet)
+        for packet in stream.encode():
+            container.mux(packet)
+    return out
+
+
 def write_view(data, intensity, out, *, rec: dict | None = None, panels: int = 8,
                max_frames: int = 400, fps: float = 12.0) -> Path:
     """Frames of a sequence with truth (green) and tracker (red, dashed) overlays.
 
     The format follows ``out``'s suffix: ``.png`` a strip of ``panels`` evenly spaced
-    frames, ``.gif`` an animation (Pillow), ``.mp4`` a video (OpenCV's ``mp4v`` codec).
+    frames, ``.gif`` an animation (Pillow), ``.mp4`` an H.264 video that browsers play
+    (:func:`_write_h264`).
 
     Parameters
     ----------
@@ -308,16 +333,5 @@ def write_view(data, intensity, out, *, rec: dict | None = None, panels: int = 8
         ims[0].save(out, save_all=True, append_images=ims[1:], duration=int(1000 / fps), loop=0)
         return out
     if suffix == ".mp4":
-        import cv2
-
-        ims = _raster_frames(idx, data, intensity, rec)
-        w, h = ims[0].size
-        out.parent.mkdir(parents=True, exist_ok=True)
-        vw = cv2.VideoWriter(str(out), cv2.VideoWriter_fourcc(*"mp4v"), fps, (w, h))
-        if not vw.isOpened():
-            raise ValueError(f"--out: this OpenCV cannot write MP4 ({out}); use .gif or .png")
-        for im in ims:
-            vw.write(np.asarray(im)[:, :, ::-1])
-        vw.release()
-        return out
+        return _write_h264(_raster_frames(idx, data, intensity, rec), out, fps)
     raise ValueError(f"--out: {out}: suffix must be .png (strip), .gif or .mp4, got {suffix or 'none'!r}")

@@ -59,7 +59,8 @@ def make_store(path, *, n_frames: int = 16, seed: int = 0, name: str = "drawn", 
         scn = scenario_from_dict({
             "name": name, "sensor": {}, "laser": {}, "atmosphere": {},
             "detector": {"gate_start_m": range_m - 5.0, "gate_width_m": 0.75},
-            "target": {"model": "plate"}, "run": {"frames": n_frames, "seed": seed}})
+            "target": {"model": "plate", "position_m": [0.0, range_m, 50.0]},  # on the axis, in the gate
+            "run": {"frames": n_frames, "seed": seed}})
     if record is None:
         record = {"name": name, "scenario": scn.model_dump(mode="json"), "seed": seed,
                   "n_frames": n_frames, "drawn": True}

@@ -88,8 +88,6 @@ def test_cli_view(drawn, cli, tmp_path, suffix):
     store = drawn("drawn-s0", n_frames=10, absent=(4,))
     out = tmp_path / f"view{suffix}"
     r = cli("view", store, "--out", out, "--tracker", "oracle")
-    if suffix == ".mp4" and r.returncode == 2 and "cannot write MP4" in r.stderr:
-        pytest.skip("this OpenCV build has no MP4 writer")
     assert r.returncode == 0, r.stderr
     assert out.is_file() and out.stat().st_size > 1000
     if suffix == ".gif":
@@ -103,3 +101,56 @@ def test_cli_view(drawn, cli, tmp_path, suffix):
             assert im.size[0] > 600
     r = cli("view", store, "--out", tmp_path / "v.bmp")
     assert r.returncode == 2 and "suffix must be" in r.stderr
+
+
+_PLAY_PAGE = """<!DOCTYPE html><html><body><pre id="out">pending</pre>
+<video id="v" muted playsinline preload="auto" src="%s"></video>
+<script>
+const v = document.getElementById('v'), out = document.getElementById('out');
+v.addEventListener('error', () => { out.textContent = 'error ' + (v.error && v.error.code); });
+v.addEventListener('loadeddata', () => {
+  const c = document.createElement('canvas'); c.width = v.videoWidth; c.height = v.videoHeight;
+  const g = c.getContext('2d'); g.drawImage(v, 0, 0);
+  const d = g.getImageData(0, 0, c.width, c.height).data;
+  let s = 0, red = 0;
+  for (let i = 0; i < d.length; i += 4) { s += d[i] + d[i+1] + d[i+2]; if (d[i] > 150 && d[i+1] < 100) red++; }
+  out.textContent = JSON.stringify({readyState: v.readyState, duration: v.duration, videoWidth: v.videoWidth,
+    videoHeight: v.videoHeight, mean: s / (d.length / 4 * 3), red: red});
+});
+</script></body></html>"""
+
+
+def test_view_mp4_is_h264_that_chromium_plays(drawn, cli, tmp_path):
+    """`gmapd view --out x.mp4` writes H.264 (yuv420p, even size, index first) and headless
+    Chromium decodes it: ready, its duration and size, and the first frame's pixels
+    (its mean level and the red tracker box as PyAV decodes them)."""
+    import json
+
+    import av
+
+    store = drawn("drawn-s0", n_frames=10, absent=(4,))
+    out = tmp_path / "view.mp4"
+    r = cli("view", store, "--out", out, "--tracker", "oracle")
+    assert r.returncode == 0, r.stderr
+    head = out.read_bytes()[:4096]
+    assert head[4:8] == b"ftyp" and b"moov" in head  # +faststart: the index before the data
+    with av.open(str(out)) as c:
+        st = c.streams.video[0]
+        assert st.codec_context.name == "h264" and st.pix_fmt == "yuv420p"
+        assert (st.width, st.height) == (384, 384) and st.width % 2 == 0 == st.height % 2
+        first = next(c.decode(st)).to_ndarray(format="rgb24").astype(float)
+        red = int(((first[..., 0] > 150) & (first[..., 1] < 100)).sum())
+        n = 1 + sum(1 for _ in c.decode(st))
+    assert n == 10
+    _need_chromium()
+    page = tmp_path / "play.html"
+    page.write_text(_PLAY_PAGE % out.name)
+    r = _chromium("--allow-file-access-from-files", "--virtual-time-budget=10000", "--dump-dom", page.as_uri())
+    assert r.returncode == 0, r.stderr[-2000:]
+    m = re.search(r'<pre id="out">([^<]*)</pre>', r.stdout)
+    assert m and m.group(1).startswith("{"), (m and m.group(1), r.stderr[-2000:])
+    got = json.loads(m.group(1))
+    assert got["readyState"] >= 2 and got["videoWidth"] == 384 and got["videoHeight"] == 384
+    assert got["duration"] == pytest.approx(10 / 12.0, abs=0.05)
+    assert got["mean"] == pytest.approx(first.mean(), abs=1.5)
+    assert red > 50 and got["red"] == pytest.approx(red, rel=0.2)
