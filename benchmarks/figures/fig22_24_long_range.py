@@ -45,18 +45,7 @@ def draw_long_range(data, path, *, range_m: float, number: int, beyond: bool = F
     show_intensity(axes[2], s, title="(c) expected signal at the target [pe/pulse] (simulator truth)",
                    label="signal photoelectrons per pulse", cmap="magma", vmin=0,
                    vmax=max(float(np.nanmax(s)), 1e-12), cbar_format="%.1e")
-    cmap = matplotlib.colormaps[RANGE_CMAP].with_extremes(bad="0.82")
-    rng = np.asarray(f.range_m, dtype=float)
-    n_ret = int(np.isfinite(rng).sum())
-    im = axes[3].imshow(np.ma.masked_invalid(rng), cmap=cmap, interpolation="nearest", origin="upper",
-                        vmin=f.gate_start_m, vmax=max(float(np.nanmax(rng)) if n_ret else 0.0,
-                                                       f.gate_start_m + 1.0))
-    h, w = rng.shape
-    axes[3].set(xlim=(-0.5, w - 0.5), ylim=(h - 0.5, -0.5), xlabel="x [px]", ylabel="y [px]")
-    integer_ticks(axes[3], "xy")
-    axes[3].set_title(f"(d) range image: {n_ret} pixels with a return (grey: none)", fontsize=9)
-    cb = fig.colorbar(im, ax=axes[3], fraction=0.046, pad=0.03)
-    cb.set_label("range [m]", fontsize=8)
+    _range_panel(axes[3], f, bud)
     for ax in axes:
         draw_truth(ax, f, box=False, ms=12)
     pr = predictions(rec)
@@ -86,6 +75,52 @@ def draw_long_range(data, path, *, range_m: float, number: int, beyond: bool = F
         f"{bud['noise']:.2g} (SNR {bud['snr']:.2g})", fontsize=11)
     fig.tight_layout()
     return save(fig, path)
+
+
+def _range_panel(ax, f, bud: dict) -> None:
+    """Panel (d): the range image of frame ``f``. Each pixel with a return is drawn as a
+    marker as well (at long range there are a few, one pixel each, invisible at 64 px), with
+    a colour bar of their ranges; whether one is on the target (its covered pixels) is
+    written on the panel. With no return at all the panel says why and has no colour bar."""
+    import matplotlib
+
+    cmap = matplotlib.colormaps[RANGE_CMAP].with_extremes(bad="0.82")
+    rng = np.asarray(f.range_m, dtype=float)
+    h, w = rng.shape
+    ys, xs = np.nonzero(np.isfinite(rng))
+    n_ret = len(xs)
+    on_target = np.asarray(f.truth.coverage, float) > 0
+    n_hit = int((np.isfinite(rng) & on_target).sum())
+    if n_ret:
+        vals = rng[ys, xs]
+        lo, hi = float(vals.min()), float(vals.max())
+        norm = matplotlib.colors.Normalize(vmin=min(lo, f.gate_start_m), vmax=max(hi, lo + 1.0))
+        im = ax.imshow(np.ma.masked_invalid(rng), cmap=cmap, norm=norm, interpolation="nearest", origin="upper")
+        if n_ret <= 50:
+            ax.scatter(xs, ys, c=vals, cmap=cmap, norm=norm, s=60, marker="s", edgecolors="black", linewidths=0.8,
+                       zorder=3, clip_on=False)
+        cb = ax.figure.colorbar(im, ax=ax, fraction=0.046, pad=0.03)
+        cb.set_label("range [m]", fontsize=8)
+        cb.ax.tick_params(labelsize=7)
+        if n_hit:
+            hit = float(np.nanmedian(np.where(on_target, rng, np.nan)))
+            note = f"{n_hit} on the target (median {hit:.1f} m), {n_ret - n_hit} elsewhere"
+        else:
+            note = (f"none on the target: {'it is a false alarm' if n_ret == 1 else 'they are false alarms'} "
+                    f"of the matched filter")
+    else:
+        ax.imshow(np.full((h, w), np.nan), cmap=cmap, interpolation="nearest", origin="upper")
+        note = (f"no pixel has a significant return:\nthe brightest target pixel expects {bud['signal_pe']:.1e} "
+                f"signal pe/pulse,\n{bud['excess']:.2g} detections in {bud['pulses']} pulses against a "
+                f"noise of {bud['noise']:.2g}")
+    ax.text(0.5, 0.03, note, transform=ax.transAxes, ha="center", va="bottom", fontsize=8,
+            bbox={"facecolor": "white", "alpha": 0.85, "lw": 0})
+    ax.set(xlim=(-0.5, w - 0.5), ylim=(h - 0.5, -0.5))
+    ax.set_xlabel("x [px]", fontsize=8)
+    ax.set_ylabel("y [px]", fontsize=8)
+    ax.tick_params(labelsize=7)
+    integer_ticks(ax, "xy")
+    ax.set_title(f"(d) range image: {n_ret} pixel{'' if n_ret == 1 else 's'} with a return (grey: none)", fontsize=9)
 
 
 @figure("fig22_789m", scenes=LONG_SCENES, trackers=(TRACKER,),

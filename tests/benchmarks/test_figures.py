@@ -89,6 +89,34 @@ def test_long_range_figure(name, long_range, tmp_path):
     _check_png(fig.draw(long_range, tmp_path / f"{name}.png", **fig.options))
 
 
+@pytest.mark.parametrize("returns, colourbar, says", [
+    ((), False, "no pixel has a significant return"),
+    (((3, 40),), True, "none on the target: it is a false alarm"),
+    (((31, 31), (32, 31), (3, 40)), True, "2 on the target (median 701.0 m), 1 elsewhere"),
+])
+def test_long_range_range_panel_shows_its_data_or_says_why(long_range, returns, colourbar, says):
+    """Fig. 22-24 (d): the returns drawn (and a colour bar) or, with none, no colour bar and
+    the reason on the panel."""
+    import types
+
+    from benchmarks.figures.common import plt, return_budget
+    from benchmarks.figures.fig22_24_long_range import _range_panel
+
+    f0 = long_range.frames[0]
+    rng = np.full(f0.intensity.shape, np.nan)
+    cov = np.zeros(f0.intensity.shape)
+    cov[31, 30:33] = 0.2  # the target's covered pixels (row 31)
+    for x, y in returns:
+        rng[y, x] = 701.0 if cov[y, x] > 0 else 712.5
+    f = types.SimpleNamespace(range_m=rng, gate_start_m=f0.gate_start_m, truth=types.SimpleNamespace(coverage=cov))
+    fig, ax = plt().subplots()
+    _range_panel(ax, f, return_budget(f0, f0.pulses))
+    assert (len(fig.axes) == 2) == colourbar
+    assert says in " ".join(t.get_text() for t in ax.texts)
+    assert ax.get_title().startswith(f"(d) range image: {len(returns)} pixel")
+    plt().close(fig)
+
+
 def test_figure_accepts_a_store_path_and_reuses_results(stores, hover, tmp_path):
     from benchmarks.figures.common import tracker_result
 
