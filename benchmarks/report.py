@@ -12,22 +12,26 @@ from .leaderboard import attribute_rows, overall_rows, scenario_rows
 
 _CSS = """
 body { font-family: system-ui, sans-serif; margin: 24px; color: #222; max-width: 1400px; }
+@media (max-width: 600px) { body { margin: 10px; } }
 h1 { font-size: 1.5em; } h2 { margin-top: 1.6em; border-bottom: 1px solid #ccc; }
-table { border-collapse: collapse; margin: 8px 0 16px; font-size: 0.85em; }
-th, td { border: 1px solid #bbb; padding: 3px 7px; text-align: left; }
-th { background: #eef; } td.num { text-align: right; font-variant-numeric: tabular-nums; }
+table { border-collapse: collapse; margin: 8px 0 16px; font-size: 0.8em; }
+th, td { border: 1px solid #bbb; padding: 2px 5px; text-align: left; }
+th { background: #eef; }
+td.num { text-align: right; font-variant-numeric: tabular-nums; }
+.nb { white-space: nowrap; }
+.wide { overflow-x: auto; max-width: 100%; }
 tr:nth-child(even) td { background: #f7f7f7; }
 td.crashed { color: #b00; font-weight: bold; }
 pre { background: #f4f4f4; padding: 10px; font-size: 0.8em; white-space: pre-wrap; }
-figure { display: inline-block; margin: 6px; vertical-align: top; }
-figure img { max-width: 640px; border: 1px solid #ddd; }
+figure { display: inline-block; margin: 6px; vertical-align: top; max-width: 100%; }
+figure img { max-width: min(640px, 100%); height: auto; border: 1px solid #ddd; }
 figcaption { font-size: 0.8em; color: #555; }
 figure.paper { display: block; } figure.paper img { max-width: 100%; }
-table.claims td { max-width: 420px; }
+table.claims { min-width: 60em; } table.claims td { max-width: 420px; }
 """
 
 
-_NUM = re.compile(r"^-?[0-9][0-9.]*( \[|/| \(|$)")
+_NUM = re.compile(r"^-?[0-9][0-9.]*( \[|/| / | \(|$)")
 
 
 def _td(c) -> str:
@@ -35,17 +39,21 @@ def _td(c) -> str:
     if text.startswith("crashed"):
         return f'<td class="crashed">{html.escape(text)}</td>'
     if _NUM.match(text) or text == "-":
-        return f'<td class="num">{html.escape(text)}</td>'
+        # a cell may break between the value and its interval, never inside either
+        value, sep, ci = text.partition(" [")
+        if sep:
+            return f'<td class="num"><span class="nb">{html.escape(value)}</span> <span class="nb">[{html.escape(ci)}</span></td>'
+        return f'<td class="num"><span class="nb">{html.escape(text)}</span></td>'
     return f"<td>{html.escape(text)}</td>"
 
 
 def _table(head, rows, cls: str) -> str:
-    out = [f'<table class="{cls}"><thead><tr>']
+    out = [f'<div class="wide"><table class="{cls}"><thead><tr>']
     out += [f"<th>{html.escape(str(h))}</th>" for h in head]
     out.append("</tr></thead><tbody>")
     for r in rows:
         out.append("<tr>" + "".join(_td(c) for c in r) + "</tr>")
-    out.append("</tbody></table>")
+    out.append("</tbody></table></div>")  # a wide table scrolls in its box on a phone
     return "".join(out)
 
 
@@ -62,6 +70,7 @@ def render(board: dict, *, plots=(), figures=(), claims=None) -> str:
     when = _dt.datetime.fromtimestamp(board["created_unix"]).isoformat(timespec="seconds")
     parts = [
         "<!DOCTYPE html><html lang=\"en\"><head><meta charset=\"utf-8\">",
+        "<meta name=\"viewport\" content=\"width=device-width, initial-scale=1\">",
         f"<title>gmapd-bench leaderboard: {html.escape(board['suite'])}</title>",
         f"<style>{_CSS}</style></head><body>",
         f"<h1>gmapd-bench leaderboard: suite <code>{html.escape(board['suite'])}</code></h1>",

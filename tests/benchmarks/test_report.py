@@ -83,6 +83,50 @@ def test_report_renders_in_headless_chromium(bench_out, tmp_path):
     assert (a < 128).mean() > 0.01
 
 
+_PROBE = """<script>
+window.addEventListener('load', () => {
+  const nb = [...document.querySelectorAll('span.nb')];
+  const out = document.createElement('pre'); out.id = 'probe';
+  out.textContent = JSON.stringify({
+    n_nb: nb.length, wrapped: nb.filter(s => s.getClientRects().length > 1).map(s => s.textContent),
+    page: [document.documentElement.scrollWidth, window.innerWidth],
+    wide: Object.fromEntries([...document.querySelectorAll('div.wide')].map(d => [d.firstChild.className, [d.scrollWidth, d.clientWidth]])),
+    imgs_out: [...document.images].filter(i => i.getBoundingClientRect().right > window.innerWidth + 1).length});
+  (window.parent === window ? document.body : window.parent.document.body).appendChild(out);
+});
+</script>"""
+
+
+@pytest.mark.parametrize("width", [390, 1280])
+def test_report_reads_on_a_phone_and_a_laptop(bench_out, tmp_path, width):
+    """The viewport tag; at a phone's 390 px and at 1280 px no confidence interval wraps
+    inside its cell, the page never scrolls sideways (a wide table scrolls in its own box)
+    and no image overflows."""
+    import json
+
+    _need_chromium()
+    html = bench_out.files["report"].read_text()
+    assert '<meta name="viewport" content="width=device-width, initial-scale=1">' in html
+    page = tmp_path / "probe.html"
+    page.write_text(html.replace("</body>", _PROBE + "</body>"))
+    # headless Chromium's window is at least 500 px wide: a 390 px iframe gives the phone's viewport
+    frame = tmp_path / "phone.html"
+    frame.write_text(f'<!DOCTYPE html><html><body style="margin:0"><iframe src="{page.name}" '
+                     f'style="width:{width}px;height:900px;border:0"></iframe></body></html>')
+    r = _chromium("--allow-file-access-from-files", f"--window-size={max(width, 500) + 20},900",
+                  "--virtual-time-budget=5000", "--dump-dom", frame.as_uri())
+    assert r.returncode == 0, r.stderr[-2000:]
+    m = re.search(r'<pre id="probe">([^<]*)</pre>', r.stdout)
+    assert m, r.stdout[-2000:]
+    got = json.loads(m.group(1))
+    assert got["page"][1] == width
+    assert got["n_nb"] > 20 and got["wrapped"] == []
+    assert got["page"][0] <= width and got["imgs_out"] == 0
+    if width < 500:  # the overall table is wider than a phone: it scrolls in its box, not the page
+        sw, cw = got["wide"]["overall"]
+        assert sw > cw
+
+
 @pytest.mark.parametrize("suffix", [".png", ".gif", ".mp4"])
 def test_cli_view(drawn, cli, tmp_path, suffix):
     store = drawn("drawn-s0", n_frames=10, absent=(4,))
