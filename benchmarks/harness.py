@@ -671,7 +671,7 @@ def run(suite: str | None = "default", trackers=None, out="gmapd-out", *,
         seeds: SequenceT[int] | None = None, frames: int | None = None,
         sequences: SequenceT | None = None, data=None, import_dir=None,
         force: bool = False, plots: bool = True, report: bool = True,
-        progress: bool = True, console=None) -> BenchResult:
+        progress: bool = True, console=None, wide: bool = False) -> BenchResult:
     """Benchmark trackers on a suite and write the leaderboard, plots and report.
 
     Parameters
@@ -692,6 +692,7 @@ def run(suite: str | None = "default", trackers=None, out="gmapd-out", *,
     force : rerun (tracker, sequence) pairs already finished.
     plots, report : write the PNG figures and the HTML report.
     progress : progress lines on stderr and the leaderboard printed on stdout.
+    wide : print every leaderboard column (default: the ones that fit 100 columns).
 
     Returns
     -------
@@ -743,5 +744,5 @@ def run(suite: str | None = "default", trackers=None, out="gmapd-out", *,
 
         files["report"] = write_report(board, out / "report.html", plots=list(figures.values()))
     if progress:
-        leaderboard.print_table(board, console=console)
+        leaderboard.print_table(board, console=console, wide=wide)
     return BenchResult(out=out, log=log, board=board, files=files)

@@ -525,33 +525,77 @@ def write(board: dict, out) -> dict[str, Path]:
     return files
 
 
-def print_table(board: dict, console=None) -> None:
+TERMINAL_COLUMNS = 100
+"""Width of the terminal leaderboard by default [characters]."""
+TERMINAL_METRICS = ("precision_2px", "success_auc", "average_overlap", "cle_mean_px", "state_accuracy", "fps")
+"""The metrics a tracking researcher reads first, printed by default (:func:`print_table`);
+every column is in leaderboard.md, .csv and .json, and ``wide=True`` prints them all."""
+
+
+def _narrow(head: list[str], rows: list[list[str]], keep: tuple[str, ...]) -> tuple[list[str], list[list[str]]]:
+    """Only the columns of ``head`` named in ``keep`` (labels), in their order."""
+    idx = [i for i, h in enumerate(head) if h in keep]
+    return [head[i] for i in idx], [[r[i] for i in idx] for r in rows]
+
+
+def print_table(board: dict, console=None, *, wide: bool = False) -> None:
     """Print the overall and per-scenario tables (rich; means, the 95 % intervals are in
-    leaderboard.md) followed by the protocol and the metric rules."""
+    leaderboard.md) followed by the protocol and the metric rules.
+
+    By default the tables hold :data:`TERMINAL_METRICS` and fit :data:`TERMINAL_COLUMNS`
+    columns; ``wide`` prints every column (:func:`overall_rows`, :func:`scenario_rows`)
+    at the console's width (200 when it is not a terminal)."""
     from rich.console import Console
-    from rich.table import Table
 
     if console is None:
         console = Console()
         if not console.is_terminal:
-            console = Console(width=200)
+            console = Console(width=200 if wide else TERMINAL_COLUMNS)
+    width = None if wide else min(console.width, TERMINAL_COLUMNS)
+    labels = tuple(lab for m, lab in HEADLINE if m in TERMINAL_METRICS)
+    more = "" if wide else "; every column in leaderboard.md/.csv/.json, gmapd bench --wide prints them"
+    head, rows = overall_rows(board)
+    _print_rich_table(console, f"Leaderboard - suite {board['suite']} (mean over sequences; 95 % CIs in "
+                      f"leaderboard.md{more})", head, rows, 5, None if wide else ("rank", "tracker", "seqs") + labels,
+                      width)
+    head, rows = scenario_rows(board)
+    if wide:
+        _print_rich_table(console, "By scenario (mean over seeds)", head, rows, 3, None, width)
+        return _print_notes(console, board, width)
+    for scenario in dict.fromkeys(r[0] for r in rows):  # narrow: one table per scenario, its name the title
+        _print_rich_table(console, f"{scenario} (mean over seeds)", head[1:], [r[1:] for r in rows if r[0] == scenario],
+                          2, ("tracker", "seeds") + labels, width)
+    _print_notes(console, board, width)
 
-    def mean_only(cell: str) -> str:
-        return cell.split(" [")[0]
 
-    n_fixed = {0: 5, 1: 3}
-    for k, (title, (head, rows)) in enumerate((
-            (f"Leaderboard - suite {board['suite']} (mean over sequences; 95 % CIs in leaderboard.md)",
-             overall_rows(board)),
-            ("By scenario (mean over seeds)", scenario_rows(board)))):
-        t = Table(title=title)
-        for h in head:
+def _print_rich_table(console, title: str, head, rows, n_fixed: int, keep: tuple[str, ...] | None, width) -> None:
+    """One leaderboard table on ``console``: its first ``n_fixed`` columns as they are, the
+    metrics as means (the intervals are in the files); ``keep`` (labels): only those
+    columns, numbers right-aligned and whole, crashed cells short (listed below)."""
+    from rich import box
+    from rich.table import Table
+
+    rows = [r[:n_fixed] + [c.split(" [")[0] for c in r[n_fixed:]] for r in rows]
+    if keep is not None:
+        head, rows = _narrow(head, rows, keep)
+        rows = [[c.split(" (")[0] if h in ("seeds", "seqs") else ("crash" if c == "crashed" else c)
+                 for h, c in zip(head, r)] for r in rows]
+    t = Table(title=title, box=box.SIMPLE_HEAD, pad_edge=False)
+    n_names = sum(1 for h in head if h in ("rank", "tracker", "seqs", "seeds", "scenario", "init", "status"))
+    for j, h in enumerate(head):
+        if j < n_names or keep is None:
             t.add_column(h, overflow="fold")
-        for r in rows:
-            t.add_row(*(r[:n_fixed[k]] + [mean_only(c) for c in r[n_fixed[k]:]]))
-        console.print(t)
-    console.print(board["protocol"], markup=False, highlight=False)
-    console.print(board["rules"], markup=False, highlight=False, soft_wrap=True)
+        else:
+            t.add_column(h, justify="right", no_wrap=True)
+    for r in rows:
+        t.add_row(*r)
+    console.print(t, width=width)
+
+
+def _print_notes(console, board: dict, width) -> None:
+    """The protocol, the metric rules and the crashed runs, after the tables."""
+    console.print(board["protocol"], markup=False, highlight=False, width=width)
+    console.print(board["rules"], markup=False, highlight=False, width=width)
     for c in board["crashed"]:
         console.print(f"crashed: {c['tracker']} on {c['sequence']} at frame {c['frame']}: "
-                      f"{c['error']}", markup=False, highlight=False, soft_wrap=True)
+                      f"{c['error']}", markup=False, highlight=False, width=width)

@@ -219,6 +219,7 @@ def bench(
     sequence: Optional[list[Path]] = typer.Option(None, "--sequence", help="benchmark this store instead of a suite (repeatable)"),
     force: bool = typer.Option(False, "--force", help="rerun (tracker, sequence) pairs already finished"),
     quiet: bool = typer.Option(False, "--quiet", help="no progress lines"),
+    wide: bool = typer.Option(False, "--wide", help="print every leaderboard column (default: those that fit 100 columns; all are in the files)"),
 ):
     """Run trackers on a suite (simulating missing sequences); write the leaderboard,
     figures and HTML report into --out and print the leaderboard."""
@@ -230,11 +231,11 @@ def bench(
     _out_path(data, "--data", directory=True)
     res = benchmarks.run(suite=suite, trackers=trackers, out=out, seeds=_int_list(seeds, "--seeds"),
                          frames=frames, sequences=sequence or None, data=data, import_dir=import_dir,
-                         force=force, progress=not quiet)
+                         force=force, progress=not quiet, wide=wide)
     if quiet:
         from benchmarks.leaderboard import print_table
 
-        print_table(res.board)
+        print_table(res.board, wide=wide)
     print(f"wrote {res.files['md']}, {res.files['csv']}, {res.files['json']}"
           + (f", {res.files['report']}" if "report" in res.files else ""))
 

@@ -142,6 +142,36 @@ def test_written_files_and_printed_rules(drawn, tk, tmp_path):
     assert "Metric rules" in text and "Absent frames" in text and "One-pass evaluation" in text
 
 
+def test_terminal_table_fits_100_columns_and_wide_prints_every_column(drawn, tk, tmp_path):
+    from rich.console import Console
+
+    stores = [drawn("elf4_recede_100m_1500m_10kw-s0", n_frames=8, name="elf4_recede_100m_1500m_10kw"),
+              drawn("elf4_crossing_drones-s1", n_frames=8, name="elf4_crossing_drones", seed=1)]
+    data = [harness.load_sequence(s) for s in stores]
+    log = harness.evaluate(data, ["oracle", ("improved-meanshift-like-name", lambda: tk.ShiftedOracle(1.0)),
+                                  ("crash", tk.Crashes)], tmp_path / "res")
+    board = leaderboard.build(log.results, data, suite="t")
+
+    def printed(**kw):
+        buf = io.StringIO()
+        leaderboard.print_table(board, console=Console(file=buf, width=220), **kw)
+        return buf.getvalue()
+
+    text = printed()
+    assert max(len(line) for line in text.splitlines()) <= leaderboard.TERMINAL_COLUMNS
+    tables = text.split("One-pass evaluation")[0]
+    for label in ("rank", "tracker", "P@2px", "AUC", "AO", "CLE px", "SA", "FPS"):
+        assert label in tables, label
+    for label in ("lock m", "in view", "on tgt", "size<25mm"):
+        assert label not in tables, label
+    assert "elf4_recede_100m_1500m_10kw (mean over seeds)" in tables and " crash " in tables and "Absent frames" in text
+    assert "leaderboard.md/.csv/.json" in tables
+    wide = printed(wide=True)
+    assert max(len(line) for line in wide.splitlines()) > leaderboard.TERMINAL_COLUMNS
+    for label in ("lock m", "in view", "on tgt", "size<25mm", "init"):
+        assert label in wide.split("One-pass evaluation")[0], label
+
+
 def test_fmt_ci():
     assert leaderboard.fmt_ci(None) == "-"
     assert leaderboard.fmt_ci({"mean": 0.5, "low": 0.25, "high": 0.75, "n": 3}) == "0.500 [0.250, 0.750]"
