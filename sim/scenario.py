@@ -26,10 +26,11 @@ import tomllib
 from pathlib import Path
 from typing import Annotated, ClassVar, Literal
 
+import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, model_validator
 
 from .constants import C_M_PER_S
-from .flight import FlightConfig
+from .flight import FlightConfig, trajectory
 
 
 REPOSITORY_ROOT = Path(__file__).resolve().parent.parent
@@ -371,15 +372,11 @@ def _check_geometry(scn: "Scenario") -> None:
     ValueError
         Naming the field that places the target (or the gate field) and the distances.
     """
-    import numpy as np
-
-    from .flight import frame_time_s, trajectory
-
     where = _where_field(scn)
     traj = trajectory(scn)  # a flight whose path cannot be built raises, naming its field
     n = scn.run.frames
     k = np.unique(np.linspace(0, n - 1, min(n, _GEOMETRY_SAMPLES)).round())
-    t = (k + 0.5) * frame_time_s(scn)
+    t = (k + 0.5) * scn.frame_time_s
     p = traj.sample(t)["position_m"]
     s = np.asarray(scn.sensor.position_m, float)
     rng_m = np.linalg.norm(p - s, axis=1)

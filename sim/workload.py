@@ -17,6 +17,8 @@ from __future__ import annotations
 
 import os
 
+from .detector import histogram_dtype
+
 T0_S = 0.26
 """Fixed cost of a frame [s] (scene update, reconstruction, store)."""
 C_PIXEL_S = 1.6e-4
@@ -36,8 +38,6 @@ def frame_seconds(scn) -> float:
 
 def frame_bytes(scn) -> int:
     """Bytes of one frame's histogram (pixels x pixels x bins counts) [B]."""
-    from .detector import histogram_dtype
-
     return scn.sensor.pixels ** 2 * scn.detector.n_bins * histogram_dtype(scn.detector.pulses_per_frame).itemsize
 
 
