@@ -222,13 +222,13 @@ def _lazy_frame_class():
     class StoreFrame(Frame):
         """A :class:`sim.frame.Frame` whose histogram is read from the store on access."""
 
-        def __init__(self, group, **kw):
-            object.__setattr__(self, "_group", group)
+        def __init__(self, seq, **kw):
+            object.__setattr__(self, "_seq", seq)
             super().__init__(histogram=None, **kw)
 
         @property
         def histogram(self):
-            return np.asarray(self._group["histogram"][self.index])
+            return self._seq.read("histogram", self.index)  # verified against the manifest
 
         @histogram.setter
         def histogram(self, value):  # the dataclass __init__ assigns None; ignore it
@@ -249,15 +249,14 @@ def load_sequence(path, *, seq_id: str | None = None) -> SequenceData:
     from sim.sequence import open_sequence
 
     seq = open_sequence(path)
-    g = seq._g
     n = len(seq)
     if n < 2:
         raise ValueError(f"{path}: a sequence needs at least 2 frames to be scored, has {n}")
-    arr = {k: np.asarray(g[k][:]) for k in (
+    arr = {k: seq.array(k) for k in (  # each chunk verified against the manifest
         "intensity", "range_m", "signal_photons", "background_pe", "coverage", "range_map_m",
         "center_px", "corners_px", "true_range_m", "size_body_m", "size_deployed_m",
         "visible", "time_s")}
-    gate = (np.asarray(g["gate_start_m"][:]) if "gate_start_m" in seq._names
+    gate = (seq.array("gate_start_m") if "gate_start_m" in seq._names
             else np.full(n, seq.scenario.detector.gate_start_m))
     gate = np.where(np.isfinite(gate), gate, seq.scenario.detector.gate_start_m)
     StoreFrame = _lazy_frame_class()
@@ -269,7 +268,7 @@ def load_sequence(path, *, seq_id: str | None = None) -> SequenceData:
                       mask=arr["coverage"][i] > 0, coverage=arr["coverage"][i],
                       range_map_m=arr["range_map_m"][i])
         frames.append(StoreFrame(
-            g, index=i, time_s=float(arr["time_s"][i]), intensity=arr["intensity"][i],
+            seq, index=i, time_s=float(arr["time_s"][i]), intensity=arr["intensity"][i],
             range_m=arr["range_m"][i], signal_photons=arr["signal_photons"][i],
             background_pe=arr["background_pe"][i], truth=truth, ifov_deg=seq.ifov_deg,
             pulses=seq.scenario.detector.pulses_per_frame, gate_start_m=float(gate[i]),
@@ -331,8 +330,11 @@ def track_sequence(spec: TrackerSpec, data: SequenceData) -> dict:
     """Run one tracker over one loaded sequence (one pass) and return the result record.
 
     Never raises because of the tracker: an exception (or an invalid state) ends the pass
-    and is recorded with ``status = "crashed"``.
+    and is recorded with ``status = "crashed"``. A frame of the store that fails
+    verification (a histogram read lazily) raises :class:`sim.store.StoreError`.
     """
+    from sim.store import StoreError
+
     n = data.n_frames
     f0 = data.init_frame
     fr = _empty_frames(n)
@@ -365,6 +367,8 @@ def track_sequence(spec: TrackerSpec, data: SequenceData) -> dict:
                 state = trk.update(data.frames[i])
                 dt = time.perf_counter() - t0
                 _store(fr, i, _check_state(state, data.shape), dt)
+    except StoreError:  # a corrupt frame of the store, not the tracker's fault: the caller isolates the sequence
+        raise
     except Exception as exc:  # isolate the tracker: record and go on
         error = {"type": type(exc).__name__, "message": str(exc), "frame": frame_i,
                  "traceback": traceback.format_exc()}
@@ -543,6 +547,8 @@ class RunLog:
     skipped: list[tuple[str, str]] = field(default_factory=list)
     crashed: list[tuple[str, str]] = field(default_factory=list)
     results: list[dict] = field(default_factory=list)
+    unreadable: list[tuple[str, str]] = field(default_factory=list)
+    """(sequence id, why): stores that failed verification, left out of the leaderboard."""
 
 
 def evaluate(sequences: Iterable[SequenceData], trackers, results_dir, *, force: bool = False,
@@ -720,11 +726,22 @@ def run(suite: str | None = "default", trackers=None, out="gmapd-out", *,
         label = suite
     log = RunLog()
     loaded: list[SequenceData] = []
+    from sim.store import StoreError
+
     for sid, path in stores:
-        d = load_sequence(path, seq_id=sid)
-        evaluate([d], specs, results_dir, force=force, progress=progress, log=log)
+        try:
+            d = load_sequence(path, seq_id=sid)
+            evaluate([d], specs, results_dir, force=force, progress=progress, log=log)
+        except StoreError as exc:  # a corrupt store: isolate the sequence, rank the others
+            log.unreadable.append((sid, str(exc)))
+            log.results = [r for r in log.results if r["sequence"]["id"] != sid]
+            if progress:
+                print(f"bench: {sid}: left out, the store fails verification: {exc}", file=sys.stderr)
+            continue
         d.release_images()  # the leaderboard needs truth and attributes only
         loaded.append(d)
+    if not loaded and log.unreadable:
+        raise StoreError(log.unreadable[0][1])
     if import_dir is not None:
         from .importer import import_results
 

@@ -278,50 +278,52 @@ def import_results(directory, sequences, *, taken=(), convention: str | None = N
     return out
 
 
-def export_sequence(store, out, *, fmt: str = "otb", seq_id: str | None = None) -> Path:
+def export_sequence(store, out, *, fmt: str = "otb", seq_id: str | None = None, force: bool = False) -> Path:
     """Write a sequence store in the OTB or GOT-10k layout (see the module docstring).
 
-    Returns the output directory. Raises StoreError for a bad store, ValueError for a bad
-    format or an output directory that exists and is not empty.
+    Returns the output directory. The export is written beside ``out`` and put in place
+    when complete (:func:`sim.safe_output.replacing`, with a ``.gmapd`` marker); ``force``
+    replaces an export gmapd wrote, nothing else. Raises StoreError for a bad or corrupt
+    store, ValueError for a bad format, OutputError for an ``out`` it may not replace.
     """
     import cv2
 
+    from sim.safe_output import replacing
     from sim.sequence import open_sequence
 
     conv = "otb" if fmt == "otb" else fmt
     _check_convention(conv)
     seq = open_sequence(store)
     out = Path(out)
-    if out.exists() and any(out.iterdir()):
-        raise ValueError(f"--out: {out} exists and is not empty")
-    inten = np.asarray(seq._g["intensity"][:], dtype=float)
-    corners = np.asarray(seq._g["corners_px"][:], dtype=float)
-    present = np.asarray(seq._g["visible"][:]).astype(bool)
-    peak = float(np.nanmax(inten)) if inten.size else 0.0
-    scale = 255.0 / max(peak, 1.0)
-    img_dir = out / "img" if fmt == "otb" else out
-    img_dir.mkdir(parents=True, exist_ok=True)
-    for i, im in enumerate(inten):
-        g8 = np.clip(np.rint(np.nan_to_num(im) * scale), 0, 255).astype(np.uint8)
-        name = f"{i + 1:04d}.png" if fmt == "otb" else f"{i + 1:08d}.png"
-        if not cv2.imwrite(str(img_dir / name), g8):
-            raise ValueError(f"--out: cannot write {img_dir / name}")
-    xywh = corners_to_xywh(corners, conv)
-    xywh[~present] = np.nan
-    (out / ("groundtruth_rect.txt" if fmt == "otb" else "groundtruth.txt")).write_text(format_boxes(xywh))
-    (out / "absence.label").write_text("".join(f"{int(not p)}\n" for p in present))
-    idx = np.flatnonzero(present)
-    sid = seq_id or Path(store).resolve().name
-    meta = {"sequence": sid, "scenario": seq.name, "seed": seq.seed, "n_frames": len(seq),
-            "format": fmt, "box_convention": (
-                "x,y = top-left pixel index, 1-based (OTB); centre = (x + w/2 - 1.5, y + h/2 - 1.5) "
-                "in 0-based pixel-centre coordinates" if fmt == "otb" else
-                "x,y = top-left pixel index, 0-based (GOT-10k); centre = (x + w/2 - 0.5, y + h/2 - 0.5) "
-                "in 0-based pixel-centre coordinates"),
-            "init_frame": int(idx[0]) if idx.size else 0,
-            "intensity_scale": scale, "intensity_unit": "grey = round(detections * intensity_scale)",
-            "pulses_per_frame": seq.scenario.detector.pulses_per_frame,
-            "ifov_deg": seq.ifov_deg,
-            "result_file": (f"<tracker>/{sid}.txt" if fmt == "otb" else f"<tracker>/{sid}/{sid}_001.txt")}
-    (out / "meta.json").write_text(json.dumps(meta, indent=1))
+    inten = seq.array("intensity").astype(float)  # verified against the manifest, before any output
+    corners = seq.array("corners_px").astype(float)
+    present = seq.array("visible").astype(bool)
+    with replacing(out, "export", force=force) as tmp:  # written beside out, put in place when complete
+        peak = float(np.nanmax(inten)) if inten.size else 0.0
+        scale = 255.0 / max(peak, 1.0)
+        img_dir = tmp / "img" if fmt == "otb" else tmp
+        img_dir.mkdir(parents=True, exist_ok=True)
+        for i, im in enumerate(inten):
+            g8 = np.clip(np.rint(np.nan_to_num(im) * scale), 0, 255).astype(np.uint8)
+            name = f"{i + 1:04d}.png" if fmt == "otb" else f"{i + 1:08d}.png"
+            if not cv2.imwrite(str(img_dir / name), g8):
+                raise ValueError(f"--out: cannot write {out / img_dir.relative_to(tmp) / name}")
+        xywh = corners_to_xywh(corners, conv)
+        xywh[~present] = np.nan
+        (tmp / ("groundtruth_rect.txt" if fmt == "otb" else "groundtruth.txt")).write_text(format_boxes(xywh))
+        (tmp / "absence.label").write_text("".join(f"{int(not p)}\n" for p in present))
+        idx = np.flatnonzero(present)
+        sid = seq_id or Path(store).resolve().name
+        meta = {"sequence": sid, "scenario": seq.name, "seed": seq.seed, "n_frames": len(seq),
+                "format": fmt, "box_convention": (
+                    "x,y = top-left pixel index, 1-based (OTB); centre = (x + w/2 - 1.5, y + h/2 - 1.5) "
+                    "in 0-based pixel-centre coordinates" if fmt == "otb" else
+                    "x,y = top-left pixel index, 0-based (GOT-10k); centre = (x + w/2 - 0.5, y + h/2 - 0.5) "
+                    "in 0-based pixel-centre coordinates"),
+                "init_frame": int(idx[0]) if idx.size else 0,
+                "intensity_scale": scale, "intensity_unit": "grey = round(detections * intensity_scale)",
+                "pulses_per_frame": seq.scenario.detector.pulses_per_frame,
+                "ifov_deg": seq.ifov_deg,
+                "result_file": (f"<tracker>/{sid}.txt" if fmt == "otb" else f"<tracker>/{sid}/{sid}_001.txt")}
+        (tmp / "meta.json").write_text(json.dumps(meta, indent=1))
     return out

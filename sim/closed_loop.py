@@ -225,15 +225,16 @@ def simulate_closed_loop(scn: Scenario, out, *, workers: int | None = None, sche
     writer = SequenceWriter(out, specs, n, store_record(scn), resume=resume, force=force)
     done = writer.done_frames()
     n_done = int(np.argmin(done)) if not done.all() else n
-    if done[n_done:].any():
-        raise StoreError(f"{out}: the written frames of this closed-loop store are not the first ones; use --force")
+    # frames after the first missing or corrupt one (resume re-verifies) depend on it: all rerun, bit-exact
     loop = ClosedLoop(scn)
     names = [s.name for s in specs]
     for k in range(n_done):
         loop.replay(k, {name: np.asarray(writer.group[name][k]) for name in names})
     _run(writer, loop, scn, range(n_done, n), progress)
     writer.finish()
-    return open_sequence(Path(out))
+    seq = open_sequence(Path(out))
+    seq.written_frames = n - n_done
+    return seq
 
 
 def _run(writer: SequenceWriter, loop: ClosedLoop, scn: Scenario, todo: range, progress: bool) -> None:

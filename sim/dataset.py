@@ -145,8 +145,14 @@ def make_dataset(spec_path, out, *, workers: int | None = None, scheduler: str |
     if force and out.exists():
         import shutil
 
+        from .safe_output import check_replaceable
+
+        check_replaceable(out, "dataset")  # only a dataset gmapd wrote (its marker), never a user's folder
         shutil.rmtree(out)
     out.mkdir(parents=True, exist_ok=True)
+    from .safe_output import write_marker
+
+    write_marker(out, "dataset")
     entries = []
     with execution.dask_client(workers=workers, scheduler=scheduler) as client:
         for name, values, scn in drawn:

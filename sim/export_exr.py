@@ -27,11 +27,22 @@ def _write(path: Path, channels: dict[str, np.ndarray], attrs: dict) -> None:
     os.replace(tmp, path)
 
 
-def export_exr(store, out, *, transient: bool = True, frames: range | None = None) -> list[Path]:
-    """Write the frames of the store ``store`` under ``out``; returns the files written."""
+def export_exr(store, out, *, transient: bool = True, frames: range | None = None, force: bool = False) -> list[Path]:
+    """Write the frames of the store ``store`` under ``out``; returns the files written.
+
+    The directory is written beside ``out`` and put in place when complete
+    (:func:`sim.safe_output.replacing`); ``force`` replaces an export gmapd wrote, nothing
+    else. Every frame is verified against the store's manifest as it is read."""
+    from .safe_output import replacing
+
     seq = open_sequence(store)
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    with replacing(out, "export", force=force) as tmp:
+        written = _write_frames(seq, tmp, transient, frames)
+    return [out / p.relative_to(tmp) for p in written]
+
+
+def _write_frames(seq, out: Path, transient: bool, frames) -> list[Path]:
     written = []
     for i in frames if frames is not None else range(len(seq)):
         f = seq[i]

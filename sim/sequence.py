@@ -15,7 +15,7 @@ import numpy as np
 from .constants import C_M_PER_S
 from .frame import Frame, Truth
 from .scenario import Scenario, scenario_from_dict
-from .store import StoreError, open_group
+from .store import StoreError, StoreReader, array_names, open_group
 
 
 EXTRAS = ("objects_center_px", "objects_range_m")  # per-frame arrays that go to Frame.extras
@@ -46,20 +46,29 @@ def frame_from_arrays(scn: Scenario, index: int, data) -> Frame:
 
 
 class _FrameView:
-    """Frame ``i`` of a store group as a lazy mapping (name -> array), for :func:`frame_from_arrays`."""
+    """Frame ``i`` of a store as a lazy mapping (name -> verified array), for :func:`frame_from_arrays`."""
 
-    def __init__(self, group, names: set, i: int):
-        self._g, self._names, self._i = group, names, i
+    def __init__(self, reader: StoreReader, names: set, i: int):
+        self._r, self._names, self._i = reader, names, i
 
     def __getitem__(self, name: str) -> np.ndarray:
-        return np.asarray(self._g[name][self._i])
+        return self._r.read(name, self._i)
 
     def __contains__(self, name: str) -> bool:
         return name in self._names
 
 
 class Sequence:
-    """A read-only view of a sequence store (see :mod:`sim.store`)."""
+    """A read-only view of a sequence store (see :mod:`sim.store`).
+
+    Every array is read through :class:`sim.store.StoreReader`: each frame's chunk is
+    checked against its SHA-256 in the manifest before it is decoded, and a corrupt or
+    missing one raises :class:`sim.store.StoreError` naming the store, frame and array.
+    """
+
+    written_frames: int | None = None
+    """Frames the :func:`sim.simulate.simulate` call that returned this view wrote (0: the
+    store was complete and intact, nothing to do); None when opened otherwise."""
 
     def __init__(self, path, *, allow_partial: bool = False):
         self.path = Path(path)
@@ -74,7 +83,8 @@ class Sequence:
         det = self.scenario.detector
         self.ifov_deg = self.scenario.sensor.fov_deg / self.scenario.sensor.pixels
         self.bin_width_m = C_M_PER_S * det.tdc_bin_s / 2
-        self._names = set(self._g.array_keys())
+        self._names = set(array_names(self._g))
+        self._reader = StoreReader(self.path, self._g)
 
     @property
     def name(self) -> str:
@@ -91,7 +101,11 @@ class Sequence:
         """A whole per-frame array, (N, ...) — e.g. ``seq.array("center_px")``."""
         if name not in self._names:
             raise KeyError(f"{name!r}: not in store (has {sorted(self._names)})")
-        return np.asarray(self._g[name][:])
+        return self._reader.read_all(name)
+
+    def read(self, name: str, index: int) -> np.ndarray:
+        """Array ``name`` of frame ``index`` (verified), e.g. ``seq.read("histogram", 3)``."""
+        return self._reader.read(name, int(index))
 
     def events(self, index: int) -> dict[str, np.ndarray] | None:
         """Raw per-pulse events of frame ``index`` (events mode), else None."""
@@ -108,7 +122,7 @@ class Sequence:
             i += self._n
         if not 0 <= i < self._n:
             raise IndexError(f"index: {index} out of range for {self._n} frames")
-        return frame_from_arrays(self.scenario, i, _FrameView(self._g, self._names, i))
+        return frame_from_arrays(self.scenario, i, _FrameView(self._reader, self._names, i))
 
     def __repr__(self) -> str:
         return f"Sequence({str(self.path)!r}, frames={self._n}, scenario={self.name!r}, seed={self.seed})"

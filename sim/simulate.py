@@ -72,8 +72,10 @@ def simulate(scn: Scenario, out, *, frames: int | None = None, seed: int | None 
         _write(writer, scn, execution.run(scenario_json, scn.run.seed, todo, client=client, chunk_size=chunk_size,
                                           encoder=writer.encoder()),
                len(todo), progress)
-    writer.finish()
-    return open_sequence(Path(out))
+    writer.finish()  # also releases the store's lock (a failed run's is dropped with the writer)
+    seq = open_sequence(Path(out))
+    seq.written_frames = len(todo)  # 0: a complete store, re-verified intact, nothing written
+    return seq
 
 
 def _write(writer: SequenceWriter, scn: Scenario, frames, n_todo: int, progress: bool) -> None:

@@ -4,8 +4,12 @@ Layout::
 
     DIR/zarr.json            group; attributes hold the record below under "gmapd"
     DIR/<array>/...          (N, ...) arrays, chunk (1, ...): one chunk per frame
-    DIR/checksum/...         (N, 32) uint8: SHA-256 of each finished frame (manifest)
+    DIR/checksum/...         (N, 32) uint8: SHA-256 of each finished frame's arrays
+    DIR/chunk_sha256/...     (N, A, 32) uint8: SHA-256 of each frame's stored chunk bytes,
+                             one row per array (record "chunk_manifest" names them)
     DIR/events/<i>/...       per-frame sparse event arrays (events mode only)
+    DIR/.gmapd               marker: gmapd wrote this (sim.safe_output)
+    DIR/.gmapd.lock          the writer's flock (one writer at a time)
 
 The record (``store.meta``) carries the format version, the validated scenario, the
 seed, the frame count, software versions, and ``status`` = ``"partial"`` until the last
@@ -15,7 +19,16 @@ killed run leaves no frame that looks finished but is not; ``--resume`` continue
 the frames whose checksum is missing. Readers refuse a partial store unless asked.
 
 Checksums hash the decoded array bytes (name, dtype, shape, data) in a fixed order, so
-they do not depend on compression, chunk layout, worker count or timestamps.
+they do not depend on compression, chunk layout, worker count or timestamps. The chunk
+manifest (format 2) hashes the stored bytes: every reader (:class:`StoreReader`, behind
+:mod:`sim.sequence`, ``inspect``, ``--resume``) checks a chunk against it before the
+chunk is decompressed, so a corrupt, truncated, swapped or missing chunk is an error
+naming the store, frame and array, never silent data or a crash in a decoder.
+``--resume`` re-verifies the finished frames and writes the bad ones again.
+
+Safety of the output (:mod:`sim.safe_output`): ``force`` replaces only a gmapd store,
+written beside it and swapped in when complete; one writer per store (a lock the kernel
+drops when the process dies, however it dies).
 
 Codecs (:func:`_compressor`): the histogram Blosc LZ4 with bit-shuffle, the images zstd,
 the few-number truth arrays raw.
@@ -33,21 +46,23 @@ from __future__ import annotations
 
 import hashlib
 import json
-import shutil
 import sys
 import time
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import zarr
 
+from .safe_output import OutputError
+
 FORMAT = "gmapd-sequence"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 
 
-class StoreError(ValueError):
-    """A directory is not a (valid, complete) sequence store, or would be overwritten."""
+class StoreError(OutputError):
+    """A directory is not a (valid, complete, intact) sequence store, or would be overwritten."""
 
 
 @dataclass(frozen=True)
@@ -119,14 +134,15 @@ class EncodedFrame:
     layout: str
 
 
-def _bytes_codec_fns(codecs: list[dict]):
-    """(endian, [bytes -> bytes]) of a zarr v3 codec list (a ``bytes`` codec, then
-    ``blosc`` / ``zstd`` ones), encoding exactly as zarr does (the same numcodecs codecs,
-    the same configuration); None for any other codec chain (no encoder then)."""
+def _codec_chain(codecs: list[dict]):
+    """(endian, [numcodecs codec]) of a zarr v3 codec list (a ``bytes`` codec, then
+    ``blosc`` / ``zstd`` ones): the codecs zarr itself runs, with the same configuration,
+    so encoding gives exactly zarr's chunk bytes and decoding reads them back; None for
+    any other codec chain (no encoder, no verified reader then)."""
     if not codecs or codecs[0].get("name") != "bytes":
         return None
     endian = (codecs[0].get("configuration") or {}).get("endian")
-    fns = []
+    chain = []
     for c in codecs[1:]:
         name, cfg = c.get("name"), c.get("configuration") or {}
         if name == "blosc":
@@ -141,8 +157,14 @@ def _bytes_codec_fns(codecs: list[dict]):
             codec = Zstd.from_config({"level": cfg["level"], "checksum": cfg["checksum"]})
         else:
             return None
-        fns.append(codec.encode)
-    return endian, fns
+        chain.append(codec)
+    return endian, chain
+
+
+def _bytes_codec_fns(codecs: list[dict]):
+    """(endian, [bytes -> bytes]) encoding as zarr does (see :func:`_codec_chain`)."""
+    chain = _codec_chain(codecs)
+    return None if chain is None else (chain[0], [c.encode for c in chain[1]])
 
 
 class FrameEncoder:
@@ -248,6 +270,27 @@ def _is_store(path: Path) -> bool:
         return False
 
 
+KIND = "sequence-store"
+"""The :mod:`sim.safe_output` marker kind of a store."""
+
+CHUNK_MANIFEST = "chunk_sha256"
+"""(N, A, 32) uint8 array: SHA-256 of each frame's stored chunk bytes, one row per array
+in the order of the record's ``chunk_manifest`` (format 2). Readers check it before they
+decompress anything."""
+
+
+def array_names(group) -> list[str]:
+    """Names of a group's arrays (zarr warns about the marker and lock files: not nodes)."""
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=r"Object at .* is not recognized")
+        return sorted(group.array_keys())
+
+
+def _io_error(path: Path, what: str, exc: OSError) -> StoreError:
+    reason = exc.strerror or str(exc)
+    return StoreError(f"{path}: cannot {what}: {reason}")
+
+
 class SequenceWriter:
     """Create (or resume) a store and write frames into it, in any order.
 
@@ -257,48 +300,136 @@ class SequenceWriter:
     specs : the per-frame arrays.
     n_frames : N.
     record : JSON-serialisable dict saved in the store (scenario, seed, ...).
-    resume : continue a partial store with the same ``record["fingerprint"]``.
-    force : delete whatever is at ``path`` first.
+    resume : continue a store with the same ``record["fingerprint"]``: frames whose
+        chunks fail verification against the manifest are written again (see
+        :attr:`reverified`); an interrupted ``force`` replacement is resumed too.
+    force : replace the gmapd store at ``path`` (only a store, see
+        :mod:`sim.safe_output`): the new one is written beside it and swapped in by
+        :meth:`finish`, so the old one stays whole until then.
+
+    The writer holds the store's lock (:class:`sim.safe_output.WriterLock`) until
+    :meth:`finish` or :meth:`close`.
 
     Raises
     ------
     StoreError
-        ``path`` exists and neither ``resume`` nor ``force`` is given, or the store to
-        resume was made from a different scenario/seed.
+        ``path`` exists and neither ``resume`` nor ``force`` is given, is not a store,
+        or the store to resume was made from a different scenario/seed.
+    sim.safe_output.OutputError
+        Another process is writing the store, or ``path`` is not one gmapd may replace.
     """
 
     def __init__(self, path, specs: list[ArraySpec], n_frames: int, record: dict, *,
                  resume: bool = False, force: bool = False):
         self.path = Path(path)
+        self.dir = self.path  # where frames go (the pending replacement with force)
         self.specs = {s.name: s for s in specs}
         self.n_frames = int(n_frames)
-        exists = self.path.exists() and any(self.path.iterdir()) if self.path.is_dir() else self.path.exists()
-        if exists and force:
-            shutil.rmtree(self.path) if self.path.is_dir() else self.path.unlink()
-            exists = False
-        if exists:
-            if not resume:
-                raise StoreError(f"{self.path}: already exists; pass --resume to continue it or --force to overwrite it")
-            if not _is_store(self.path):
-                raise StoreError(f"{self.path}: exists and is not a sequence store; refusing to touch it")
-            self.group = zarr.open_group(str(self.path), mode="r+")
-            old = self.group.attrs["gmapd"]
-            if old.get("fingerprint") != record.get("fingerprint"):
-                raise StoreError(f"{self.path}: was made from a different scenario, seed or frame count; use --force to overwrite it")
-            self._open_arrays()
+        self._locks: list = []
+        self._replace = False
+        self._wrote = 0
+        self._bad: set[int] = set()
+        self.reverified: tuple[int, list[int]] | None = None
+        """On resume: (frames verified intact, frames found corrupt and to be rewritten)."""
+        try:
+            self._open(record, resume, force)
+        except OSError as exc:
+            self.close()
+            raise _io_error(self.path, "create the store", exc) from None
+        except BaseException:
+            self.close()
+            raise
+
+    # ------------------------------------------------------------------ opening
+    def _lock(self, directory: Path) -> None:
+        from .safe_output import WriterLock
+
+        self._locks.append(WriterLock(directory).acquire())
+
+    def _open(self, record: dict, resume: bool, force: bool) -> None:
+        from .safe_output import LOCK, check_parent, check_replaceable, is_empty_dir, marker_kind, pending_path, remove_stale
+
+        check_parent(self.path)
+        p = self.path
+        if p.is_symlink() or (p.exists() and not p.is_dir()):
+            if force:
+                check_replaceable(p, KIND)
+            raise StoreError(f"--out: {p} is a file, not a gmapd sequence store; refusing to touch it")
+        if p.is_dir():
+            kind = marker_kind(p)
+            if kind == KIND or (p / LOCK).exists() or is_empty_dir(p):
+                self._lock(p)  # one writer: a second one stops here, naming the first
+                kind = marker_kind(p)
+            if not is_empty_dir(p):
+                if kind != KIND:
+                    if force:
+                        check_replaceable(p, KIND)
+                    raise StoreError(f"{p}: exists and is not a gmapd sequence store; refusing to touch it")
+                if force:
+                    pend = pending_path(p)
+                    remove_stale(pend, KIND)
+                    self._create(pend, record, mkdir=True)
+                    self._replace = True
+                    return
+                if not resume:
+                    raise StoreError(f"{p}: already exists; pass --resume to continue it or --force to overwrite it")
+                pend = pending_path(p)
+                if marker_kind(pend) == KIND and _is_store(pend) and \
+                        zarr.open_group(str(pend), mode="r").attrs["gmapd"].get("fingerprint") == record.get("fingerprint"):
+                    self._lock(pend)  # an interrupted --force replacement of this scenario: finish it
+                    self._replace = True
+                    self._open_existing(pend, record)
+                    return
+                self._open_existing(p, record)
+                return
+            self._create(p, record, mkdir=False)
             return
-        self.path.mkdir(parents=True, exist_ok=True)
-        self.group = zarr.open_group(str(self.path), mode="w")
-        for s in specs:
+        p.mkdir(parents=True, exist_ok=True)
+        self._lock(p)
+        if not is_empty_dir(p):  # another writer made it in the meantime
+            raise StoreError(f"{p}: already exists; pass --resume to continue it or --force to overwrite it")
+        self._create(p, record, mkdir=False)
+
+    def _create(self, directory: Path, record: dict, *, mkdir: bool) -> None:
+        from .safe_output import write_marker
+
+        if mkdir:
+            directory.mkdir(parents=True, exist_ok=False)
+            self._lock(directory)
+        write_marker(directory, KIND, format=FORMAT, format_version=FORMAT_VERSION)
+        self.dir = directory
+        self.group = zarr.open_group(str(directory), mode="a")  # not "w": it would delete the lock and marker
+        for s in self.specs.values():
             self.group.create_array(s.name, shape=(self.n_frames, *s.shape), chunks=(1, *s.shape),
                                     dtype=s.dtype, fill_value=s.fill, compressors=_compressor(s))
         self.group.create_array("checksum", shape=(self.n_frames, 32), chunks=(1, 32), dtype="u1", fill_value=0,
                                 compressors=None)
+        names = sorted(self.specs)
+        self.group.create_array(CHUNK_MANIFEST, shape=(self.n_frames, len(names), 32), chunks=(1, len(names), 32),
+                                dtype="u1", fill_value=0, compressors=None)
         meta = {"format": FORMAT, "format_version": FORMAT_VERSION, "status": "partial",
-                "n_frames": self.n_frames, "created_unix": time.time(),
+                "n_frames": self.n_frames, "created_unix": time.time(), "chunk_manifest": names,
                 "software": software_versions(), **record}
         self.group.attrs["gmapd"] = meta
         self._open_arrays()
+
+    def _open_existing(self, directory: Path, record: dict) -> None:
+        self.dir = directory
+        try:
+            self.group = zarr.open_group(str(directory), mode="r+")
+            old = self.group.attrs["gmapd"]
+        except Exception:
+            raise StoreError(f"{self.path}: the store's record is unreadable; use --force to start it again") from None
+        if old.get("fingerprint") != record.get("fingerprint"):
+            raise StoreError(f"{self.path}: was made from a different scenario, seed or frame count; use --force to overwrite it")
+        if CHUNK_MANIFEST not in self.group or old.get("chunk_manifest") != sorted(self.specs):
+            raise StoreError(f"{self.path}: store format {old.get('format_version', 1)} has no chunk manifest "
+                             f"(made by an older gmapd); use --force to simulate it again")
+        self._open_arrays()
+        reader = StoreReader(directory, self.group)
+        written = np.flatnonzero(np.asarray(self._checksum[:]).any(axis=1))
+        self._bad = {int(i) for i in written if reader.frame_problems(int(i))}
+        self.reverified = (len(written) - len(self._bad), sorted(self._bad))
 
     def _open_arrays(self) -> None:
         # array handles opened once (each ``group[name]`` re-reads the array's metadata),
@@ -311,11 +442,16 @@ class SequenceWriter:
 
         self._arrays = {name: open_(name) for name in self.specs}
         self._checksum = open_("checksum")
+        self._chunk_manifest = open_(CHUNK_MANIFEST)
         self._encoder = None
 
+    # ------------------------------------------------------------------ writing
     def done_frames(self) -> np.ndarray:
-        """(N,) bool: frames whose checksum has been written."""
-        return np.asarray(self._checksum[:]).any(axis=1)
+        """(N,) bool: frames written (checksum set) and, on resume, verified intact."""
+        done = np.asarray(self._checksum[:]).any(axis=1)
+        if self._bad:
+            done[sorted(self._bad)] = False
+        return done
 
     def encoder(self) -> FrameEncoder | None:
         """A :class:`FrameEncoder` for this store's arrays and codecs (None when some
@@ -330,19 +466,40 @@ class SequenceWriter:
         return self._encoder or None
 
     def write_frame(self, index: int, data, events: dict[str, np.ndarray] | None = None) -> bytes:
-        """Write one frame's arrays, then its checksum (which marks it finished).
+        """Write one frame's arrays, then its chunk manifest row and checksum (which
+        marks it finished).
 
         ``data``: the arrays (names as the specs), or an :class:`EncodedFrame` of this
         store's :meth:`encoder` (its chunk bytes are written as they are; ``events`` is
-        then taken from it)."""
-        if isinstance(data, EncodedFrame):
-            return self._write_encoded(index, data)
-        enc = self.encoder()
-        if enc is not None:
-            return self._write_encoded(index, enc.encode(index, data, events))
-        arrays = _checked_arrays(self.specs, data)
-        _write_all([(self._arrays[name], index, a) for name, a in arrays.items()])
-        return self._finish_frame(index, arrays, events)
+        then taken from it). A failed write (a full disk) raises StoreError naming the
+        store and frame."""
+        try:
+            if isinstance(data, EncodedFrame):
+                digest = self._write_encoded(index, data)
+            else:
+                enc = self.encoder()
+                if enc is not None:
+                    digest = self._write_encoded(index, enc.encode(index, data, events))
+                else:
+                    arrays = _checked_arrays(self.specs, data)
+                    _write_all([(self._arrays[name], index, a) for name, a in arrays.items()])
+                    digest = self._finish_frame(index, arrays, events)
+        except OSError as exc:
+            raise self._write_failed(index, exc) from None
+        self._bad.discard(int(index))
+        self._wrote += 1
+        return digest
+
+    def _write_failed(self, index: int, exc: OSError) -> StoreError:
+        
+        reason = exc.strerror or str(exc)
+        if self._replace:  # the old store is untouched: drop the half-made replacement
+            self.close()
+            shutil.rmtree(self.dir, ignore_errors=True)
+            return StoreError(f"{self.path}: cannot write frame {index}: {reason}; the existing store is untouched "
+                              f"and the partial replacement was removed")
+        return StoreError(f"{self.path}: cannot write frame {index}: {reason}; the frames written so far are kept "
+                          f"(the store is partial): free space and run again with --resume")
 
     def _write_encoded(self, index: int, enc: EncodedFrame) -> bytes:
         ours = self.encoder()
@@ -359,17 +516,22 @@ class SequenceWriter:
         items = [(store, self._chunk_key(name, index), buf.from_bytes(b)) for name, b in enc.chunks.items()]
         _set_all(items)
         self._write_events(index, enc.events)
+        row = b"".join(hashlib.sha256(enc.chunks[name]).digest() for name in sorted(self.specs))
+        _set_all([(store, self._chunk_key(CHUNK_MANIFEST, index), buf.from_bytes(row))])
         key = self._chunk_key("checksum", index)
         _set_all([(store, key, buf.from_bytes(enc.digest))])  # last: marks the frame finished
         return enc.digest
 
     def _chunk_key(self, name: str, index: int) -> str:
-        a = self._checksum if name == "checksum" else self._arrays[name]
+        a = {"checksum": self._checksum, CHUNK_MANIFEST: self._chunk_manifest}.get(name) or self._arrays[name]
         coords = (int(index),) + (0,) * (len(a.shape) - 1)
         return f"{a.path}/{a.metadata.encode_chunk_key(coords)}" if a.path else a.metadata.encode_chunk_key(coords)
 
     def _finish_frame(self, index: int, arrays: dict[str, np.ndarray], events) -> bytes:
         self._write_events(index, events)
+        row = b"".join(hashlib.sha256((self.dir / self._chunk_key(name, index)).read_bytes()).digest()
+                       for name in sorted(self.specs))
+        self._chunk_manifest[index] = np.frombuffer(row, dtype="u1").reshape(len(self.specs), 32)
         digest = frame_checksum(arrays, events)
         self._checksum[index] = np.frombuffer(digest, dtype="u1")
         return digest
@@ -384,14 +546,39 @@ class SequenceWriter:
                     arr[...] = v
 
     def finish(self) -> None:
-        """Mark the store complete (only when every frame is written)."""
+        """Mark the store complete (only when every frame is written), put a ``force``
+        replacement in place, and release the lock. A resumed store that was already
+        complete and needed no frame is left as it is (nothing written)."""
         if not self.done_frames().all():
             missing = int((~self.done_frames()).sum())
             raise StoreError(f"{self.path}: {missing} frames not written; cannot mark complete")
         meta = dict(self.group.attrs["gmapd"])
-        meta["status"] = "complete"
-        meta["finished_unix"] = time.time()
-        self.group.attrs["gmapd"] = meta
+        try:
+            if self._wrote or meta.get("status") != "complete":
+                meta["status"] = "complete"
+                meta["finished_unix"] = time.time()
+                self.group.attrs["gmapd"] = meta
+            if self._replace:
+                from .safe_output import swap_dirs
+
+                swap_dirs(self.dir, self.path)
+                self.dir = self.path
+                self._replace = False
+        except OSError as exc:
+            raise _io_error(self.path, "finish the store", exc) from None
+        finally:
+            self.close()
+
+    def close(self) -> None:
+        """Release the store's lock (the frames written stay; a partial store can be resumed)."""
+        while self._locks:
+            self._locks.pop().release()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
 
 
 def open_group(path, *, allow_partial: bool = False):
@@ -410,34 +597,188 @@ def open_group(path, *, allow_partial: bool = False):
     return g
 
 
+class StoreReader:
+    """Verified reads of a store's per-frame arrays.
+
+    Every chunk's bytes are checked against their SHA-256 in the chunk manifest
+    (:data:`CHUNK_MANIFEST`) *before* they are decompressed, so a corrupt, truncated,
+    swapped or missing chunk raises :class:`StoreError` naming the store, the frame and
+    the array, and no decoder ever sees bytes the writer did not write (a corrupt Blosc
+    frame can crash the process inside c-blosc). Verified bytes are decoded with the
+    numcodecs codecs zarr uses (:func:`_codec_chain`), straight into the output array.
+
+    A store of format 1 (no chunk manifest) is verified frame by frame after decoding,
+    against the frame checksum (:func:`frame_checksum`).
+    """
+
+    def __init__(self, path, group=None):
+        self.path = Path(path)
+        g = group if group is not None else open_group(self.path, allow_partial=True)
+        self._g = g
+        meta = g.attrs["gmapd"]
+        self.n_frames = int(meta["n_frames"])
+        self.names = [k for k in array_names(g) if k not in ("checksum", CHUNK_MANIFEST)]
+        self._manifest_names = meta.get("chunk_manifest") if CHUNK_MANIFEST in g else None
+        self._meta = {}
+        for k in self.names:
+            a = g[k]
+            chain = _codec_chain([c.to_dict() for c in a.metadata.codecs])
+            self._meta[k] = (a, tuple(a.shape[1:]), np.dtype(a.dtype), chain)
+        self._rows = self._sums = None
+        self._v1_ok: set[int] = set()
+
+    @property
+    def verified_by_chunk(self) -> bool:
+        """True for format 2 (chunk manifest): hash before decompressing."""
+        return self._manifest_names is not None
+
+    def _key(self, a, i: int) -> Path:
+        coords = (int(i),) + (0,) * (len(a.shape) - 1)
+        key = a.metadata.encode_chunk_key(coords)
+        return self.path / a.path / key if a.path else self.path / key
+
+    def _manifest_rows(self) -> np.ndarray:
+        """(N, A, 32) chunk digests, read once (raw chunks: no decoder involved)."""
+        if self._rows is None:
+            a = self._g[CHUNK_MANIFEST]
+            rows = np.zeros((self.n_frames, len(self._manifest_names), 32), np.uint8)
+            sums = self._checksums()
+            for i in range(self.n_frames):
+                try:
+                    b = self._key(a, i).read_bytes()
+                except FileNotFoundError:
+                    continue
+                if len(b) == rows[i].nbytes and sums[i].any():
+                    rows[i] = np.frombuffer(b, np.uint8).reshape(rows[i].shape)
+            self._rows = rows
+        return self._rows
+
+    def _checksums(self) -> np.ndarray:
+        """(N, 32) frame checksums, read once (zeros: frame not written)."""
+        if self._sums is not None:
+            return self._sums
+        a = self._g["checksum"]
+        out = np.zeros((self.n_frames, 32), np.uint8)
+        for i in range(self.n_frames):
+            try:
+                b = self._key(a, i).read_bytes()
+            except FileNotFoundError:
+                continue
+            if len(b) == 32:
+                out[i] = np.frombuffer(b, np.uint8)
+        self._sums = out
+        return out
+
+    def _fail(self, i: int, name: str, problem: str) -> StoreError:
+        return StoreError(f"{self.path}: frame {i}, array {name!r}: {problem}; "
+                          f"re-render it with `gmapd simulate ... --out {self.path} --resume`")
+
+    def chunk_problem(self, name: str, i: int) -> tuple[str | None, bytes | None]:
+        """(problem or None, the chunk's verified bytes or None), hashing only."""
+        a = self._meta[name][0]
+        row = self._manifest_rows()[i]
+        if not row.any():
+            return "no manifest entry (frame not written, or its manifest chunk is missing or damaged)", None
+        try:
+            b = self._key(a, i).read_bytes()
+        except FileNotFoundError:
+            return "chunk file missing", None
+        except OSError as exc:
+            return f"chunk unreadable: {exc.strerror or exc}", None
+        if hashlib.sha256(b).digest() != row[self._manifest_names.index(name)].tobytes():
+            return "chunk does not match its SHA-256 in the manifest (corrupt, truncated or replaced)", None
+        return None, b
+
+    def _decode(self, name: str, i: int, b: bytes, out: np.ndarray) -> None:
+        _, shape, dtype, chain = self._meta[name]
+        endian, codecs = chain
+        if endian is not None and dtype.itemsize > 1:
+            dt = dtype.newbyteorder("<" if endian == "little" else ">")
+        else:
+            dt = dtype
+        for c in reversed(codecs[1:]):
+            b = c.decode(b)
+        n = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
+        if dt == dtype and out.flags.c_contiguous and codecs:
+            codecs[0].decode(b, out=out.reshape(-1).view(np.uint8))
+            return
+        if codecs:
+            b = codecs[0].decode(b)
+        if len(b) != n:
+            raise self._fail(i, name, f"decoded {len(b)} bytes, expected {n}")
+        out[...] = np.frombuffer(b, dt).reshape(shape)
+
+    def read(self, name: str, i: int, out: np.ndarray | None = None) -> np.ndarray:
+        """Array ``name`` of frame ``i`` (shape excluding the frame axis), verified."""
+        if name not in self._meta:
+            raise KeyError(f"{name!r}: not in store (has {self.names})")
+        _, shape, dtype, chain = self._meta[name]
+        if out is None:
+            out = np.empty(shape, dtype)
+        if not self.verified_by_chunk or chain is None or name not in self._manifest_names:
+            self._verify_v1(i)
+            out[...] = np.asarray(self._meta[name][0][i])
+            return out
+        problem, b = self.chunk_problem(name, i)
+        if problem:
+            raise self._fail(i, name, problem)
+        self._decode(name, i, b, out)
+        return out
+
+    def read_all(self, name: str) -> np.ndarray:
+        """(N, ...) array ``name``, every frame's chunk verified before it is decoded."""
+        if name not in self._meta:
+            raise KeyError(f"{name!r}: not in store (has {self.names})")
+        _, shape, dtype, _ = self._meta[name]
+        out = np.empty((self.n_frames, *shape), dtype)
+        for i in range(self.n_frames):
+            self.read(name, i, out=out[i:i + 1].reshape(shape))  # a view, also for scalars
+        return out
+
+    def _verify_v1(self, i: int) -> None:
+        if i in self._v1_ok:
+            return
+        problems = self.frame_problems(i)
+        if problems:
+            raise StoreError(f"{self.path}: frame {i}: {problems[0]}; re-render it with `gmapd simulate ... --resume`")
+        self._v1_ok.add(i)
+
+    def frame_problems(self, i: int) -> list[str]:
+        """What is wrong with frame ``i`` (empty: intact). Format 2: chunk hashes only,
+        nothing is decompressed; format 1: decoded and compared with the frame checksum."""
+        if self.verified_by_chunk:
+            if not self._checksums()[i].any():
+                return ["not written"]
+            return [f"array {k!r}: {p}" for k in self._manifest_names if (p := self.chunk_problem(k, i)[0])]
+        sums = np.asarray(self._g["checksum"][i])
+        if not sums.any():
+            return ["not written"]
+        try:
+            data = {k: np.asarray(self._meta[k][0][i]) for k in self.names}
+            events = None
+            if "events" in self._g and str(i) in self._g["events"]:
+                eg = self._g["events"][str(i)]
+                events = {k: np.asarray(eg[k][...]) for k in eg.array_keys()}
+        except Exception as exc:  # unreadable chunk
+            return [f"unreadable: {type(exc).__name__}: {exc}"]
+        return [] if frame_checksum(data, events) == sums.tobytes() else ["checksum mismatch"]
+
+
 def verify(path) -> list[tuple[int, str]]:
-    """Recompute every written frame's checksum against the manifest.
+    """Check every frame against the manifest (format 2: each chunk's SHA-256, nothing
+    decompressed; format 1: decoded arrays against the frame checksum).
 
     Returns
     -------
     list of (frame index, problem) ; empty when the store is intact.
     """
-    g = open_group(path, allow_partial=True)
-    names = sorted(k for k in g.array_keys() if k != "checksum")
-    sums = np.asarray(g["checksum"][:])
-    problems = []
-    for i in range(sums.shape[0]):
-        if not sums[i].any():
-            problems.append((i, "not written"))
-            continue
-        try:
-            data = {k: np.asarray(g[k][i]) for k in names}
-            events = None
-            if "events" in g and str(i) in g["events"]:
-                eg = g["events"][str(i)]
-                events = {k: np.asarray(eg[k][...]) for k in eg.array_keys()}
-            ok = frame_checksum(data, events) == sums[i].tobytes()
-        except Exception as exc:  # unreadable chunk
-            problems.append((i, f"unreadable: {type(exc).__name__}: {exc}"))
-            continue
-        if not ok:
-            problems.append((i, "checksum mismatch"))
-    return problems
+    reader = StoreReader(path)
+    out = []
+    for i in range(reader.n_frames):
+        probs = reader.frame_problems(i)
+        if probs:
+            out.append((i, "not written" if probs == ["not written"] else "; ".join(probs)))
+    return out
 
 
 def manifest(path) -> list[str]:

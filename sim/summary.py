@@ -5,7 +5,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .store import open_group, verify
+from .store import StoreReader, open_group
 
 
 def summary(path) -> dict:
@@ -20,29 +20,32 @@ def summary(path) -> dict:
     """
     g = open_group(path, allow_partial=True)
     meta = dict(g.attrs["gmapd"])
-    sums = np.asarray(g["checksum"][:])
-    written = sums.any(axis=1)
-    frames = []
-    for i in np.nonzero(written)[0]:
-        i = int(i)
-        try:
-            sig = np.asarray(g["signal_photons"][i])
-            bg = np.asarray(g["background_pe"][i])
-            inten = np.asarray(g["intensity"][i])
-            frames.append({
-                "index": i, "time_s": float(g["time_s"][i]),
-                "signal_photons_total": float(sig.sum(dtype=np.float64)),
-                "background_pe_total": float(bg.sum(dtype=np.float64)),
-                "detections_total": int(inten.sum(dtype=np.float64)),
-                "visible": bool(g["visible"][i]), "true_range_m": float(g["true_range_m"][i]),
-            })
-        except Exception as exc:
-            frames.append({"index": i, "error": f"{type(exc).__name__}: {exc}"})
-    problems = [{"frame": i, "problem": p} for i, p in verify(path) if p != "not written" or meta.get("status") == "complete"]
+    reader = StoreReader(path, g)
+    frames, problems, n_written = [], [], 0
+    for i in range(reader.n_frames):
+        # hash first (nothing is decompressed for a frame that fails), then decode
+        probs = reader.frame_problems(i)
+        if probs == ["not written"]:
+            if meta.get("status") == "complete":
+                problems.append({"frame": i, "problem": "not written"})
+            continue
+        n_written += 1
+        if probs:
+            problems.append({"frame": i, "problem": "; ".join(probs)})
+            frames.append({"index": i, "error": "; ".join(probs)})
+            continue
+        sig, bg, inten = (reader.read(k, i) for k in ("signal_photons", "background_pe", "intensity"))
+        frames.append({
+            "index": i, "time_s": float(reader.read("time_s", i)),
+            "signal_photons_total": float(sig.sum(dtype=np.float64)),
+            "background_pe_total": float(bg.sum(dtype=np.float64)),
+            "detections_total": int(inten.sum(dtype=np.float64)),
+            "visible": bool(reader.read("visible", i)), "true_range_m": float(reader.read("true_range_m", i)),
+        })
     scn = meta.get("scenario", {})
     out = {
         "path": str(Path(path)), "name": meta.get("name"), "status": meta.get("status"),
-        "n_frames": int(meta.get("n_frames", 0)), "written": int(written.sum()), "seed": meta.get("seed"),
+        "n_frames": int(meta.get("n_frames", 0)), "written": n_written, "seed": meta.get("seed"),
         "software": meta.get("software", {}), "fingerprint": meta.get("fingerprint"),
         "scenario": {"target": scn.get("target", {}).get("model") or scn.get("target", {}).get("mesh"),
                      "pixels": scn.get("sensor", {}).get("pixels"),

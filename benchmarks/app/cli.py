@@ -77,7 +77,10 @@ def simulate(
     out = out or Path("runs") / scn.name
     seq = run_sim(scn, out, frames=frames, seed=seed, workers=workers, scheduler=scheduler,
                   resume=resume, force=force, progress=not quiet)
-    print(f"wrote {len(seq)} frames to {out}")
+    if seq.written_frames == 0:
+        print(f"store complete: {len(seq)} frames verified, nothing to do")
+    else:
+        print(f"wrote {seq.written_frames if seq.written_frames is not None else len(seq)} frames to {out}")
 
 
 @app.command()
@@ -170,6 +173,10 @@ def bench(
         print_table(res.board)
     print(f"wrote {res.files['md']}, {res.files['csv']}, {res.files['json']}"
           + (f", {res.files['report']}" if "report" in res.files else ""))
+    if res.log.unreadable:  # isolated: the others are ranked, the run still fails
+        print(f"error: {len(res.log.unreadable)} sequence(s) left out of the leaderboard, their stores fail "
+              f"verification: " + "; ".join(why for _, why in res.log.unreadable), file=sys.stderr)
+        raise typer.Exit(2)
 
 
 @app.command()
@@ -234,7 +241,8 @@ def view(directory: Path = typer.Argument(..., help="sequence store"),
 @app.command()
 def export(directory: Path = typer.Argument(..., help="sequence store"),
            fmt: str = typer.Option("otb", "--format", help="otb, got10k or exr"),
-           out: Path = typer.Option(..., "--out", help="output directory (new or empty)")):
+           out: Path = typer.Option(..., "--out", help="output directory (new or empty)"),
+           force: bool = typer.Option(False, "--force", help="replace an export gmapd wrote there (nothing else)")):
     """Write a store as an OTB / GOT-10k sequence (PNG frames + ground-truth text) for
     outside trackers (rank their results with `gmapd bench --import`), or as OpenEXR
     frames (intensity, range, truth, transient)."""
@@ -243,12 +251,12 @@ def export(directory: Path = typer.Argument(..., help="sequence store"),
     if fmt == "exr":
         from sim.export_exr import export_exr
 
-        files = export_exr(directory, out)
+        files = export_exr(directory, out, force=force)
         print(f"wrote {len(files)} EXR files to {out}")
         return
     from benchmarks.importer import export_sequence
 
-    path = export_sequence(directory, out, fmt=fmt)
+    path = export_sequence(directory, out, fmt=fmt, force=force)
     print(f"wrote {path}")
 
 

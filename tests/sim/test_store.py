@@ -2,6 +2,7 @@
 import numpy as np
 import pytest
 
+from sim.safe_output import OutputError
 from sim.store import ArraySpec, SequenceWriter, StoreError, frame_checksum, manifest, open_group, verify
 
 SPECS = [ArraySpec("a", (4, 5), "f4", np.nan), ArraySpec("h", (4, 5, 3), "u2", 0)]
@@ -41,6 +42,7 @@ def test_existing_store_needs_resume_or_force(tmp_path):
         SequenceWriter(tmp_path / "s", SPECS, 3, {"fingerprint": "y"}, resume=True)
     w = SequenceWriter(tmp_path / "s", SPECS, 3, {"fingerprint": "x"}, resume=True)
     assert w.done_frames().tolist() == [True, False, False]
+    w.close()  # one writer at a time
     w = SequenceWriter(tmp_path / "s", SPECS, 3, {"fingerprint": "y"}, force=True)
     assert not w.done_frames().any()
 
@@ -49,10 +51,13 @@ def test_refuses_to_overwrite_foreign_directory(tmp_path):
     d = tmp_path / "mine"
     d.mkdir()
     (d / "thesis.tex").write_text("precious")
-    with pytest.raises(StoreError, match="not a sequence store"):
+    with pytest.raises(StoreError, match="not a gmapd sequence store"):
         SequenceWriter(d, SPECS, 3, {"fingerprint": "x"}, resume=True)
-    with pytest.raises(StoreError, match="already exists"):
+    with pytest.raises(StoreError, match="not a gmapd sequence store"):
         SequenceWriter(d, SPECS, 3, {"fingerprint": "x"})
+    with pytest.raises(OutputError, match="gmapd did not write"):
+        SequenceWriter(d, SPECS, 3, {"fingerprint": "x"}, force=True)
+    assert sorted(p.name for p in d.iterdir()) == ["thesis.tex"]  # not even a lock file
     assert (d / "thesis.tex").read_text() == "precious"
 
 
@@ -64,14 +69,15 @@ def test_corrupted_chunk_is_detected(tmp_path):
     # overwrite frame 1's chunk of "a" with valid-looking data of another frame
     g = __import__("zarr").open_group(str(tmp_path / "s"), mode="r+")
     g["a"][1] = frame(7)["a"]
-    assert verify(tmp_path / "s") == [(1, "checksum mismatch")]
+    assert verify(tmp_path / "s") == [(1, "array 'a': chunk does not match its SHA-256 in the manifest "
+                                           "(corrupt, truncated or replaced)")]
     # and a chunk file truncated on disk
     chunk = next((tmp_path / "s" / "h" / "c" / "0").rglob("*"))
     while chunk.is_dir():
         chunk = next(chunk.iterdir())
     chunk.write_bytes(b"\x00garbage")
     bad = dict(verify(tmp_path / "s"))
-    assert 0 in bad and bad[0].startswith("unreadable")
+    assert 0 in bad and bad[0].startswith("array 'h': chunk does not match")
 
 
 def test_write_frame_rejects_wrong_arrays(tmp_path):
@@ -97,7 +103,7 @@ def kinds_frame(i):
 
 def _files(root):
     return {p.relative_to(root).as_posix(): p.read_bytes() for p in sorted(root.rglob("*"))
-            if p.is_file() and p.name != "zarr.json"}
+            if p.is_file() and p.name not in ("zarr.json", ".gmapd.lock")}
 
 
 def test_encoded_frames_write_the_bytes_zarr_writes(tmp_path):
@@ -110,7 +116,7 @@ def test_encoded_frames_write_the_bytes_zarr_writes(tmp_path):
     for i in range(3):  # zarr's own write path
         arrays = {k: np.ascontiguousarray(np.asarray(v).astype(ref.specs[k].dtype)) for k, v in kinds_frame(i).items()}
         _write_all([(ref._arrays[k], i, a) for k, a in arrays.items()])
-        ref._checksum[i] = np.frombuffer(frame_checksum(arrays), dtype="u1")
+        ref._finish_frame(i, arrays, None)  # chunk manifest from the files zarr wrote, then the checksum
     ref.finish()
     w = SequenceWriter(tmp_path / "enc", ALL_KINDS, 3, {"fingerprint": "x"})
     enc = w.encoder()
@@ -120,6 +126,7 @@ def test_encoded_frames_write_the_bytes_zarr_writes(tmp_path):
     enc = pickle.loads(pickle.dumps(enc))  # as sent to a worker
     w.write_frame(0, enc.encode(0, kinds_frame(0)))
     w.write_frame(2, kinds_frame(2))  # arrays: encoded by the writer itself
+    w.close()
     w = SequenceWriter(tmp_path / "enc", ALL_KINDS, 3, {"fingerprint": "x"}, resume=True)
     assert w.done_frames().tolist() == [True, False, True]
     w.write_frame(1, enc.encode(1, kinds_frame(1)))
