@@ -32,6 +32,7 @@ from pathlib import Path
 MARKER = ".gmapd"
 LOCK = ".gmapd.lock"
 KINDS = ("sequence-store", "export", "dataset")
+_NAMES = {"sequence-store": "a sequence store", "export": "an export", "dataset": "a dataset"}
 
 
 class OutputError(ValueError):
@@ -92,13 +93,14 @@ def check_replaceable(path, kind: str, option: str = "--out") -> None:
     if not path.exists() and not path.is_symlink():
         return
     if path.is_symlink() or not path.is_dir():
-        raise OutputError(f"{option}: {path} is a file, not a gmapd {kind}; refusing to replace it")
+        raise OutputError(f"{option}: {path} is a file, not {_NAMES[kind]} of gmapd; refusing to replace it")
     if is_empty_dir(path):
         return
     found = marker_kind(path)
     if found == kind:
         return
-    what = f"a gmapd {found}, not a {kind}" if found else f"a directory gmapd did not write (no {MARKER} marker)"
+    what = (f"{_NAMES[found]} of gmapd, not {_NAMES[kind]}" if found
+            else f"a directory gmapd did not write (no {MARKER} marker)")
     raise OutputError(f"{option}: {path} is {what}; refusing to replace it (choose another --out, or move it away)")
 
 
@@ -241,7 +243,7 @@ def replacing(path, kind: str, *, force: bool = False, option: str = "--out"):
     path = Path(path)
     check_parent(path, option)
     if path.exists() and not is_empty_dir(path) and not force:
-        raise OutputError(f"{option}: {path} exists and is not empty (--force replaces a gmapd {kind})")
+        raise OutputError(f"{option}: {path} exists and is not empty (--force replaces {_NAMES[kind]} of gmapd)")
     check_replaceable(path, kind, option)
     pend = pending_path(path)
     remove_stale(pend, kind)

@@ -2,6 +2,7 @@
 resumably, in-process or on Dask (see :mod:`sim.execution`)."""
 from __future__ import annotations
 
+import contextlib
 import json
 import sys
 from pathlib import Path
@@ -79,7 +80,14 @@ def simulate(scn: Scenario, out, *, frames: int | None = None, seed: int | None 
 
 
 def _write(writer: SequenceWriter, scn: Scenario, frames, n_todo: int, progress: bool) -> None:
-    """Write (index, arrays, events) as they arrive, with a progress bar on stderr."""
+    """Write (index, arrays, events) as they arrive, with a progress bar on stderr. On an
+    error (a full disk) the frame source is closed first: its render thread stops before
+    the interpreter exits (a Dr.Jit thread still running then aborts the process)."""
+    with contextlib.closing(frames):
+        _write_frames(writer, scn, frames, n_todo, progress)
+
+
+def _write_frames(writer: SequenceWriter, scn: Scenario, frames, n_todo: int, progress: bool) -> None:
     if not (progress and n_todo):
         for i, data, events in frames:
             writer.write_frame(i, data, events)

@@ -347,7 +347,7 @@ class SequenceWriter:
         self._locks.append(WriterLock(directory).acquire())
 
     def _open(self, record: dict, resume: bool, force: bool) -> None:
-        from .safe_output import LOCK, check_parent, check_replaceable, is_empty_dir, marker_kind, pending_path, remove_stale
+        from .safe_output import check_parent, check_replaceable, is_empty_dir, marker_kind, pending_path, remove_stale
 
         check_parent(self.path)
         p = self.path
@@ -357,7 +357,7 @@ class SequenceWriter:
             raise StoreError(f"--out: {p} is a file, not a gmapd sequence store; refusing to touch it")
         if p.is_dir():
             kind = marker_kind(p)
-            if kind == KIND or (p / LOCK).exists() or is_empty_dir(p):
+            if kind == KIND or is_empty_dir(p):
                 self._lock(p)  # one writer: a second one stops here, naming the first
                 kind = marker_kind(p)
             if not is_empty_dir(p):
@@ -491,7 +491,8 @@ class SequenceWriter:
         return digest
 
     def _write_failed(self, index: int, exc: OSError) -> StoreError:
-        
+        import shutil
+
         reason = exc.strerror or str(exc)
         if self._replace:  # the old store is untouched: drop the half-made replacement
             self.close()
