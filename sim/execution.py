@@ -403,9 +403,12 @@ def dask_client(*, workers: int | None = None, scheduler: str | None = None):
         raise ValueError(f"workers: must be >= 1, got {workers}")
     import dask
 
-    with dask.config.set(WORKER_MALLOC_ENV):
-        cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
-                               dashboard_address=None, silence_logs=40)
+    try:
+        with dask.config.set(WORKER_MALLOC_ENV):
+            cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
+                                   dashboard_address=None, silence_logs=40)
+    except (RuntimeError, OSError) as exc:  # a worker that died while starting, no free port, ...
+        raise ValueError(f"workers: the local Dask cluster of {workers} workers failed to start: {exc}") from None
     client = Client(cluster)
     client.gmapd_threads = 1  # Dr.Jit threads per worker process
     try:
@@ -448,8 +451,14 @@ def run(scenario_json: str, seed: int, indices: list[int], *, client=None,
         if part is None:
             break
         ac.add(client.submit(simulate_chunk, scenario_json, seed, part, threads, encoder, pure=False))
+    from distributed import KilledWorker
+
     for fut in ac:
-        result = fut.result()
+        try:
+            result = fut.result()
+        except KilledWorker as exc:  # the chunk killed worker after worker (Dask's allowed failures)
+            raise ValueError(f"workers: Dask workers died computing frames ({exc}); the frames written are "
+                             f"kept: run again with --resume") from None
         fut.release()
         part = next(pending, None)
         if part is not None:
