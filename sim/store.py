@@ -598,6 +598,11 @@ def open_group(path, *, allow_partial: bool = False):
     return g
 
 
+def _read_file(path: str) -> bytes:
+    with open(path, "rb") as f:
+        return f.read()
+
+
 class StoreReader:
     """Verified reads of a store's per-frame arrays.
 
@@ -626,6 +631,7 @@ class StoreReader:
             chain = _codec_chain([c.to_dict() for c in a.metadata.codecs])
             self._meta[k] = (a, tuple(a.shape[1:]), np.dtype(a.dtype), chain)
         self._rows = self._sums = None
+        self._templates: dict[str, str] = {}
         self._v1_ok: set[int] = set()
 
     @property
@@ -633,10 +639,15 @@ class StoreReader:
         """True for format 2 (chunk manifest): hash before decompressing."""
         return self._manifest_names is not None
 
-    def _key(self, a, i: int) -> Path:
-        coords = (int(i),) + (0,) * (len(a.shape) - 1)
-        key = a.metadata.encode_chunk_key(coords)
-        return self.path / a.path / key if a.path else self.path / key
+    def _key(self, a, i: int) -> str:
+        """The chunk file of frame ``i`` of array ``a`` (a template made once per array:
+        building the key through zarr costs more than hashing a small chunk)."""
+        t = self._templates.get(a.path)
+        if t is None:
+            probe = a.metadata.encode_chunk_key((987654321,) + (0,) * (len(a.shape) - 1))
+            root = str(self.path / a.path) if a.path else str(self.path)
+            t = self._templates[a.path] = root + "/" + probe.replace("987654321", "{}")
+        return t.format(int(i))
 
     def _manifest_rows(self) -> np.ndarray:
         """(N, A, 32) chunk digests, read once (raw chunks: no decoder involved)."""
@@ -646,7 +657,7 @@ class StoreReader:
             sums = self._checksums()
             for i in range(self.n_frames):
                 try:
-                    b = self._key(a, i).read_bytes()
+                    b = _read_file(self._key(a, i))
                 except FileNotFoundError:
                     continue
                 if len(b) == rows[i].nbytes and sums[i].any():
@@ -662,7 +673,7 @@ class StoreReader:
         out = np.zeros((self.n_frames, 32), np.uint8)
         for i in range(self.n_frames):
             try:
-                b = self._key(a, i).read_bytes()
+                b = _read_file(self._key(a, i))
             except FileNotFoundError:
                 continue
             if len(b) == 32:
@@ -681,7 +692,7 @@ class StoreReader:
         if not row.any():
             return "no manifest entry (frame not written, or its manifest chunk is missing or damaged)", None
         try:
-            b = self._key(a, i).read_bytes()
+            b = _read_file(self._key(a, i))
         except FileNotFoundError:
             return "chunk file missing", None
         except OSError as exc:
@@ -701,7 +712,7 @@ class StoreReader:
             b = c.decode(b)
         n = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
         if dt == dtype and out.flags.c_contiguous and codecs:
-            codecs[0].decode(b, out=out.reshape(-1).view(np.uint8))
+            codecs[0].decode(b, out=out)
             return
         if codecs:
             b = codecs[0].decode(b)
