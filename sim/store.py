@@ -425,6 +425,8 @@ class SequenceWriter:
         if CHUNK_MANIFEST not in self.group or old.get("chunk_manifest") != sorted(self.specs):
             raise StoreError(f"{self.path}: store format {old.get('format_version', 1)} has no chunk manifest "
                              f"(made by an older gmapd); use --force to simulate it again")
+        for tmp in directory.rglob("*.partial"):  # zarr's temporary chunk files of a killed run
+            tmp.unlink(missing_ok=True)
         self._open_arrays()
         reader = StoreReader(directory, self.group)
         written = np.flatnonzero(np.asarray(self._checksum[:]).any(axis=1))

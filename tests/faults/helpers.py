@@ -71,7 +71,7 @@ def truncate(p: Path, keep: float = 0.5) -> None:
 def count_done(store) -> int:
     """Finished frames of a store being written (checksum chunks present)."""
     d = Path(store) / "checksum" / "c"
-    return sum(1 for _ in d.iterdir()) if d.is_dir() else 0
+    return sum(1 for _ in d.glob("*/0")) if d.is_dir() else 0  # not zarr's *.partial temporaries
 
 
 def kill_after(proc, store, n_done: int, sig, timeout: float = 240.0) -> int:
