@@ -665,6 +665,8 @@ class StoreReader:
                 if len(b) == rows[i].nbytes and sums[i].any():
                     rows[i] = np.frombuffer(b, np.uint8).reshape(rows[i].shape)
             self._rows = rows
+            self._has_row = rows.any(axis=(1, 2)).tolist()
+            self._column = {k: j for j, k in enumerate(self._manifest_names)}
         return self._rows
 
     def _checksums(self) -> np.ndarray:
@@ -690,8 +692,8 @@ class StoreReader:
     def chunk_problem(self, name: str, i: int) -> tuple[str | None, bytes | None]:
         """(problem or None, the chunk's verified bytes or None), hashing only."""
         a = self._meta[name][0]
-        row = self._manifest_rows()[i]
-        if not row.any():
+        rows = self._manifest_rows()
+        if not self._has_row[i]:
             return "no manifest entry (frame not written, or its manifest chunk is missing or damaged)", None
         try:
             b = _read_file(self._key(a, i))
@@ -699,7 +701,7 @@ class StoreReader:
             return "chunk file missing", None
         except OSError as exc:
             return f"chunk unreadable: {exc.strerror or exc}", None
-        if hashlib.sha256(b).digest() != row[self._manifest_names.index(name)].tobytes():
+        if hashlib.sha256(b).digest() != rows[i, self._column[name]].tobytes():
             return "chunk does not match its SHA-256 in the manifest (corrupt, truncated or replaced)", None
         return None, b
 
@@ -712,12 +714,12 @@ class StoreReader:
             dt = dtype
         for c in reversed(codecs[1:]):
             b = c.decode(b)
-        n = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
-        if dt == dtype and out.flags.c_contiguous and codecs:
+        if dt == dtype and codecs and out.flags.c_contiguous:
             codecs[0].decode(b, out=out)
             return
         if codecs:
             b = codecs[0].decode(b)
+        n = out.nbytes
         if len(b) != n:
             raise self._fail(i, name, f"decoded {len(b)} bytes, expected {n}")
         out[...] = np.frombuffer(b, dt).reshape(shape)

@@ -2,7 +2,7 @@
 unverified read: ``python -m benchmarks.perf.store_read STORE [REPEATS]``.
 
 Prints, for the arrays the harness loads (everything but the histogram, all frames) and
-for the histogram frame by frame, the wall time per frame of this tree's reader
+for the histogram frame by frame, the CPU time per frame of this tree's reader
 (each chunk hashed against the manifest, then decoded) and of zarr's ``array[:]`` /
 ``array[i]`` on the same store (no verification), best of REPEATS.
 """
@@ -21,16 +21,18 @@ HARNESS = ("intensity", "range_m", "signal_photons", "background_pe", "coverage"
 
 
 def _best(fn, repeats: int) -> float:
+    """Least CPU time (all threads: zarr decodes in a thread pool) of ``repeats`` calls:
+    on a shared machine CPU time is what a load average does not inflate."""
     best = float("inf")
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         fn()
-        best = min(best, time.perf_counter() - t0)
+        best = min(best, time.process_time() - t0)
     return best
 
 
 def measure(path, repeats: int = 3) -> dict[str, float]:
-    """ms per frame: {harness_verified, harness_zarr, histogram_verified, histogram_zarr}."""
+    """CPU ms per frame: {harness_verified, harness_zarr, histogram_verified, histogram_zarr}."""
     g = zarr.open_group(str(path), mode="r")
     r = StoreReader(path, g)
     n = r.n_frames
@@ -47,6 +49,6 @@ def measure(path, repeats: int = 3) -> dict[str, float]:
 if __name__ == "__main__":
     res = measure(sys.argv[1], int(sys.argv[2]) if len(sys.argv) > 2 else 3)
     for k, v in res.items():
-        print(f"{k:20s} {v:8.3f} ms/frame")
+        print(f"{k:20s} {v:8.3f} CPU ms/frame")
     print(f"verified / zarr: harness arrays {res['harness_verified'] / res['harness_zarr']:.2f}, "
           f"histogram {res['histogram_verified'] / res['histogram_zarr']:.2f}")
