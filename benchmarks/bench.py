@@ -5,6 +5,7 @@ the HTML report.
 """
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence as SequenceT
@@ -142,10 +143,19 @@ def run(suite: str | None = "default", trackers=None, out="gmapd-out", *,
     log = RunLog()
     loaded: list[SequenceData] = []
     for sid, path in stores:
-        d = load_sequence(path, seq_id=sid)
-        evaluate([d], specs, results_dir, force=force, progress=progress, log=log)
+        try:
+            d = load_sequence(path, seq_id=sid)
+            evaluate([d], specs, results_dir, force=force, progress=progress, log=log)
+        except StoreError as exc:  # a corrupt store: isolate the sequence, rank the others
+            log.unreadable.append((sid, str(exc)))
+            log.results = [r for r in log.results if r["sequence"]["id"] != sid]
+            if progress:
+                print(f"bench: {sid}: left out, the store fails verification: {exc}", file=sys.stderr)
+            continue
         d.release_images()  # the leaderboard needs truth and attributes only
         loaded.append(d)
+    if not loaded and log.unreadable:
+        raise StoreError(log.unreadable[0][1])
     if import_dir is not None:
         log.results.extend(import_results(import_dir, loaded,
                                           taken={s.name for s in specs}))

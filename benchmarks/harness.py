@@ -287,8 +287,11 @@ def track_sequence(spec: TrackerSpec, data: SequenceData) -> dict:
     """Run one tracker over one loaded sequence (one pass) and return the result record.
 
     Never raises because of the tracker: an exception (or an invalid state) ends the pass
-    and is recorded with ``status = "crashed"``.
+    and is recorded with ``status = "crashed"``. A frame of the store that fails
+    verification (a histogram read lazily) raises :class:`sim.store.StoreError`.
     """
+    from sim.store import StoreError
+
     n = data.n_frames
     f0 = data.init_frame
     fr = _empty_frames(n)
@@ -321,6 +324,8 @@ def track_sequence(spec: TrackerSpec, data: SequenceData) -> dict:
                 state = trk.update(data.frames[i])
                 dt = time.perf_counter() - t0
                 _store(fr, i, _check_state(state, data.shape), dt)
+    except StoreError:  # a corrupt frame of the store, not the tracker's fault: the caller isolates the sequence
+        raise
     except Exception as exc:  # isolate the tracker: record and go on
         error = {"type": type(exc).__name__, "message": str(exc), "frame": frame_i,
                  "traceback": traceback.format_exc()}
@@ -497,6 +502,8 @@ class RunLog:
     skipped: list[tuple[str, str]] = field(default_factory=list)
     crashed: list[tuple[str, str]] = field(default_factory=list)
     results: list[dict] = field(default_factory=list)
+    unreadable: list[tuple[str, str]] = field(default_factory=list)
+    """(sequence id, why): stores that failed verification, left out of the leaderboard."""
 
 
 def evaluate(sequences: Iterable[SequenceData], trackers, results_dir, *, force: bool = False,

@@ -33,6 +33,7 @@ import numpy as np
 
 from . import catalog, execution
 from .closed_loop import simulate_closed_loop
+from .safe_output import check_replaceable, write_marker
 from .scenario import Scenario, ScenarioError, with_overrides
 from .simulate import simulate
 from .store import StoreError, read_meta
@@ -160,8 +161,10 @@ def make_dataset(spec_path, out, *, loop_tracker=None, workers: int | None = Non
     if out.exists() and any(out.iterdir()) and not (resume or force):
         raise StoreError(f"{out}: already exists; pass --resume to continue it or --force to overwrite it")
     if force and out.exists():
+        check_replaceable(out, "dataset")  # only a dataset gmapd wrote (its marker), never a user's folder
         shutil.rmtree(out)
     out.mkdir(parents=True, exist_ok=True)
+    write_marker(out, "dataset")
     entries = []
     with execution.dask_client(workers=workers, scheduler=scheduler) as client:
         for name, values, scn in drawn:
