@@ -5,6 +5,7 @@ the HTML report.
 """
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence as SequenceT
@@ -93,7 +94,7 @@ def run(suite: str | None = "default", trackers=None, out="gmapd-out", *,
         seeds: SequenceT[int] | None = None, frames: int | None = None,
         sequences: SequenceT | None = None, data=None, import_dir=None,
         force: bool = False, plots: bool = True, report: bool = True,
-        progress: bool = True, console=None) -> BenchResult:
+        progress: bool = True, console=None, wide: bool = False) -> BenchResult:
     """Benchmark trackers on a suite and write the leaderboard, plots and report.
 
     Parameters
@@ -114,6 +115,7 @@ def run(suite: str | None = "default", trackers=None, out="gmapd-out", *,
     force : rerun (tracker, sequence) pairs already finished.
     plots, report : write the PNG figures and the HTML report.
     progress : progress lines on stderr and the leaderboard printed on stdout.
+    wide : print every leaderboard column (default: the ones that fit 100 columns).
 
     Returns
     -------
@@ -141,10 +143,19 @@ def run(suite: str | None = "default", trackers=None, out="gmapd-out", *,
     log = RunLog()
     loaded: list[SequenceData] = []
     for sid, path in stores:
-        d = load_sequence(path, seq_id=sid)
-        evaluate([d], specs, results_dir, force=force, progress=progress, log=log)
+        try:
+            d = load_sequence(path, seq_id=sid)
+            evaluate([d], specs, results_dir, force=force, progress=progress, log=log)
+        except StoreError as exc:  # a corrupt store: isolate the sequence, rank the others
+            log.unreadable.append((sid, str(exc)))
+            log.results = [r for r in log.results if r["sequence"]["id"] != sid]
+            if progress:
+                print(f"bench: {sid}: left out, the store fails verification: {exc}", file=sys.stderr)
+            continue
         d.release_images()  # the leaderboard needs truth and attributes only
         loaded.append(d)
+    if not loaded and log.unreadable:
+        raise StoreError(log.unreadable[0][1])
     if import_dir is not None:
         log.results.extend(import_results(import_dir, loaded,
                                           taken={s.name for s in specs}))
@@ -157,5 +168,5 @@ def run(suite: str | None = "default", trackers=None, out="gmapd-out", *,
     if report:
         files["report"] = write_report(board, out / "report.html", plots=list(figures.values()))
     if progress:
-        leaderboard.print_table(board, console=console)
+        leaderboard.print_table(board, console=console, wide=wide)
     return BenchResult(out=out, log=log, board=board, files=files)

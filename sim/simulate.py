@@ -4,6 +4,7 @@ scenario's frames depend on its in-loop tracker, and :mod:`sim.closed_loop` simu
 with a tracker instance it is given."""
 from __future__ import annotations
 
+import contextlib
 import json
 from pathlib import Path
 
@@ -82,6 +83,11 @@ def simulate(scn: Scenario, out, *, frames: int | None = None, seed: int | None 
         # background thread
         frames_in = execution.run(scenario_json, scn.run.seed, todo, client=client, chunk_size=chunk_size,
                                   encoder=writer.encoder())
-        write_frames(writer, frames_in, label=label, total=scn.run.frames, n_todo=len(todo), progress=progress)
-    writer.finish()
-    return open_sequence(Path(out))
+        # on an error (a full disk) the frame source is closed first: its render thread stops
+        # before the interpreter exits (a Dr.Jit thread still running then aborts the process)
+        with contextlib.closing(frames_in):
+            write_frames(writer, frames_in, label=label, total=scn.run.frames, n_todo=len(todo), progress=progress)
+    writer.finish()  # also releases the store's lock (a failed run's is dropped with the writer)
+    seq = open_sequence(Path(out))
+    seq.written_frames = len(todo)  # 0: a complete store, re-verified intact, nothing written
+    return seq
