@@ -39,13 +39,14 @@ def _renderer(**overrides):
     from sim.render import Renderer
 
     base = {"render.spp": 4, "atmosphere.backscatter": True, "atmosphere.visibility_km": 3.0,
-            "laser.pulse_energy_j": 0.5e-3, "detector.gate_start_m": 36.0, "detector.gate_width_m": 15.0}
+            "laser.pulse_energy_j": 0.5e-3, "detector.gate_start_m": 36.0, "detector.gate_width_m": 15.0,
+            "target.position_m": [0.0, 40.0, 80.0]}  # the plate out of view (above the FOV), 50 m away
     return Renderer(sim.load_scenario(SCENES / "plate_100m.toml", **{**base, **overrides}))
 
 
 def test_renderer_backscatter_matches_the_lidar_equation():
     r = _renderer()
-    res = r.render(seed=2)  # the plate at 100 m is beyond the 36-51 m gate
+    res = r.render(seed=2)  # nothing in view: pure haze
     bs = res.backscatter
     assert bs is not None and np.all(bs.overlap == 1.0) and len(bs.rows) == 0  # top-hat beam over the FOV
     scn = r.scenario
@@ -70,7 +71,7 @@ def test_renderer_backscatter_matches_the_lidar_equation():
 
 
 def test_a_surface_hides_the_air_behind_it():
-    r = _renderer(**{"detector.gate_start_m": 90.0, "detector.gate_width_m": 20.0})
+    r = _renderer(**{"detector.gate_start_m": 90.0, "detector.gate_width_m": 20.0, "target.position_m": [0.0, 100.0, 50.0]})
     res = r.render(seed=2)
     bs = res.backscatter
     dense = bs.dense()
@@ -93,7 +94,8 @@ def test_pipeline_adds_backscatter_to_the_detector_flux_and_it_piles_up():
     scn = sim.load_scenario(SCENES / "plate_100m.toml", **{
         "render.spp": 4, "atmosphere.backscatter": True, "atmosphere.visibility_km": 3.0,
         "laser.pulse_energy_j": 2e-6, "detector.gate_start_m": 20.0, "detector.gate_width_m": 30.0,
-        "detector.crosstalk_probability": 0.0, "detector.timing_jitter_ps": 0.0, "detector.pulses_per_frame": 2000})
+        "detector.crosstalk_probability": 0.0, "detector.timing_jitter_ps": 0.0, "detector.pulses_per_frame": 2000,
+        "target.position_m": [0.0, 48.0, 50.0], "target.size_m": 0.05})  # a 2 px plate inside the gate
     fs = FrameSimulator(scn)
     data, _ = fs.frame(0)
     res = fs.render(0).result
@@ -113,7 +115,8 @@ def test_pipeline_adds_backscatter_to_the_detector_flux_and_it_piles_up():
     assert chi2 < len(hist) + 5 * math.sqrt(2 * len(hist))
     # the flux falls as 1/r^2 but the first-photon law falls faster (pile-up at the gate start)
     n_k = det.efficiency * res.backscatter.profile
-    assert (expect[0] / expect[-1]) > (n_k[0] / n_k[-1])
+    k = 200  # 35 m, well before the plate
+    assert (expect[0] / expect[k]) > (n_k[0] / n_k[k])
     assert data["backscatter_pe"][32, 32] == pytest.approx(det.efficiency * res.backscatter.per_pulse()[32, 32], rel=1e-5)
     assert with_overrides(scn, **{"atmosphere.backscatter": False}).model_dump()["atmosphere"].get("backscatter") is None
 
