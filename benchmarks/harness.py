@@ -60,6 +60,7 @@ import numpy as np
 
 import tracker
 from sim.sequence import open_sequence
+from sim.store import StoreError
 from tracker.base import TrackState
 
 from . import metrics
@@ -290,8 +291,6 @@ def track_sequence(spec: TrackerSpec, data: SequenceData) -> dict:
     and is recorded with ``status = "crashed"``. A frame of the store that fails
     verification (a histogram read lazily) raises :class:`sim.store.StoreError`.
     """
-    from sim.store import StoreError
-
     n = data.n_frames
     f0 = data.init_frame
     fr = _empty_frames(n)

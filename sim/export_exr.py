@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .safe_output import replacing
 from .sequence import open_sequence
 
 
@@ -33,8 +34,6 @@ def export_exr(store, out, *, transient: bool = True, frames: range | None = Non
     The directory is written beside ``out`` and put in place when complete
     (:func:`sim.safe_output.replacing`); ``force`` replaces an export gmapd wrote, nothing
     else. Every frame is verified against the store's manifest as it is read."""
-    from .safe_output import replacing
-
     seq = open_sequence(store)
     out = Path(out)
     with replacing(out, "export", force=force) as tmp:

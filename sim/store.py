@@ -55,7 +55,8 @@ from pathlib import Path
 import numpy as np
 import zarr
 
-from .safe_output import OutputError
+from .safe_output import (OutputError, WriterLock, check_parent, check_replaceable, is_empty_dir, marker_kind,
+                          pending_path, remove_stale, swap_dirs, write_marker)
 
 FORMAT = "gmapd-sequence"
 FORMAT_VERSION = 2
@@ -342,13 +343,9 @@ class SequenceWriter:
 
     # ------------------------------------------------------------------ opening
     def _lock(self, directory: Path) -> None:
-        from .safe_output import WriterLock
-
         self._locks.append(WriterLock(directory).acquire())
 
     def _open(self, record: dict, resume: bool, force: bool) -> None:
-        from .safe_output import check_parent, check_replaceable, is_empty_dir, marker_kind, pending_path, remove_stale
-
         check_parent(self.path)
         p = self.path
         if p.is_symlink() or (p.exists() and not p.is_dir()):
@@ -391,8 +388,6 @@ class SequenceWriter:
         self._create(p, record, mkdir=False)
 
     def _create(self, directory: Path, record: dict, *, mkdir: bool) -> None:
-        from .safe_output import write_marker
-
         if mkdir:
             directory.mkdir(parents=True, exist_ok=False)
             self._lock(directory)
@@ -562,8 +557,6 @@ class SequenceWriter:
                 meta["finished_unix"] = time.time()
                 self.group.attrs["gmapd"] = meta
             if self._replace:
-                from .safe_output import swap_dirs
-
                 swap_dirs(self.dir, self.path)
                 self.dir = self.path
                 self._replace = False
