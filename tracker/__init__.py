@@ -8,6 +8,8 @@ each has ``init(frame, box=None) -> TrackState`` and ``update(frame) -> TrackSta
 * ``meanshift`` — classical Mean-Shift, first box given (:mod:`tracker.meanshift`);
 * ``kalman`` — constant-velocity Kalman filter on detections (:mod:`tracker.kalman`);
 * ``camshift-kalman`` — CamShift with a Kalman-predicted window (:mod:`tracker.camshift_kalman`);
+* ``opencv-mil``, ``opencv-kcf``, ``opencv-csrt`` — OpenCV's standard trackers on the 8-bit
+  intensity image, first box given (:mod:`tracker.opencv_trackers`, :mod:`tracker.grey8`);
 * ``range-gated`` — ours: range gate on the TDC histogram, (x, y, range) filter, accumulation
   over frames, Mean-Shift refinement, full-frame re-acquisition (:mod:`tracker.range_gated`).
 
@@ -18,7 +20,7 @@ test targets).
 """
 from .base import (DEFAULT_IFOV_DEG, FrameView, TrackState, Tracker, as_frame, box_corners,
                    create, names, register)
-from . import meanshift, improved_meanshift, kalman, camshift_kalman, range_gated  # noqa: F401  (registration)
+from . import meanshift, improved_meanshift, kalman, camshift_kalman, range_gated, opencv_trackers  # noqa: F401  (registration)
 
 __all__ = ["create", "names", "register", "Tracker", "TrackState", "FrameView", "as_frame",
            "box_corners", "DEFAULT_IFOV_DEG"]

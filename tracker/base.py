@@ -33,7 +33,7 @@ import numpy as np
 
 __all__ = [
     "TrackState", "FrameView", "as_frame", "Tracker", "register", "create", "names",
-    "box_corners", "box_geometry", "box_pixels", "inside_image", "check_param", "DEFAULT_IFOV_DEG",
+    "SEES", "box_corners", "box_geometry", "box_pixels", "inside_image", "check_param", "DEFAULT_IFOV_DEG",
 ]
 
 DEFAULT_IFOV_DEG = 1.8 / 64
@@ -219,12 +219,19 @@ def box_pixels(box, shape) -> tuple[slice, slice] | None:
 class Tracker:
     """Base class: subclasses implement :meth:`init` and :meth:`update`.
 
-    Class attributes: ``name`` (registry name, set by :func:`register`) and
-    ``needs_box`` (True when :meth:`init` requires a first box).
+    Class attributes: ``name`` (registry name, set by :func:`register`),
+    ``needs_box`` (True when :meth:`init` requires a first box) and ``sees``, what the
+    tracker reads of a frame, from :data:`SEES`. The harness reads a store frame's
+    histogram before timing a tracker that sees it.
+
+    Optional method ``prepare(frame) -> input``: the tracker's conversion of a frame
+    (e.g. to an 8-bit image). The harness calls it outside the timed section, reports its
+    time with the frame's I/O, and passes its result to :meth:`init` / :meth:`update`.
     """
 
     name: str = ""
     needs_box: bool = False
+    sees: tuple[str, ...] = ("intensity",)
 
     def init(self, frame, box=None) -> TrackState:  # pragma: no cover - interface
         raise NotImplementedError
@@ -232,6 +239,12 @@ class Tracker:
     def update(self, frame) -> TrackState:  # pragma: no cover - interface
         raise NotImplementedError
 
+
+SEES = {"intensity": "intensity", "intensity-8bit": "8-bit intensity", "range": "range",
+        "histogram": "histogram"}
+"""What a tracker may read of a frame (``Tracker.sees``) and its label: the intensity
+(detections per pixel), its 8-bit image (:mod:`tracker.grey8`), the range image, the TDC
+histogram."""
 
 _REGISTRY: dict[str, type[Tracker]] = {}
 

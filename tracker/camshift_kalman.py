@@ -78,6 +78,8 @@ class CamShiftKalman(_KalmanParams, Tracker):
     touching it, without one on the strongest region of the frame.
     """
 
+    sees = ("intensity", "range")  # range: the size (Eq. 28)
+
     def __init__(self, *, process_noise: float = 0.5, measurement_noise_px: float = 0.5,
                  init_velocity_std: float = 2.0, gate_chi2: float = 13.8, max_misses: int = 5,
                  k: float = 3.0, alpha: float = 1e-3, max_iter: int = 10, eps_px: float = 1.0,

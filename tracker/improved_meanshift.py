@@ -91,6 +91,8 @@ class ImprovedMeanShift(Tracker):
         Fewer edge points than this: axis-aligned pixel-extent box.
     """
 
+    sees = ("intensity", "range")  # range: the size (Eq. 28)
+
     def __init__(self, *, n_bins: int = 16, pad_px: float = 2.0, min_bandwidth_px: float = 2.0,
                  eps_px: float = 0.1, max_iter: int = 20, rho_min: float = 0.5, k: float = 3.0,
                  alpha: float = 1e-3, canny_sigma: float = 0.7, canny_low: float = 0.12,

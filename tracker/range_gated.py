@@ -565,6 +565,8 @@ class RangeGatedTracker(Tracker):
     ``pad_px`` and its own defaults otherwise.
     """
 
+    sees = ("intensity", "range", "histogram")
+
     def __init__(self, *, gate_halfwidth_m: float = 0.75, guard_m: float = 1.5,
                  range_search_m: float = 2.5, decay: float = 0.95, alpha: float = 1e-3,
                  k: float = 3.0, search_radius_px: float = 5.0, max_search_px: float = 16.0,

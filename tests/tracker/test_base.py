@@ -8,8 +8,9 @@ import tracker
 from tracker.base import as_frame, box_corners, box_geometry
 
 
-def test_names_lists_the_five_trackers():
-    assert tracker.names() == ["camshift-kalman", "improved-meanshift", "kalman", "meanshift", "range-gated"]
+def test_names_lists_the_trackers():
+    assert tracker.names() == ["camshift-kalman", "improved-meanshift", "kalman", "meanshift", "opencv-csrt",
+                               "opencv-kcf", "opencv-mil", "range-gated"]
 
 
 @pytest.mark.parametrize("name", ["camshift-kalman", "improved-meanshift", "kalman", "meanshift", "range-gated"])

@@ -8,6 +8,9 @@ from tracker.base import FrameView
 
 SHAPE = (64, 64)
 NAMES = tracker.names()
+DETECTS_LOSS = [n for n in NAMES if not n.startswith("opencv-")]
+"""Trackers with a signal test of their own. OpenCV's report what OpenCV says (MIL never
+reports a loss); tests/tracker/test_opencv_trackers.py holds their tests."""
 
 
 def _target(center, rng, *, amplitude=30.0, background=1.0, size=(12, 8), angle=0.0, range_m=51.0):
@@ -21,7 +24,7 @@ def _box(center, size=(12, 8)):
     return (center[0] - size[0] / 2, center[1] - size[1] / 2, size[0], size[1])
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", DETECTS_LOSS)
 def test_empty_frames(name):
     t = tracker.create(name)
     empty = np.zeros(SHAPE, np.float32)
@@ -31,7 +34,7 @@ def test_empty_frames(name):
         assert s.lost and s.center_px is None and s.corners_px is None and s.size_m is None
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", DETECTS_LOSS)
 def test_all_noise_frames(name, np_rng):
     frames = [np_rng.poisson(lam, SHAPE).astype(np.float32) for lam in (0.05, 2.0, 20.0)]
     frames += [np_rng.normal(3.0, 1.0, SHAPE).astype(np.float32) for _ in range(2)]
@@ -41,7 +44,7 @@ def test_all_noise_frames(name, np_rng):
         assert t.update(f).lost
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", DETECTS_LOSS)
 def test_noise_after_a_target_is_lost(name, np_rng):
     t = tracker.create(name)
     f, _ = _target((30.0, 30.0), np_rng)
@@ -106,7 +109,7 @@ def _leave_and_return(rng):
     return [(float(x), 30.0, *_target((float(x), 30.0), rng)) for x in xs]
 
 
-@pytest.mark.parametrize("name", NAMES)
+@pytest.mark.parametrize("name", DETECTS_LOSS)
 def test_target_leaves_the_field_of_view_and_returns(name, np_rng):
     seq = _leave_and_return(np_rng)
     t = tracker.create(name)
