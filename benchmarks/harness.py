@@ -15,8 +15,14 @@ Protocol (got-10k / OTB one-pass evaluation, OPE)
 * Frames before ``f0`` are recorded as "no target" without calling the tracker. The
   initialisation frame is recorded but **not scored** (GOT-10k skips it too: a tracker
   given the true box would score it for free). Scores are over frames ``f0 + 1 .. N-1``.
-* ``update`` is timed per frame with ``time.perf_counter``; ``init`` is timed and stored
-  but does not count towards FPS.
+* Timing: a tracker's FPS is its own work on a frame already in memory. Before each
+  ``init`` / ``update`` the harness reads what the tracker sees (a store frame's TDC
+  histogram for a tracker whose ``sees`` holds ``"histogram"``) and calls the tracker's
+  ``prepare(frame)`` if it has one (the 8-bit image of OpenCV and outside trackers);
+  that time is the frame's ``io_s`` (reported as "I/O ms" per frame, apart from FPS).
+  Then ``update`` is timed per frame with ``time.perf_counter`` (``time_s``); ``init`` is
+  timed and stored but does not count towards FPS. The whole-array read of a store's
+  intensity, range and truth (once per sequence, for every tracker) is in neither.
 * A tracker that raises (in its constructor, ``init`` or ``update``), or returns a state
   that is not a valid :class:`tracker.TrackState`, is *isolated*: its result file records
   ``status = "crashed"`` with the frame, the exception and its traceback; other trackers
@@ -30,11 +36,12 @@ Result files (``results_dir`` = ``OUT/results``)::
 
 A JSON result holds ``format = "gmapd-track-result"``, ``format_version``, ``tracker``,
 ``params``, ``init`` (``"true-box"``, ``"none"``, ``"truth"`` or ``"imported"``),
+``sees`` (what the tracker reads, :data:`tracker.base.SEES` keys, or ``["truth"]``),
 ``sequence`` (``id``, ``path``, ``scenario``, ``seed``, ``n_frames``, ``fingerprint``),
 ``status`` (``"ok"`` | ``"crashed"``), ``error`` (null or ``{type, message, frame,
 traceback}``), ``init_frame``, ``scored_from``, ``frames`` (per-frame lists
 ``center_px`` [x, y] | null, ``corners_px`` 4 x [x, y] | null, ``size_m`` [W, H] | null,
-``lost``, ``score``, ``time_s``; null for frames never reached), ``init_time_s``,
+``lost``, ``score``, ``time_s``, ``io_s``; null for frames never reached), ``init_time_s``,
 ``summary`` (:func:`benchmarks.metrics.summarise` over the scored frames, NaN as null;
 ``track_loss_frame`` indexes the full sequence), ``software`` and ``created_unix``.
 
@@ -61,7 +68,9 @@ import numpy as np
 from . import metrics
 
 FORMAT = "gmapd-track-result"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+"""2: per-frame ``io_s`` apart from ``time_s``, and ``sees``; results of version 1 (the
+histogram read timed with the tracker) are run again."""
 ORACLE = "oracle"
 """Name of the harness-internal perfect tracker (truth replayed); not in ``tracker.names()``."""
 
@@ -88,6 +97,7 @@ class OracleTracker:
 
     name = ORACLE
     needs_box = True
+    sees = ("truth",)
 
     def init(self, frame, box=None):
         return self.update(frame)
@@ -130,7 +140,8 @@ def resolve_trackers(trackers) -> list[TrackerSpec]:
     """Tracker specs from names, ``(name, factory)`` pairs or :class:`TrackerSpec`.
 
     ``None`` means every registered tracker (``tracker.names()``); ``"oracle"`` is the
-    harness-internal :class:`OracleTracker`; any other string goes to ``tracker.create``.
+    harness-internal :class:`OracleTracker`; ``"package.module:Class"`` is an outside
+    GOT-10k tracker (:func:`outside_spec`); any other string goes to ``tracker.create``.
     A comma-separated string is split.
 
     Raises
@@ -153,7 +164,7 @@ def resolve_trackers(trackers) -> list[TrackerSpec]:
         elif isinstance(t, tuple) and len(t) == 2 and callable(t[1]):
             spec = TrackerSpec(str(t[0]), t[1])
         elif isinstance(t, str):
-            spec = _named_spec(t)
+            spec = outside_spec(t) if ":" in t else _named_spec(t)
         else:
             raise ValueError(f"trackers: expected a name, (name, factory) or TrackerSpec, got {t!r}")
         if any(s.name == spec.name for s in out):
@@ -174,6 +185,24 @@ def _named_spec(name: str) -> TrackerSpec:
         raise ValueError(f"trackers: unknown tracker {name!r}; available: "
                          f"{', '.join(known + [ORACLE])}")
     return TrackerSpec(name, lambda: tracker.create(name))
+
+
+def outside_spec(module_spec: str) -> TrackerSpec:
+    """The spec of an outside GOT-10k tracker ``"package.module:Class"``, run unmodified
+    through :class:`tracker.got10k_adapter.GOT10kAdapter` (a new ``Class()`` per
+    sequence). Its name is the class name; its parameters record the spec and a digest of
+    its source file, so a changed tracker runs again.
+
+    Raises
+    ------
+    ValueError
+        The module cannot be imported, or the class lacks ``init`` / ``update``.
+    """
+    from tracker.got10k_adapter import GOT10kAdapter, load_tracker_class, source_digest
+
+    cls = load_tracker_class(module_spec)
+    return TrackerSpec(cls.__name__, lambda: GOT10kAdapter(cls()),
+                       {"tracker_module": module_spec, "source_sha256": source_digest(cls)})
 
 
 # ------------------------------------------------------------------------ sequences
@@ -324,7 +353,32 @@ def _check_state(state, shape) -> tuple:
 
 def _empty_frames(n: int) -> dict:
     return {"center_px": [None] * n, "corners_px": [None] * n, "size_m": [None] * n,
-            "lost": [True] * n, "score": [0.0] * n, "time_s": [None] * n}
+            "lost": [True] * n, "score": [0.0] * n, "time_s": [None] * n, "io_s": [None] * n}
+
+
+def _in_memory(frame):
+    """``frame`` with its TDC histogram read into memory (a store frame reads it from the
+    store on access); other objects unchanged."""
+    import dataclasses
+
+    from sim.frame import Frame
+
+    if not isinstance(frame, Frame):
+        return frame
+    vals = {f.name: getattr(frame, f.name) for f in dataclasses.fields(Frame)}
+    vals["histogram"] = np.asarray(vals["histogram"])
+    return Frame(**vals)
+
+
+def _frame_input(frame, reads_histogram: bool, prepare) -> tuple[Any, float]:
+    """What the tracker is handed for ``frame`` and the seconds it took to make it (I/O
+    and decoding, not the tracker's own work; see the module docstring)."""
+    t0 = time.perf_counter()
+    if reads_histogram:
+        frame = _in_memory(frame)
+    if prepare is not None:
+        frame = prepare(frame)
+    return frame, time.perf_counter() - t0
 
 
 def track_sequence(spec: TrackerSpec, data: SequenceData) -> dict:
@@ -340,9 +394,13 @@ def track_sequence(spec: TrackerSpec, data: SequenceData) -> dict:
     init_kind = "none"
     init_time = None
     frame_i = None
+    sees = None
     try:
         frame_i = -1
         trk = spec.factory()
+        sees = [str(v) for v in getattr(trk, "sees", ("intensity",))]
+        reads_hist = "histogram" in sees
+        prepare = getattr(trk, "prepare", None)
         needs_box = bool(getattr(trk, "needs_box", False))
         if isinstance(trk, OracleTracker):
             init_kind = "truth"
@@ -355,16 +413,18 @@ def track_sequence(spec: TrackerSpec, data: SequenceData) -> dict:
         else:
             frame_i = f0
             box = data.corners_px[f0].copy() if needs_box else None
+            x, io = _frame_input(data.frames[f0], reads_hist, prepare)
             t0 = time.perf_counter()
-            state = trk.init(data.frames[f0], box=box) if needs_box else trk.init(data.frames[f0])
+            state = trk.init(x, box=box) if needs_box else trk.init(x)
             init_time = time.perf_counter() - t0
-            _store(fr, f0, _check_state(state, data.shape), init_time)
+            _store(fr, f0, _check_state(state, data.shape), init_time, io)
             for i in range(f0 + 1, n):
                 frame_i = i
+                x, io = _frame_input(data.frames[i], reads_hist, prepare)
                 t0 = time.perf_counter()
-                state = trk.update(data.frames[i])
+                state = trk.update(x)
                 dt = time.perf_counter() - t0
-                _store(fr, i, _check_state(state, data.shape), dt)
+                _store(fr, i, _check_state(state, data.shape), dt, io)
     except Exception as exc:  # isolate the tracker: record and go on
         error = {"type": type(exc).__name__, "message": str(exc), "frame": frame_i,
                  "traceback": traceback.format_exc()}
@@ -374,6 +434,7 @@ def track_sequence(spec: TrackerSpec, data: SequenceData) -> dict:
     rec = {
         "format": FORMAT, "format_version": FORMAT_VERSION, "tracker": spec.name,
         "params": spec.params, "params_hash": _params_hash(spec.params), "init": init_kind,
+        "sees": sees,
         "sequence": {"id": data.id, "path": str(data.path), "scenario": data.scenario,
                      "seed": data.seed, "n_frames": n, "fingerprint": data.fingerprint},
         "status": "crashed" if error else "ok", "error": error,
@@ -384,7 +445,7 @@ def track_sequence(spec: TrackerSpec, data: SequenceData) -> dict:
     return rec
 
 
-def _store(fr: dict, i: int, st: tuple, dt: float) -> None:
+def _store(fr: dict, i: int, st: tuple, dt: float, io: float) -> None:
     center, corners, size, lost, sc = st
     fr["center_px"][i] = None if center is None else center.tolist()
     fr["corners_px"][i] = None if corners is None else corners.tolist()
@@ -392,6 +453,7 @@ def _store(fr: dict, i: int, st: tuple, dt: float) -> None:
     fr["lost"][i] = lost
     fr["score"][i] = sc
     fr["time_s"][i] = dt
+    fr["io_s"][i] = io
 
 
 def _software() -> dict:
@@ -412,7 +474,8 @@ def prediction_arrays(rec: dict) -> dict[str, np.ndarray]:
     """Per-frame prediction arrays of a result record, NaN where nothing was reported.
 
     Returns ``center_px`` (N, 2), ``corners_px`` (N, 4, 2), ``size_m`` (N, 2),
-    ``lost`` (N,) bool, ``score`` (N,), ``time_s`` (N,).
+    ``lost`` (N,) bool, ``score`` (N,), ``time_s`` (N,), ``io_s`` (N,) (NaN throughout for
+    a result without I/O times: imported, or of format version 1).
     """
     fr = rec["frames"]
     n = len(fr["lost"])
@@ -428,7 +491,8 @@ def prediction_arrays(rec: dict) -> dict[str, np.ndarray]:
     return {"center_px": stack("center_px", (2,)), "corners_px": stack("corners_px", (4, 2)),
             "size_m": stack("size_m", (2,)), "lost": lost,
             "score": np.array([np.nan if v is None else float(v) for v in fr["score"]]),
-            "time_s": np.array([np.nan if v is None else float(v) for v in fr["time_s"]])}
+            "time_s": np.array([np.nan if v is None else float(v) for v in fr["time_s"]]),
+            "io_s": np.array([np.nan if v is None else float(v) for v in fr.get("io_s", [None] * n)])}
 
 
 def score(rec: dict, data: SequenceData) -> dict:
@@ -436,7 +500,8 @@ def score(rec: dict, data: SequenceData) -> dict:
 
     Scored frames are ``rec["scored_from"] .. N - 1``; ``track_loss_frame`` is returned
     as an index into the whole sequence. When no frame was timed (an imported result
-    without a time file) ``fps`` is NaN.
+    without a time file) ``fps`` is NaN. Added: ``io_ms`` (mean I/O and decoding time per
+    scored frame [ms], outside FPS; NaN when not recorded) and ``lock_range_m``.
     """
     p = prediction_arrays(rec)
     s = slice(int(rec["scored_from"]), data.n_frames)
@@ -453,6 +518,8 @@ def score(rec: dict, data: SequenceData) -> dict:
         frame_time_s=times if timed else np.ones(len(times)))
     if not timed:
         out["fps"] = float("nan")
+    io = p["io_s"][s]
+    out["io_ms"] = float(np.nanmean(io) * 1e3) if np.isfinite(io).any() else float("nan")
     pres = data.present[s]
     pred = np.where(p["lost"][s][:, None], np.nan, p["center_px"][s])
     rng = np.asarray(data.attributes.get("range_m", np.full(data.n_frames, np.nan)), float)[s]
@@ -529,7 +596,8 @@ def is_finished(path, spec: TrackerSpec, data: SequenceData) -> bool:
         rec = read_result(path)
     except (FileNotFoundError, ValueError):
         return False
-    return (rec.get("status") == "ok" and rec.get("params_hash") == _params_hash(spec.params)
+    return (rec.get("status") == "ok" and rec.get("format_version") == FORMAT_VERSION
+            and rec.get("params_hash") == _params_hash(spec.params)
             and rec["sequence"].get("fingerprint") == data.fingerprint
             and rec["sequence"].get("n_frames") == data.n_frames
             and not (data.designated and rec.get("init") == "none"))  # from before designation
@@ -670,7 +738,7 @@ class BenchResult:
 def run(suite: str | None = "default", trackers=None, out="gmapd-out", *,
         seeds: SequenceT[int] | None = None, frames: int | None = None,
         sequences: SequenceT | None = None, data=None, import_dir=None,
-        force: bool = False, plots: bool = True, report: bool = True,
+        tracker_modules: SequenceT[str] | None = None, force: bool = False, plots: bool = True, report: bool = True,
         progress: bool = True, console=None) -> BenchResult:
     """Benchmark trackers on a suite and write the leaderboard, plots and report.
 
@@ -689,6 +757,8 @@ def run(suite: str | None = "default", trackers=None, out="gmapd-out", *,
     data : where suite stores live / are simulated (default ``out/sequences``).
     import_dir : results of outside trackers in OTB or GOT-10k layout, ranked with the
         built-in ones (see :mod:`benchmarks.importer`).
+    tracker_modules : outside GOT-10k trackers ``"package.module:Class"`` to run as well
+        (:func:`outside_spec`); a suite's ``tracker_module`` list is added to them.
     force : rerun (tracker, sequence) pairs already finished.
     plots, report : write the PNG figures and the HTML report.
     progress : progress lines on stderr and the leaderboard printed on stdout.
@@ -702,6 +772,16 @@ def run(suite: str | None = "default", trackers=None, out="gmapd-out", *,
     out = Path(out)
     results_dir = out / "results"
     specs = resolve_trackers(trackers)  # fail on a bad name before simulating anything
+    modules = list(tracker_modules or [])
+    if sequences is None and suite is not None:
+        from sim import catalog
+
+        modules = list(dict.fromkeys(catalog.load_suite(suite)["tracker_modules"] + modules))
+    for m in modules:
+        spec = outside_spec(m)
+        if any(s.name == spec.name for s in specs):
+            raise ValueError(f"--tracker-module {m!r}: a tracker named {spec.name!r} is already in the run")
+        specs.append(spec)
     if import_dir is not None and not Path(import_dir).is_dir():
         raise FileNotFoundError(f"--import: {import_dir}: no such directory")
     if sequences is not None:

@@ -34,9 +34,10 @@ Export (``export_sequence``), one sequence per directory:
 * ``got10k``: ``00000001.png ...``, ``groundtruth.txt`` (0-based), ``absence.label``,
   ``meta.json``
 
-Frames are 8-bit grey PNGs of the intensity (detections per pixel) scaled linearly by
-one factor per sequence, ``255 / (brightest pixel of the sequence)``, recorded in
-``meta.json`` (``intensity_scale``), so brightness is comparable across frames. Truth
+Frames are 8-bit grey PNGs of the intensity: ``grey = rint(255 * detections / pulses)``
+(:mod:`tracker.grey8`, the image OpenCV's trackers and ``--tracker-module`` trackers see
+in the harness), one factor per sequence recorded in ``meta.json`` (``intensity_scale``),
+so brightness is comparable across frames and sequences. Truth
 lines of absent frames are ``NaN,NaN,NaN,NaN`` and ``absence.label`` holds 1 there (GOT-10k).
 ``meta.json`` also names the initialisation frame of the harness protocol (first
 present frame, 0-based ``init_frame``); an outside tracker should start there from the
@@ -212,7 +213,7 @@ def record_from_boxes(xywh, data, *, tracker_name: str, convention: str, times=N
     f0 = data.init_frame
     rec = {"format": FORMAT, "format_version": FORMAT_VERSION, "tracker": tracker_name,
            "params": {"source": source, "convention": convention}, "params_hash": "",
-           "init": "imported",
+           "init": "imported", "sees": ["intensity-8bit"],  # the exported 8-bit frames
            "sequence": {"id": data.id, "path": str(data.path), "scenario": data.scenario,
                         "seed": data.seed, "n_frames": n, "fingerprint": data.fingerprint},
            "status": "ok", "error": None, "init_frame": f0, "scored_from": f0 + 1,
@@ -287,6 +288,7 @@ def export_sequence(store, out, *, fmt: str = "otb", seq_id: str | None = None) 
     import cv2
 
     from sim.sequence import open_sequence
+    from tracker.grey8 import full_scale, to_grey8
 
     conv = "otb" if fmt == "otb" else fmt
     _check_convention(conv)
@@ -297,12 +299,12 @@ def export_sequence(store, out, *, fmt: str = "otb", seq_id: str | None = None) 
     inten = np.asarray(seq._g["intensity"][:], dtype=float)
     corners = np.asarray(seq._g["corners_px"][:], dtype=float)
     present = np.asarray(seq._g["visible"][:]).astype(bool)
-    peak = float(np.nanmax(inten)) if inten.size else 0.0
-    scale = 255.0 / max(peak, 1.0)
+    full = full_scale(seq.scenario.detector.pulses_per_frame)
+    scale = 255.0 / full
     img_dir = out / "img" if fmt == "otb" else out
     img_dir.mkdir(parents=True, exist_ok=True)
     for i, im in enumerate(inten):
-        g8 = np.clip(np.rint(np.nan_to_num(im) * scale), 0, 255).astype(np.uint8)
+        g8 = to_grey8(im, full)
         name = f"{i + 1:04d}.png" if fmt == "otb" else f"{i + 1:08d}.png"
         if not cv2.imwrite(str(img_dir / name), g8):
             raise ValueError(f"--out: cannot write {img_dir / name}")
@@ -319,7 +321,7 @@ def export_sequence(store, out, *, fmt: str = "otb", seq_id: str | None = None) 
                 "x,y = top-left pixel index, 0-based (GOT-10k); centre = (x + w/2 - 0.5, y + h/2 - 0.5) "
                 "in 0-based pixel-centre coordinates"),
             "init_frame": int(idx[0]) if idx.size else 0,
-            "intensity_scale": scale, "intensity_unit": "grey = round(detections * intensity_scale)",
+            "intensity_scale": scale, "intensity_unit": "grey = rint(255 * detections / pulses_per_frame)",
             "pulses_per_frame": seq.scenario.detector.pulses_per_frame,
             "ifov_deg": seq.ifov_deg,
             "result_file": (f"<tracker>/{sid}.txt" if fmt == "otb" else f"<tracker>/{sid}/{sid}_001.txt")}

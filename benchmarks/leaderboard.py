@@ -48,6 +48,15 @@ import numpy as np
 
 from . import metrics
 from .harness import INIT_LABELS, SequenceData, jsonable, prediction_arrays, score
+
+
+def sees_label(sees) -> str:
+    """``"intensity + range + histogram"`` for a result's ``sees`` list; ``?`` when unknown."""
+    from tracker.base import SEES
+
+    if not sees:
+        return "?"
+    return " + ".join(SEES.get(k, k) for k in sees)
 from .stats import bootstrap_mean_ci
 
 RANGE_BANDS_M = ((0.0, 150.0, "<150 m"), (150.0, 700.0, "150-700 m"), (700.0, 1200.0, "700-1200 m"),
@@ -74,13 +83,14 @@ HEADLINE = (
     ("cle_mean_px", "CLE px"), ("state_accuracy", "SA"),
     ("size_under_25mm_body", "size<25mm"), ("lock_range_m", "lock m"),
     ("in_view_fraction", "in view"), ("on_target_fraction", "on tgt"), ("fps", "FPS"),
+    ("io_ms", "I/O ms"),
 )
 AGGREGATED = (
     "cle_mean_px", "cle_median_px", "precision_2px", "norm_precision_auc", "success_auc",
     "average_overlap", "success_rate_50", "size_err_w_body_mm", "size_err_h_body_mm",
     "size_under_25mm_body", "size_err_w_deployed_mm", "size_err_h_deployed_mm",
     "size_under_25mm_deployed", "state_accuracy", "lock_range_m", "in_view_fraction",
-    "on_target_fraction", "fps",
+    "on_target_fraction", "fps", "io_ms",
 )
 PROTOCOL = (
     "One-pass evaluation (OPE). Each tracker is initialised on the first frame where the "
@@ -90,7 +100,12 @@ PROTOCOL = (
     "the true first box (the target designated); the oracle replays the truth (an "
     "upper-bound reference, not a tracker). "
     "The initialisation frame is not scored. Means over seeds (per scenario) or over "
-    "sequences (overall) with 95 % percentile-bootstrap intervals."
+    "sequences (overall) with 95 % percentile-bootstrap intervals. "
+    "'sees' is what a tracker reads of a frame: the intensity (detections per pixel), its "
+    "8-bit image (grey = rint(255 x detections / pulses), for OpenCV's and outside "
+    "trackers), the range image, the TDC histogram. FPS is the tracker's own init/update "
+    "on a frame already in memory; 'I/O ms' is the time per frame spent before it, reading "
+    "the histogram from the store and converting the frame to the tracker's input."
 )
 
 
@@ -259,6 +274,7 @@ def build(results: list[dict], sequences: list[SequenceData], *, suite: str = "c
     by_id = {d.id: d for d in sequences}
     names: list[str] = []
     init_of: dict[str, str] = {}
+    sees_of: dict[str, list] = {}
     recs: dict[tuple[str, str], dict] = {}
     for r in results:
         sid = r["sequence"]["id"]
@@ -272,6 +288,8 @@ def build(results: list[dict], sequences: list[SequenceData], *, suite: str = "c
             # (other objects in view) is labelled "designated"
             if not (init_of.get(name) == "designated" and r["init"] == "none"):
                 init_of[name] = r["init"]
+        if r.get("sees") and (name not in sees_of or r["status"] == "ok"):
+            sees_of[name] = r["sees"]
         recs[(name, sid)] = r
     seq_rows = [{"id": d.id, "scenario": d.scenario, "seed": d.seed, "n_frames": d.n_frames,
                  "n_present": int(d.present.sum()), "init_frame": d.init_frame,
@@ -324,6 +342,7 @@ def build(results: list[dict], sequences: list[SequenceData], *, suite: str = "c
             status = "crashed" if n_cr == len(rows) else ", ".join(parts)
         entry = {"tracker": name, "init": init_of.get(name, "none"),
                  "init_label": INIT_LABELS.get(init_of.get(name, "none"), init_of.get(name)),
+                 "sees": sees_of.get(name), "sees_label": sees_label(sees_of.get(name)),
                  "status": status, "n_sequences": len(rows), "n_ok": len(ok),
                  "n_crashed": n_cr, "n_missing": n_mi}
         for m in AGGREGATED:
@@ -393,6 +412,8 @@ def fmt_ci(c: dict | None, digits: int = 3) -> str:
 def _digits(metric: str) -> int:
     if metric.endswith("_range_m"):
         return 0
+    if metric == "io_ms":
+        return 2
     return 1 if metric == "fps" else (2 if metric.endswith("_px") or metric.endswith("_mm") else 3)
 
 
@@ -404,11 +425,11 @@ def _cell(e: dict, metric: str) -> str:
 
 def overall_rows(board: dict) -> tuple[list[str], list[list[str]]]:
     """Header and string cells of the overall table (shared by md, rich and HTML)."""
-    head = ["rank", "tracker", "init", "status", "seqs"] + [lab for _, lab in HEADLINE]
+    head = ["rank", "tracker", "init", "sees", "status", "seqs"] + [lab for _, lab in HEADLINE]
     rows = []
     for e in board["overall"]:
         ok = e["status"] != "crashed"
-        rows.append([str(e["rank"]), e["tracker"], e["init_label"], e["status"],
+        rows.append([str(e["rank"]), e["tracker"], e["init_label"], e.get("sees_label", "?"), e["status"],
                      f"{e['n_ok']}/{e['n_sequences']}"]
                     + [_cell(e, m) if ok else "crashed" for m, _ in HEADLINE])
     return head, rows
@@ -475,7 +496,7 @@ def to_csv(board: dict) -> str:
     cols = []
     for m in AGGREGATED:
         cols += [m, f"{m}_low", f"{m}_high", f"{m}_n"]
-    w.writerow(["tracker", "scenario", "rank", "init", "status", "n_sequences", "n_ok", "n_crashed"] + cols)
+    w.writerow(["tracker", "scenario", "rank", "init", "sees", "status", "n_sequences", "n_ok", "n_crashed"] + cols)
 
     def vals(e):
         out = []
@@ -485,12 +506,12 @@ def to_csv(board: dict) -> str:
         return out
 
     for e in board["overall"]:
-        w.writerow([e["tracker"], "ALL", e["rank"], e["init"], e["status"], e["n_sequences"],
+        w.writerow([e["tracker"], "ALL", e["rank"], e["init"], " ".join(e.get("sees") or []), e["status"], e["n_sequences"],
                     e["n_ok"], e["n_crashed"]] + vals(e))
     rank = {e["tracker"]: e for e in board["overall"]}
     for e in board["per_scenario"]:
         o = rank[e["tracker"]]
-        w.writerow([e["tracker"], e["scenario"], o["rank"], o["init"],
+        w.writerow([e["tracker"], e["scenario"], o["rank"], o["init"], " ".join(o.get("sees") or []),
                     "ok" if e["n_ok"] == e["n_seeds"] else f"ok {e['n_ok']}/{e['n_seeds']}",
                     e["n_seeds"], e["n_ok"], e["n_crashed"]] + vals(e))
     return buf.getvalue()
@@ -539,7 +560,7 @@ def print_table(board: dict, console=None) -> None:
     def mean_only(cell: str) -> str:
         return cell.split(" [")[0]
 
-    n_fixed = {0: 5, 1: 3}
+    n_fixed = {0: 6, 1: 3}
     for k, (title, (head, rows)) in enumerate((
             (f"Leaderboard - suite {board['suite']} (mean over sequences; 95 % CIs in leaderboard.md)",
              overall_rows(board)),

@@ -43,10 +43,13 @@ def suite_names() -> list[str]:
 
 
 def load_suite(name: str) -> dict:
-    """A suite: ``{"name", "description", "entries": [{"scene", "frames", "seeds"}]}``.
+    """A suite: ``{"name", "description", "entries": [{"scene", "frames", "seeds"}],
+    "tracker_modules"}``.
 
     A suite file holds ``[[sequence]]`` tables with ``scene`` (name), optional ``frames``
-    (override) and ``seeds`` (list of ints, default [0]).
+    (override) and ``seeds`` (list of ints, default [0]), and optionally a top-level
+    ``tracker_module = ["package.module:Class", ...]``: outside GOT-10k trackers that
+    ``gmapd bench`` runs on the suite as well (as ``--tracker-module``).
     """
     path = SCENES_DIR / "suites" / f"{name}.toml"
     if not path.is_file():
@@ -72,4 +75,8 @@ def load_suite(name: str) -> dict:
         entries.append({"scene": e["scene"], "frames": frames, "seeds": seeds})
     if not entries:
         raise ScenarioError(f"{path}: sequence: a suite needs at least one [[sequence]]")
-    return {"name": name, "description": data.get("description", ""), "entries": entries}
+    mods = data.get("tracker_module", [])
+    if not isinstance(mods, list) or not all(isinstance(m, str) and ":" in m for m in mods):
+        raise ScenarioError(f"{path}: tracker_module: must be a list of 'package.module:Class' strings, got {mods!r}")
+    return {"name": name, "description": data.get("description", ""), "entries": entries,
+            "tracker_modules": list(mods)}

@@ -152,6 +152,7 @@ def bench(
     frames: Optional[int] = typer.Option(None, "--frames", help="override the suite's frame counts"),
     data: Optional[Path] = typer.Option(None, "--data", help="where suite sequences are stored/simulated (default OUT/sequences)"),
     sequence: Optional[list[Path]] = typer.Option(None, "--sequence", help="benchmark this store instead of a suite (repeatable)"),
+    tracker_module: Optional[list[str]] = typer.Option(None, "--tracker-module", help="an outside tracker with the GOT-10k interface, package.module:Class, run unmodified (repeatable)"),
     force: bool = typer.Option(False, "--force", help="rerun (tracker, sequence) pairs already finished"),
     quiet: bool = typer.Option(False, "--quiet", help="no progress lines"),
 ):
@@ -163,7 +164,7 @@ def bench(
         raise InputError(f"--frames: must be >= 2, got {frames}")
     res = benchmarks.run(suite=suite, trackers=trackers, out=out, seeds=_int_list(seeds, "--seeds"),
                          frames=frames, sequences=sequence or None, data=data, import_dir=import_dir,
-                         force=force, progress=not quiet)
+                         tracker_modules=tracker_module or None, force=force, progress=not quiet)
     if quiet:
         from benchmarks.leaderboard import print_table
 

@@ -64,6 +64,8 @@ def test_imported_otb_result_reproduces_built_in_scores(drawn, tk, tmp_path):
             assert np.isnan(b[k]), k
         elif k == "fps":
             assert b[k] == pytest.approx(v, rel=1e-5)  # times exported with 1 ns resolution
+        elif k == "io_ms":
+            assert np.isnan(b[k])  # the time files hold the tracker's time only
         else:
             assert b[k] == pytest.approx(v, abs=1e-5), k
     # the oracle's box is rotated: OTB keeps its centre (CLE), its IoU becomes the bounding box's
