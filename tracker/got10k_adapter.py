@@ -13,8 +13,8 @@ would:
 * ``box``: the first box as a (4,) float64 ``numpy`` array ``[x, y, w, h]`` in the
   toolkit's convention: axis-aligned, top-left corner ``(x, y)``, 0-based with pixel
   ``j`` spanning ``[j, j + 1]`` (``got10k.utils.metrics.rect_iou`` intersects
-  ``[x, x + w]``). In this project's coordinates (pixel centres at integers, MODEL.md
-  §1) that is ``x = left edge + 0.5`` (:data:`benchmarks.importer.OFFSET_PX`); a rotated
+  ``[x, x + w]``). In this project's coordinates (pixel centres at integers,
+  docs/architecture.md#image-coordinates) that is ``x = left edge + 0.5`` (:data:`benchmarks.importer.OFFSET_PX`); a rotated
   truth box is replaced by its axis-aligned bounding rectangle, which is what the export
   writes in ``groundtruth.txt``.
 

@@ -6,7 +6,7 @@ What they are given and what they see
 * The first box, as ``meanshift`` is (``needs_box = True``: the harness hands them the
   true box of the initialisation frame). A rotated box is replaced by its axis-aligned
   bounding rectangle and rounded to whole pixels, OpenCV's ``Rect`` (x, y, w, h): pixel
-  columns ``x .. x + w - 1`` (pixel centres at integers, MODEL.md §1, so the rectangle's
+  columns ``x .. x + w - 1`` (pixel centres at integers, docs/architecture.md#image-coordinates, so the rectangle's
   left edge is at ``x - 0.5``).
 * The 8-bit image of :mod:`tracker.grey8` (``grey = rint(255 * detections / pulses)``),
   as three equal channels (BGR), the input OpenCV's trackers are written for. Nothing
@@ -78,7 +78,7 @@ def cv_rect(box, shape) -> tuple[int, int, int, int] | None:
 
 
 def rect_corners(rect) -> np.ndarray:
-    """Corners (4, 2) [px, MODEL.md §1 coordinates] of an OpenCV ``Rect`` (x, y, w, h)."""
+    """Corners (4, 2) [px, docs/architecture.md#image-coordinates] of an OpenCV ``Rect`` (x, y, w, h)."""
     x, y, w, h = (float(v) for v in rect)
     x0, y0 = x - 0.5, y - 0.5
     return np.array([[x0, y0], [x0 + w, y0], [x0 + w, y0 + h], [x0, y0 + h]])
