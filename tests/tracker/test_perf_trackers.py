@@ -7,7 +7,8 @@ from benchmarks.perf import trackers as perf
 def test_run_times_every_tracker_on_a_tiny_sequence():
     rows = perf.run(n_frames=4, repeats=1)
     assert sorted(r["tracker"] for r in rows) == ["camshift-kalman", "improved-meanshift", "kalman",
-                                                  "meanshift", "range-gated"]
+                                                  "meanshift", "opencv-csrt", "opencv-kcf", "opencv-mil",
+                                                  "range-gated"]
     for r in rows:
         assert r["us_per_frame"] > 0 and r["frames_per_s"] == pytest.approx(1e6 / r["us_per_frame"])
         assert r["lost_frames"] == 0
