@@ -11,6 +11,11 @@ filled by the drone's body at 51 m (saturating the Gm-APD) and ~5e-3 at 700 m in
 single pixel the drone then covers, against ~0.7 (2219 lux) to ~1.1 (3600 lux)
 background events per 200 ns gate.
 
+Mesh paths (``target.mesh``): an absolute path is used as it is; a relative one resolves
+against the repository root first (``mesh = "meshes/iris.stl"``, the meshes shipped in
+``meshes/``), then against the scenario file's directory (or, for a mapping validated
+without a file, the working directory). The validated scenario holds the resolved path.
+
 Errors are :class:`ScenarioError` whose message names the field path and the reason,
 e.g. ``laser.pulse_width_ns: must be > 0, got -5``.
 """
@@ -21,10 +26,14 @@ import tomllib
 from pathlib import Path
 from typing import Annotated, ClassVar, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, model_validator
 
 from .constants import C_M_PER_S
 from .flight import FlightConfig
+
+
+REPOSITORY_ROOT = Path(__file__).resolve().parent.parent
+"""The repository root (``scenes/``, ``meshes/``): relative mesh paths resolve against it first."""
 
 
 class ScenarioError(ValueError):
@@ -37,7 +46,9 @@ Frac = Annotated[float, Field(gt=0, le=1)]
 
 
 class _Section(BaseModel):
-    model_config = ConfigDict(extra="forbid", validate_default=True, frozen=True)
+    # allow_inf_nan=False: every float field and every vector element must be finite (TOML
+    # reads ``inf`` and ``nan``); the one field where inf means something opts back in
+    model_config = ConfigDict(extra="forbid", validate_default=True, frozen=True, allow_inf_nan=False)
     # Fields added after stores existed: left out of model_dump while they hold their
     # default, so that the dump (and a store's fingerprint) of an older scenario is unchanged.
     _omit_if_default: ClassVar[frozenset[str]] = frozenset()
@@ -79,6 +90,17 @@ class SensorConfig(_Section):
     def ifov_rad(self) -> float:
         """Instantaneous FOV of one pixel [rad]: fov / pixels (paper Eq. 18)."""
         return math.radians(self.fov_deg) / self.pixels
+
+    @property
+    def ifov_deg(self) -> float:
+        """Instantaneous FOV of one pixel [deg]: fov / pixels (what a tracker's frame carries)."""
+        return self.fov_deg / self.pixels
+
+    @property
+    def pixel_solid_angle_sr(self) -> float:
+        """Solid angle of one pixel ``Omega_pix = ifov^2`` [sr]."""
+        ifov = self.ifov_rad
+        return ifov * ifov
 
     @property
     def aperture_area_m2(self) -> float:
@@ -133,12 +155,18 @@ class DetectorConfig(_Section):
 
     @property
     def tdc_bin_s(self) -> float:
+        """TDC bin width [s]."""
         return self.tdc_bin_ps * 1e-12
 
     @property
+    def bin_width_m(self) -> float:
+        """Range extent of one TDC bin, ``c dt / 2`` [m]."""
+        return C_M_PER_S * self.tdc_bin_s / 2
+
+    @property
     def n_bins(self) -> int:
-        """K = gate width / TDC bin (range bin = c dt / 2)."""
-        return int(round(self.gate_width_m / (C_M_PER_S * self.tdc_bin_s / 2)))
+        """K = gate width / range bin (``bin_width_m``)."""
+        return int(round(self.gate_width_m / self.bin_width_m))
 
     @property
     def gate_start_s(self) -> float:
@@ -146,7 +174,7 @@ class DetectorConfig(_Section):
 
     @model_validator(mode="after")
     def _gate_holds_bins(self):
-        bin_m = C_M_PER_S * self.tdc_bin_s / 2
+        bin_m = self.bin_width_m
         if self.gate_width_m < bin_m:
             raise ValueError(f"gate_width_m: gate shorter than one TDC bin ({bin_m:.4g} m), got {self.gate_width_m}")
         if self.n_bins > 100_000:
@@ -155,7 +183,7 @@ class DetectorConfig(_Section):
 
 
 class AtmosphereConfig(_Section):
-    visibility_km: float = Field(3.0, gt=0, description="meteorological visibility [km]; inf for no extinction (paper: < 3 km)")
+    visibility_km: float = Field(3.0, gt=0, allow_inf_nan=True, description="meteorological visibility [km]; inf for no extinction (paper: < 3 km)")
     illuminance_lux: float = Field(2219.0, ge=0, le=200_000, description="ambient illuminance [lux] (paper: 2219, cloudy)")
     sky: Literal["overcast", "clear"] = "overcast"
     sun_elevation_deg: float = Field(45.0, ge=-90, le=90, description="sun elevation for a clear sky [deg]")
@@ -190,12 +218,16 @@ class TargetConfig(_Section):
         if (self.model is None) == (self.mesh is None):
             raise ValueError("model: give exactly one of target.model or target.mesh")
         if self.model is not None:
-            from .targets import names  # registry lives with the generators
+            # start-up: sim.targets (the registry lives with the generators) imports trimesh,
+            # 3-5 s of `python -X importtime -c "import sim.targets"` on the shared 2-core machine,
+            # which `import sim`, `gmapd scenes` and store readers do not need
+            from . import targets
 
-            if self.model not in names():
-                raise ValueError(f"model: unknown target model {self.model!r}; known: {', '.join(names())}")
+            if self.model not in targets.names():
+                raise ValueError(f"model: unknown target model {self.model!r}; known: {', '.join(targets.names())}")
         if self.mesh is not None and not Path(self.mesh).is_file():
-            raise ValueError(f"mesh: file does not exist: {self.mesh}")
+            where = "" if Path(self.mesh).is_absolute() else " (relative to the repository root or the scenario's directory)"
+            raise ValueError(f"mesh: file does not exist: {self.mesh}{where}")
         for name, models in self._CLUTTER_FIELDS.items():
             if getattr(self, name) is not None and self.model not in models:
                 got = f"model {self.model!r}" if self.model is not None else "a mesh"
@@ -251,7 +283,9 @@ class ServoConfig(_Section):
     """The ``[servo]`` table: a closed-loop pointing servo (:mod:`sim.servo`,
     :mod:`sim.closed_loop`). The in-loop ``tracker`` runs on each frame as it is simulated
     and its estimate steers a two-axis (azimuth, elevation) gimbal; frames then depend on
-    each other and are simulated in order, in-process. Unset: the open-loop sensor."""
+    each other and are simulated in order, in-process. Unset: the open-loop sensor.
+    The simulator knows no tracker registry: the name is checked, and the tracker created,
+    where trackers are known (:func:`benchmarks.simulation.loop_tracker`)."""
 
     tracker: str = Field("range-gated", description="registered tracker that steers the sensor (tracker.names()); one that needs a first box gets the true box of the first frame the target is visible in (an operator's designation)")
     max_rate_deg_s: float = Field(20.0, gt=0, le=1000, description="gimbal rate limit per axis [deg/s] (assumption: a light counter-UAS pan-tilt head)")
@@ -263,15 +297,6 @@ class ServoConfig(_Section):
     feedforward: bool = Field(True, description="feed the filtered target rate forward and extrapolate the reference over the latency; false: position loop on the last measured angle (no rate, no extrapolation), held while coasting")
     coast_s: float = Field(0.5, ge=0, le=60, description="after the tracker loses the target, follow the predicted motion this long [s], then brake and hold")
     substep_s: float = Field(1e-3, gt=0, le=0.1, description="integration step of the gimbal [s]")
-
-    @field_validator("tracker")
-    @classmethod
-    def _known_tracker(cls, v: str) -> str:
-        import tracker  # registry of the trackers (imported only for a servo)
-
-        if v not in tracker.names():
-            raise ValueError(f"unknown tracker {v!r}; known: {', '.join(tracker.names())}")
-        return v
 
 
 class Scenario(_Section):
@@ -297,7 +322,7 @@ class Scenario(_Section):
         return self.detector.pulses_per_frame / self.laser.repetition_hz
 
     @model_validator(mode="after")
-    def _cross_checks(self):
+    def _cross_checks(self, info: ValidationInfo):
         period_m = C_M_PER_S / self.laser.repetition_hz / 2
         gate_end = self.detector.gate_start_m + self.detector.gate_width_m
         if gate_end > period_m:
@@ -305,7 +330,85 @@ class Scenario(_Section):
         name = _pointing_field(self.flight)
         if self.servo is not None and name is not None:
             raise ValueError(f"servo: cannot be combined with flight.{name} (the servo steers the sensor); remove one of them")
+        if (info.context or {}).get("geometry", True):
+            _check_geometry(self)
         return self
+
+
+MIN_RANGE_M = 1.0
+"""Nearest the target may come to the sensor [m]: nearer, the aperture is inside or against
+the target (and the lidar equation's far field is long gone)."""
+GATE_MARGIN_M = 5.0
+"""How far the target's reference point may lie outside the range gate and still return
+into it [m]: its own depth and the pulse's tail (a 5 ns pulse is 0.75 m FWHM)."""
+_EXTENDED_MODELS = ("building", "tree-line")  # surfaces, not a point to range to
+_GEOMETRY_SAMPLES = 2000  # frame times sampled over the run for the checks below
+
+
+def _where_field(scn: "Scenario") -> str:
+    """The scenario field that says where the target is (named in geometry errors)."""
+    f = scn.flight
+    if f is None:
+        return "target.position_m"
+    if f.kind == "waypoints":
+        return "flight.waypoints_m"
+    if f.kind in ("hover", "turn"):
+        return "flight.position_m" if f.position_m is not None else "target.position_m"
+    if f.kind == "drift":
+        return "flight.range_m" if f.range_m is not None else "target.position_m"
+    return "flight.start_range_m" if f.kind == "approach" else "flight.end_range_m"
+
+
+def _check_geometry(scn: "Scenario") -> None:
+    """Reject geometry that cannot render, before any output: the target's path (its flight,
+    or its static position), sampled at up to ``_GEOMETRY_SAMPLES`` frame times over the
+    run, must keep ``MIN_RANGE_M`` from the sensor, be in front of the sensor (the pointing
+    of that frame; a servo's initial pointing) in at least one frame and, with a fixed gate,
+    come within ``GATE_MARGIN_M`` of the range gate in at least one frame.
+
+    Raises
+    ------
+    ValueError
+        Naming the field that places the target (or the gate field) and the distances.
+    """
+    import numpy as np
+
+    from .flight import frame_time_s, trajectory
+
+    where = _where_field(scn)
+    traj = trajectory(scn)  # a flight whose path cannot be built raises, naming its field
+    n = scn.run.frames
+    k = np.unique(np.linspace(0, n - 1, min(n, _GEOMETRY_SAMPLES)).round())
+    t = (k + 0.5) * frame_time_s(scn)
+    p = traj.sample(t)["position_m"]
+    s = np.asarray(scn.sensor.position_m, float)
+    rng_m = np.linalg.norm(p - s, axis=1)
+    i = int(np.argmin(rng_m))
+    if rng_m[i] < MIN_RANGE_M:
+        at = "" if scn.flight is None else f" at t = {t[i]:.3g} s"
+        raise ValueError(f"{where}: the target is {rng_m[i]:.3g} m from the sensor (sensor.position_m){at}; "
+                         f"it must stay at least {MIN_RANGE_M:g} m away")
+    if scn.target.model in _EXTENDED_MODELS:
+        return
+    if scn.servo is None:
+        look = np.array([traj.look_at(float(ti)) for ti in t])
+    else:
+        look = np.broadcast_to(np.asarray(scn.sensor.look_at_m, float), p.shape)
+    if not np.any(np.einsum("ij,ij->i", p - s, look - s) > 0):
+        pointing = "flight.look_at_schedule" if scn.flight is not None and scn.flight.look_at_schedule else "sensor.look_at_m"
+        raise ValueError(f"{where}: the target is behind the sensor (sensor.position_m, looking at "
+                         f"{pointing}) in every frame")
+    det = scn.detector
+    if det.gate_tracking:
+        return
+    g0, g1 = det.gate_start_m, det.gate_start_m + det.gate_width_m
+    if rng_m.min() > g1 + GATE_MARGIN_M:
+        raise ValueError(f"detector.gate_width_m: the gate ends at {g1:.4g} m (gate_start_m + gate_width_m), "
+                         f"before the target ({where}) comes nearer than {rng_m.min():.4g} m; widen the gate, "
+                         f"move it or set detector.gate_tracking")
+    if rng_m.max() < g0 - GATE_MARGIN_M:
+        raise ValueError(f"detector.gate_start_m: the gate starts at {g0:.4g} m, beyond the target ({where}), "
+                         f"which is never farther than {rng_m.max():.4g} m; move the gate or set detector.gate_tracking")
 
 
 _REQUIRED = ("sensor", "laser", "detector", "atmosphere", "target")
@@ -316,6 +419,8 @@ def _format_error(err: dict) -> str:
     kind = err["type"]
     ctx = err.get("ctx") or {}
     got = err.get("input")
+    if kind == "finite_number":
+        return f"{loc}: must be a finite number, got {got!r}"
     if kind == "missing":
         return f"{loc}: required field is missing"
     if kind == "extra_forbidden":
@@ -333,8 +438,13 @@ def _format_error(err: dict) -> str:
     return f"{loc}: {err['msg'].lower()}, got {got!r}"
 
 
-def scenario_from_dict(data: dict, *, source: str = "<dict>", base_dir: Path | None = None) -> Scenario:
-    """Validate a parsed scenario mapping. Relative mesh paths resolve against ``base_dir``.
+def scenario_from_dict(data: dict, *, source: str = "<dict>", base_dir: Path | None = None,
+                       geometry: bool = True) -> Scenario:
+    """Validate a parsed scenario mapping. Relative mesh paths resolve against the
+    repository root, then ``base_dir`` (default: the working directory; see the module
+    docstring). ``geometry=False`` skips the checks that the geometry can render (sensor
+    clear of the target, target in front, gate reaching it): for a scenario a store
+    already holds.
 
     Raises
     ------
@@ -348,10 +458,8 @@ def scenario_from_dict(data: dict, *, source: str = "<dict>", base_dir: Path | N
             raise ScenarioError(f"{source}: {section}: required section is missing")
 
     def resolve(tgt):
-        if isinstance(tgt, dict) and isinstance(tgt.get("mesh"), str) and base_dir is not None:
-            p = Path(tgt["mesh"])
-            if not p.is_absolute() and not p.is_file():
-                return {**tgt, "mesh": str(base_dir / p)}
+        if isinstance(tgt, dict) and isinstance(tgt.get("mesh"), str):
+            return {**tgt, "mesh": resolve_mesh_path(tgt["mesh"], base_dir)}
         return tgt
 
     data = {**data, "target": resolve(data.get("target"))}
@@ -359,9 +467,22 @@ def scenario_from_dict(data: dict, *, source: str = "<dict>", base_dir: Path | N
         data["objects"] = [{**o, "target": resolve(o.get("target"))} if isinstance(o, dict) and "target" in o else o
                            for o in data["objects"]]
     try:
-        return Scenario.model_validate(data)
+        return Scenario.model_validate(data, context={"geometry": geometry})
     except ValidationError as exc:
         raise ScenarioError(f"{source}: {_format_error(exc.errors()[0])}") from None
+
+
+def resolve_mesh_path(mesh: str, base_dir: Path | None = None) -> str:
+    """``mesh`` as it is when absolute; else the first existing of ``REPOSITORY_ROOT /
+    mesh`` and ``base_dir / mesh`` (``base_dir`` None: the working directory); else
+    ``mesh`` unchanged (validation then names it as missing)."""
+    p = Path(mesh)
+    if p.is_absolute():
+        return mesh
+    for root in (REPOSITORY_ROOT, Path.cwd() if base_dir is None else Path(base_dir)):
+        if (root / p).is_file():
+            return str(root / p)
+    return mesh
 
 
 def load_scenario(path: str | Path, **overrides) -> Scenario:

@@ -14,7 +14,7 @@ would:
   toolkit's convention: axis-aligned, top-left corner ``(x, y)``, 0-based with pixel
   ``j`` spanning ``[j, j + 1]`` (``got10k.utils.metrics.rect_iou`` intersects
   ``[x, x + w]``). In this project's coordinates (pixel centres at integers,
-  docs/architecture.md#image-coordinates) that is ``x = left edge + 0.5`` (:data:`benchmarks.importer.OFFSET_PX`); a rotated
+  docs/architecture.md#image-coordinates) that is ``x = left edge + 0.5`` (:data:`benchmarks.boxes.OFFSET_PX`); a rotated
   truth box is replaced by its axis-aligned bounding rectangle, which is what the export
   writes in ``groundtruth.txt``.
 
@@ -43,7 +43,7 @@ from .grey8 import Grey8
 __all__ = ["GOT10K_OFFSET_PX", "GOT10kAdapter", "load_tracker_class", "box_to_got10k", "got10k_to_state"]
 
 GOT10K_OFFSET_PX = 0.5
-"""GOT-10k ``x`` = this project's left edge + 0.5 (same as ``benchmarks.importer.OFFSET_PX["got10k"]``)."""
+"""GOT-10k ``x`` = this project's left edge + 0.5 (same as ``benchmarks.boxes.OFFSET_PX["got10k"]``)."""
 
 
 def load_tracker_class(spec: str) -> type:
