@@ -128,8 +128,6 @@ def run(suite: str | None = "default", trackers=None, out="gmapd-out", *,
     specs = resolve_trackers(trackers)  # fail on a bad name before simulating anything
     modules = list(tracker_modules or [])
     if sequences is None and suite is not None:
-        from sim import catalog
-
         modules = list(dict.fromkeys(catalog.load_suite(suite)["tracker_modules"] + modules))
     for m in modules:
         spec = outside_spec(m)

@@ -66,8 +66,10 @@ from typing import Any, Callable, Iterable
 import numpy as np
 
 import tracker
+from sim.frame import Frame
 from sim.sequence import open_sequence
 from tracker.base import TrackState
+from tracker.got10k_adapter import GOT10kAdapter, load_tracker_class, source_digest
 
 from . import metrics
 from .attributes import frame_attributes
@@ -198,8 +200,6 @@ def outside_spec(module_spec: str) -> TrackerSpec:
     ValueError
         The module cannot be imported, or the class lacks ``init`` / ``update``.
     """
-    from tracker.got10k_adapter import GOT10kAdapter, load_tracker_class, source_digest
-
     cls = load_tracker_class(module_spec)
     return TrackerSpec(cls.__name__, lambda: GOT10kAdapter(cls()),
                        {"tracker_module": module_spec, "source_sha256": source_digest(cls)})
@@ -316,8 +316,6 @@ def _in_memory(frame):
     """``frame`` with its TDC histogram read into memory (a store frame reads it from the
     store on access); other objects unchanged."""
     import dataclasses
-
-    from sim.frame import Frame
 
     if not isinstance(frame, Frame):
         return frame

@@ -36,6 +36,7 @@ from pathlib import Path
 import numpy as np
 
 from sim.sequence import open_sequence
+from tracker.grey8 import full_scale, to_grey8
 
 from .boxes import (check_convention, corners_to_xywh, format_boxes, read_boxes, read_times, xywh_to_centers,
                     xywh_to_corners)
@@ -143,8 +144,6 @@ def export_sequence(store, out, *, fmt: str = "otb", seq_id: str | None = None) 
     format or an output directory that exists and is not empty.
     """
     import cv2
-
-    from tracker.grey8 import full_scale, to_grey8
 
     conv = "otb" if fmt == "otb" else fmt
     check_convention(conv)

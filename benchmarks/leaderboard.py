@@ -28,6 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
+from tracker.base import SEES
+
 from . import metrics
 from .attributes import ATTRIBUTES, attribute_values
 from .harness import INIT_LABELS, SequenceData, jsonable, prediction_arrays, score
@@ -35,8 +37,6 @@ from .harness import INIT_LABELS, SequenceData, jsonable, prediction_arrays, sco
 
 def sees_label(sees) -> str:
     """``"intensity + range + histogram"`` for a result's ``sees`` list; ``?`` when unknown."""
-    from tracker.base import SEES
-
     if not sees:
         return "?"
     return " + ".join(SEES.get(k, k) for k in sees)
