@@ -11,9 +11,10 @@ Export (``export_sequence``), one sequence per directory:
 * ``got10k``: ``00000001.png ...``, ``groundtruth.txt`` (0-based), ``absence.label``,
   ``meta.json``
 
-Frames are 8-bit grey PNGs of the intensity (detections per pixel) scaled linearly by
-one factor per sequence, ``255 / (brightest pixel of the sequence)``, recorded in
-``meta.json`` (``intensity_scale``), so brightness is comparable across frames. Truth
+Frames are 8-bit grey PNGs of the intensity: ``grey = rint(255 * detections / pulses)``
+(:mod:`tracker.grey8`, the image OpenCV's trackers and ``--tracker-module`` trackers see
+in the harness), one factor per sequence recorded in ``meta.json`` (``intensity_scale``),
+so brightness is comparable across frames and sequences. Truth
 lines of absent frames are ``NaN,NaN,NaN,NaN`` and ``absence.label`` holds 1 there (GOT-10k).
 ``meta.json`` also names the initialisation frame of the harness protocol (first
 present frame, 0-based ``init_frame``); an outside tracker should start there from the
@@ -34,7 +35,9 @@ from pathlib import Path
 
 import numpy as np
 
+from sim.safe_output import replacing
 from sim.sequence import open_sequence
+from tracker.grey8 import full_scale, to_grey8
 
 from .boxes import (check_convention, corners_to_xywh, format_boxes, read_boxes, read_times, xywh_to_centers,
                     xywh_to_corners)
@@ -69,7 +72,7 @@ def record_from_boxes(xywh, data, *, tracker_name: str, convention: str, times=N
     f0 = data.init_frame
     rec = {"format": FORMAT, "format_version": FORMAT_VERSION, "tracker": tracker_name,
            "params": {"source": source, "convention": convention}, "params_hash": "",
-           "init": "imported",
+           "init": "imported", "sees": ["intensity-8bit"],  # the exported 8-bit frames
            "sequence": {"id": data.id, "path": str(data.path), "scenario": data.scenario,
                         "seed": data.seed, "n_frames": n, "fingerprint": data.fingerprint},
            "status": "ok", "error": None, "init_frame": f0, "scored_from": f0 + 1,
@@ -135,11 +138,13 @@ def import_results(directory, sequences, *, taken=(), convention: str | None = N
     return out
 
 
-def export_sequence(store, out, *, fmt: str = "otb", seq_id: str | None = None) -> Path:
+def export_sequence(store, out, *, fmt: str = "otb", seq_id: str | None = None, force: bool = False) -> Path:
     """Write a sequence store in the OTB or GOT-10k layout (see the module docstring).
 
-    Returns the output directory. Raises StoreError for a bad store, ValueError for a bad
-    format or an output directory that exists and is not empty.
+    Returns the output directory. The export is written beside ``out`` and put in place
+    when complete (:func:`sim.safe_output.replacing`, with a ``.gmapd`` marker); ``force``
+    replaces an export gmapd wrote, nothing else. Raises StoreError for a bad or corrupt
+    store, ValueError for a bad format, OutputError for an ``out`` it may not replace.
     """
     import cv2
 
@@ -147,36 +152,35 @@ def export_sequence(store, out, *, fmt: str = "otb", seq_id: str | None = None) 
     check_convention(conv)
     seq = open_sequence(store)
     out = Path(out)
-    if out.exists() and any(out.iterdir()):
-        raise ValueError(f"--out: {out} exists and is not empty")
-    inten = np.asarray(seq.array("intensity"), dtype=float)
-    corners = np.asarray(seq.array("corners_px"), dtype=float)
-    present = np.asarray(seq.array("visible")).astype(bool)
-    peak = float(np.nanmax(inten)) if inten.size else 0.0
-    scale = 255.0 / max(peak, 1.0)
-    img_dir = out / "img" if fmt == "otb" else out
-    img_dir.mkdir(parents=True, exist_ok=True)
-    for i, im in enumerate(inten):
-        g8 = np.clip(np.rint(np.nan_to_num(im) * scale), 0, 255).astype(np.uint8)
-        name = f"{i + 1:04d}.png" if fmt == "otb" else f"{i + 1:08d}.png"
-        if not cv2.imwrite(str(img_dir / name), g8):
-            raise ValueError(f"--out: cannot write {img_dir / name}")
-    xywh = corners_to_xywh(corners, conv)
-    xywh[~present] = np.nan
-    (out / ("groundtruth_rect.txt" if fmt == "otb" else "groundtruth.txt")).write_text(format_boxes(xywh))
-    (out / "absence.label").write_text("".join(f"{int(not p)}\n" for p in present))
-    idx = np.flatnonzero(present)
-    sid = seq_id or Path(store).resolve().name
-    meta = {"sequence": sid, "scenario": seq.name, "seed": seq.seed, "n_frames": len(seq),
-            "format": fmt, "box_convention": (
-                "x,y = top-left pixel index, 1-based (OTB); centre = (x + w/2 - 1.5, y + h/2 - 1.5) "
-                "in 0-based pixel-centre coordinates" if fmt == "otb" else
-                "x,y = top-left pixel index, 0-based (GOT-10k); centre = (x + w/2 - 0.5, y + h/2 - 0.5) "
-                "in 0-based pixel-centre coordinates"),
-            "init_frame": int(idx[0]) if idx.size else 0,
-            "intensity_scale": scale, "intensity_unit": "grey = round(detections * intensity_scale)",
-            "pulses_per_frame": seq.scenario.detector.pulses_per_frame,
-            "ifov_deg": seq.ifov_deg,
-            "result_file": (f"<tracker>/{sid}.txt" if fmt == "otb" else f"<tracker>/{sid}/{sid}_001.txt")}
-    (out / "meta.json").write_text(json.dumps(meta, indent=1))
+    inten = seq.array("intensity").astype(float)  # verified against the manifest, before any output
+    corners = seq.array("corners_px").astype(float)
+    present = seq.array("visible").astype(bool)
+    full = full_scale(seq.scenario.detector.pulses_per_frame)
+    scale = 255.0 / full
+    with replacing(out, "export", force=force) as tmp:  # written beside out, put in place when complete
+        img_dir = tmp / "img" if fmt == "otb" else tmp
+        img_dir.mkdir(parents=True, exist_ok=True)
+        for i, im in enumerate(inten):
+            g8 = to_grey8(im, full)
+            name = f"{i + 1:04d}.png" if fmt == "otb" else f"{i + 1:08d}.png"
+            if not cv2.imwrite(str(img_dir / name), g8):
+                raise ValueError(f"--out: cannot write {out / img_dir.relative_to(tmp) / name}")
+        xywh = corners_to_xywh(corners, conv)
+        xywh[~present] = np.nan
+        (tmp / ("groundtruth_rect.txt" if fmt == "otb" else "groundtruth.txt")).write_text(format_boxes(xywh))
+        (tmp / "absence.label").write_text("".join(f"{int(not p)}\n" for p in present))
+        idx = np.flatnonzero(present)
+        sid = seq_id or Path(store).resolve().name
+        meta = {"sequence": sid, "scenario": seq.name, "seed": seq.seed, "n_frames": len(seq),
+                "format": fmt, "box_convention": (
+                    "x,y = top-left pixel index, 1-based (OTB); centre = (x + w/2 - 1.5, y + h/2 - 1.5) "
+                    "in 0-based pixel-centre coordinates" if fmt == "otb" else
+                    "x,y = top-left pixel index, 0-based (GOT-10k); centre = (x + w/2 - 0.5, y + h/2 - 0.5) "
+                    "in 0-based pixel-centre coordinates"),
+                "init_frame": int(idx[0]) if idx.size else 0,
+                "intensity_scale": scale, "intensity_unit": "grey = rint(255 * detections / pulses_per_frame)",
+                "pulses_per_frame": seq.scenario.detector.pulses_per_frame,
+                "ifov_deg": seq.ifov_deg,
+                "result_file": (f"<tracker>/{sid}.txt" if fmt == "otb" else f"<tracker>/{sid}/{sid}_001.txt")}
+        (tmp / "meta.json").write_text(json.dumps(meta, indent=1))
     return out

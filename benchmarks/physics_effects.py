@@ -19,9 +19,10 @@ from pathlib import Path
 import numpy as np
 
 import sim
-from benchmarks import harness
 from sim.scenario import scenario_from_dict, with_overrides
 from sim.simulate import simulate
+
+from . import harness
 
 CONFIGS = [
     ("off", {}),

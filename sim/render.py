@@ -104,7 +104,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import backscatter as haze
-from . import optics, radiometry, targets
+from . import optics, radiometry, sky, targets
 from .atmosphere import extinction_per_m
 from .backend import set_variant
 from .constants import C_M_PER_S
@@ -112,7 +112,6 @@ from .frame import Truth
 from .targets import Part, Target
 from .camera import Camera
 from .pose import apply, pose_matrix
-from .sky import drjit_ops, horizon_sun_cosine, scenario_sky_distribution
 from .truth import make_truth
 
 WINDOW_SIZES_PX = (8, 16, 24, 32, 48, 64, 96, 128, 192, 256, 384, 512)
@@ -269,7 +268,7 @@ class Renderer:
         self.sky_distribution = None
         self._sky_map = None
         if atm.sky_distribution == "cie":
-            self.sky_distribution = scenario_sky_distribution(scenario)
+            self.sky_distribution = sky.scenario_sky_distribution(scenario)
             self._sky_map = self._pixel_sky_map()
         self.backscatter_on = bool(atm.backscatter)
         self.blur_on = optics.blur_enabled(scenario)
@@ -339,7 +338,7 @@ class Renderer:
         """(H, W) float64 radiance of the CIE sky (or the ground) over each pixel."""
         d = self._subpixel_directions()
         sun = np.asarray(self.sky_distribution.sun_direction, float)
-        lum = self.sky_distribution.radiance(d[..., 2], d @ sun, horizon_sun_cosine(d, sun))
+        lum = self.sky_distribution.radiance(d[..., 2], d @ sun, sky.horizon_sun_cosine(d, sun))
         return lum.mean(axis=-1)
 
     def _pixel_overlap(self) -> np.ndarray:
@@ -616,7 +615,14 @@ class Renderer:
         crop = self.scenario.render.crop if crop is None else bool(crop)
         all_verts = np.concatenate(verts)
         window = self._window(np.concatenate([all_verts, *obj_verts]), crop)
-        signal, coverage, range_map, radiance, win, bs = self._render_window(window, motion, seed)
+        signal, coverage, range_map, radiance, win, surfaces = self._render_window(window, motion, seed)
+        if self.blur_on:  # receiver defocus and diffraction, per bin at its range
+            r_bins = self.gate_start_m + (np.arange(self.n_bins) + 0.5) * self.bin_width_m
+            blur_px, airy_px = optics.scenario_blur_px(self.scenario, r_bins)
+            signal = optics.blur_cube(signal, blur_px, airy_px)
+        bs = None
+        if self.backscatter_on:  # every surface hides the haze behind it
+            bs = self._backscatter(*(surfaces if surfaces is not None else (coverage, range_map)))
         background = radiometry.scenario_background_rate_hz(self.scenario, radiance).astype(np.float32)
         truth = self._frame_truth(pose, t_s, all_verts, signal, coverage, range_map)
         obj_xy = obj_rng = None
@@ -691,15 +697,8 @@ class Renderer:
                 any_cov, any_rng = np.zeros((H, W), np.float32), np.full((H, W), np.nan, np.float32)
                 any_cov[ys, xs], any_rng[ys, xs] = any_w
             win = (ox, oy, w, w)
-        if self.blur_on:  # receiver defocus and diffraction, per bin at its range
-            r_bins = self.gate_start_m + (np.arange(K) + 0.5) * self.bin_width_m
-            blur_px, airy_px = optics.scenario_blur_px(self.scenario, r_bins)
-            signal = optics.blur_cube(signal, blur_px, airy_px)
-        bs = None
-        if self.backscatter_on:
-            bs = self._backscatter(coverage if any_cov is None else any_cov,
-                                   range_map if any_rng is None else any_rng)
-        return signal, coverage, range_map, radiance, win, bs
+        surfaces = None if any_cov is None else (any_cov, any_rng)
+        return signal, coverage, range_map, radiance, win, surfaces
 
     def _frame_truth(self, pose: np.ndarray, t_s: float, all_verts: np.ndarray, signal: np.ndarray,
                      coverage: np.ndarray, range_map: np.ndarray) -> Truth:
@@ -864,8 +863,8 @@ class Renderer:
         if self.sky_distribution is None:
             l_sky = dr.opaque(mi.Float, self.sky.sky_radiance)
             l_tgt = rho * l_sky  # uniform dome over the sphere: rho / pi * (pi L_sky)
-        else:  # CIE sky + ground, in the frame the sensor moved into (inv)
-            ops = drjit_ops()
+        else:  # CIE sky + ground (sim.sky), in the frame the sensor moved into (inv)
+            ops = sky.drjit_ops()
             n = dr.select(dr.dot(si.n, ray.d) > 0, -si.n, si.n)  # normal towards the viewer
             dist_sky = self.sky_distribution.opaque(lambda v: dr.opaque(mi.Float, v))
             up = mi.Vector3f(*(dr.opaque(mi.Float, float(c)) for c in inv[:3, :3] @ np.array([0.0, 0.0, 1.0])))
