@@ -100,7 +100,8 @@ def test_long_range_range_panel_shows_its_data_or_says_why(long_range, returns, 
     the reason on the panel."""
     import types
 
-    from benchmarks.figures.common import plt, return_budget
+    from benchmarks.analysis import return_budget
+    from benchmarks.figures.common import plt
     from benchmarks.figures.fig22_24_long_range import _range_panel
 
     f0 = long_range.frames[0]
