@@ -84,7 +84,7 @@ class SensorConfig(_Section):
     optics_transmission: Frac = Field(0.8, description="receiver optics transmission, filter excluded (assumption)")
     filter_bandwidth_nm: float = Field(0.5, gt=0, le=200, description="band-pass filter FWHM [nm] (assumption)")
     filter_transmission: Frac = Field(1.0, description="peak transmission of the band-pass filter, on signal, haze backscatter and background alike (1: an ideal filter, the default; 0.5-0.9 for 0.5-1 nm interference filters)")
-    focus_distance_m: float | None = Field(None, gt=0, description="range the receiver is focused at [m] (inf: focused at infinity); a return from range R is blurred by a disc of angular diameter D |1/R - 1/R_focus| (geometric optics); unset: ideal imaging, no defocus")
+    focus_distance_m: float | None = Field(None, gt=0, allow_inf_nan=True, description="range the receiver is focused at [m] (inf: focused at infinity); a return from range R is blurred by a disc of angular diameter D |1/R - 1/R_focus| (geometric optics); unset: ideal imaging, no defocus")
     diffraction: bool = Field(False, description="blur the signal image with the Airy pattern of the aperture (first zero at 1.22 lambda / D; 13 urad for 100 mm at 1064 nm, 0.03 px); false: no diffraction")
     position_m: Vec3 = (0.0, 0.0, 50.0)
     look_at_m: Vec3 = (0.0, 51.0, 50.0)

@@ -43,12 +43,14 @@ def _float_fields(model):
     return out
 
 
+INF_ALLOWED = {("atmosphere", "visibility_km"),  # inf: no extinction
+               ("sensor", "focus_distance_m")}  # inf: focused at infinity
 CASES = []
 for sec, model in SECTIONS.items():
     for name, kind, n in _float_fields(model):
         for bad in (math.nan, math.inf, -math.inf):
-            if (sec, name) == ("atmosphere", "visibility_km") and bad == math.inf:
-                continue  # inf: no extinction (documented)
+            if (sec, name) in INF_ALLOWED and bad == math.inf:
+                continue  # documented meaning of inf
             value = bad if kind == "scalar" else tuple(bad if i == n - 1 else 1.0 for i in range(n))
             field = f"{sec}.{name}" + ("" if kind == "scalar" else f"[{n - 1}]")
             CASES.append((sec, name, value, field))
