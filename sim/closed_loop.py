@@ -1,4 +1,5 @@
-"""Closed-loop simulation: the tracker's output steers the sensor (``[servo]`` scenarios).
+"""Closed-loop simulation: the tracker's output steers the sensor (``[servo]`` scenarios)
+and/or its range estimate steers the range gate (``detector.gate_mode = "tracker"``).
 
 For frame k, in order (``T`` the frame time, ``t_k = (k + 0.5) T`` its mid-time):
 
@@ -17,6 +18,11 @@ For frame k, in order (``T`` the frame time, ``t_k = (k + 0.5) T`` its mid-time)
    (:func:`sim.servo.pixel_az_el`), the servo's measurement at ``t_k``; the command is
    issued at the frame's end and applied ``latency_s`` later. A frame where the tracker
    reports no target coasts, then holds (:mod:`sim.servo`).
+5. with a tracker-driven gate, the tracker's ``predicted_range_m()`` after frame k goes
+   to the range-gate servo (:class:`sim.range_gate.RangeGateServo`), which sets the gate
+   of frame ``k + gate_latency_frames`` (rendered with it in step 2): the tracking gate
+   centred on the prediction, or the wide acquisition gate while the tracker has no range.
+   Without ``[servo]`` the pointing is the flight's (steps 1 and 4 are skipped).
 
 The store is a normal sequence store (``gmapd bench``, ``track``, ``view`` score it with
 any tracker, open loop on the steered images) with per-frame arrays of the loop added:
@@ -28,6 +34,11 @@ any tracker, open loop on the steered images) with per-frame arrays of the loop 
 ``servo_track_center_px`` (2,)    the in-loop tracker's centre (NaN when it reports none)
 ``servo_track_lost`` () u1        the in-loop tracker reported no target
 ``servo_mode`` () u1              the command issued after the frame: 0 hold, 1 track, 2 coast
+
+and, with a tracker-driven gate (besides the frame's ``gate_start_m`` and ``gate_width_m``):
+
+``gate_locked`` () u1                the frame's gate was the tracking gate (1) or the acquisition gate (0)
+``gate_predicted_range_m`` () [m]    the tracker's predicted range after the frame (NaN: none)
 
 Frames depend on the frames before them, so a closed-loop run is in-process and in
 order (``--workers`` / ``--scheduler``: an error). The same scenario and seed give the
@@ -66,11 +77,17 @@ def servo_specs() -> list[ArraySpec]:
     ]
 
 
+def gate_specs() -> list[ArraySpec]:
+    """The range-gate servo's per-frame arrays (module docstring)."""
+    return [ArraySpec("gate_locked", (), "u1", 0), ArraySpec("gate_predicted_range_m", (), "f8", NAN)]
+
+
 def closed_loop_specs(scn: Scenario) -> list[ArraySpec]:
     """Every per-frame array of a closed-loop store: the frame's and the loop's."""
     from .pipeline import array_specs
 
-    return array_specs(scn) + servo_specs()
+    return (array_specs(scn) + (servo_specs() if scn.servo is not None else [])
+            + (gate_specs() if scn.detector.gate_mode == "tracker" else []))
 
 
 def _cast(specs: dict[str, ArraySpec], data: dict) -> dict[str, np.ndarray]:
@@ -88,7 +105,7 @@ class ClosedLoop:
 
     Parameters
     ----------
-    scn : a scenario with ``servo`` set.
+    scn : a scenario with ``servo`` set or a tracker-driven gate (``scn.loop_tracker``).
     seed : default ``scn.run.seed``.
     """
 
@@ -96,21 +113,24 @@ class ClosedLoop:
         import tracker
 
         from . import flight
+        from .range_gate import RangeGateServo
         from .servo import Servo, az_el
 
-        if scn.servo is None:
-            raise ValueError(f"{scn.name}: servo: the scenario has no [servo] section")
+        if scn.loop_tracker is None:
+            raise ValueError(f"{scn.name}: servo: the scenario has no [servo] section and no tracker-driven gate")
         self.scn = scn
         self.seed = scn.run.seed if seed is None else int(seed)
         self.specs = {s.name: s for s in closed_loop_specs(scn)}
         self.trajectory = flight.trajectory(scn, seed=self.seed)
-        self.tracker = tracker.create(scn.servo.tracker)
+        self.tracker = tracker.create(scn.loop_tracker)
         self.needs_box = bool(getattr(self.tracker, "needs_box", False))
         self.started = False
         s = scn.sensor
         self.angle0 = az_el(np.subtract(s.look_at_m, s.position_m))
         t0 = float(flight.frame_times(scn, frames=1, start=0)[0])
-        self.servo = Servo(scn.servo, self.angle0, frame_time_s=scn.frame_time_s, t0_s=t0)
+        self.servo = None if scn.servo is None else Servo(scn.servo, self.angle0, frame_time_s=scn.frame_time_s, t0_s=t0)
+        self.gate_servo = RangeGateServo(scn.detector) if scn.detector.gate_mode == "tracker" else None
+        self.gate = None  # the gate of the frame being simulated
         self._sim = None
         self.next_index = 0
 
@@ -122,14 +142,18 @@ class ClosedLoop:
             self._sim = FrameSimulator(self.scn, seed=self.seed)
         return self._sim
 
-    def _point(self, index: int) -> tuple[float, np.ndarray]:
-        """Advance the gimbal to frame ``index``'s mid-time; (t_k, look-at point (3,))."""
+    def _point(self, index: int) -> tuple[float, np.ndarray | None]:
+        """Advance the gimbal to frame ``index``'s mid-time and set the frame's gate; (t_k,
+        look-at point (3,), or None without a servo: the flight's pointing)."""
         from .flight import frame_times
         from .servo import look_at_from_az_el
 
         if index != self.next_index:
             raise ValueError(f"index: the closed loop runs frames in order; expected frame {self.next_index}, got {index}")
         t = float(frame_times(self.scn, frames=1, start=index)[0])
+        self.gate = None if self.gate_servo is None else self.gate_servo.gate(index)
+        if self.servo is None:
+            return t, None
         g = self.servo.gimbal
         g.advance(t)
         if np.array_equal(g.angle_deg, self.angle0):
@@ -138,18 +162,10 @@ class ClosedLoop:
             look = look_at_from_az_el(self.scn.sensor, g.angle_deg)
         return t, look
 
-    def _observe(self, index: int, t: float, look: np.ndarray, data: dict) -> dict[str, np.ndarray]:
-        """Run the tracker on the frame, command the servo; the loop's arrays of the frame."""
-        from .servo import pixel_az_el
+    def _observe(self, index: int, t: float, look: np.ndarray | None, data: dict) -> dict[str, np.ndarray]:
+        """Run the tracker on the frame, command the servos; the loop's arrays of the frame."""
+        from .range_gate import predicted_range
 
-        sensor = self.scn.sensor
-        g = self.servo.gimbal
-        out = {"servo_look_at_m": look.copy(), "servo_az_el_deg": g.angle_deg.copy(),
-               "servo_rate_deg_s": g.rate_deg_s.copy()}
-        p = self.trajectory.pose(t).position_m - np.asarray(sensor.position_m, float)
-        b = look - np.asarray(sensor.position_m, float)
-        cos = p @ b / (np.linalg.norm(p) * np.linalg.norm(b))
-        out["servo_offaxis_deg"] = np.asarray(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
         frame = frame_from_arrays(self.scn, index, data)
         state = None
         if self.started:
@@ -160,6 +176,28 @@ class ClosedLoop:
         elif frame.truth.visible:
             state = self.tracker.init(frame, box=np.array(frame.truth.corners_px, float))
             self.started = True
+        out = {}
+        if self.gate_servo is not None:
+            r = self.gate_servo.report(index, predicted_range(self.tracker) if self.started else None)
+            out["gate_locked"] = np.asarray(self.gate.locked, np.uint8)
+            out["gate_predicted_range_m"] = np.asarray(NAN if r is None else r, float)
+        if self.servo is not None:
+            out.update(self._steer(t, look, state))
+        self.next_index = index + 1
+        return _cast(self.specs, out)
+
+    def _steer(self, t: float, look: np.ndarray, state) -> dict[str, np.ndarray]:
+        """Command the pointing servo from the tracker's ``state``; the servo's arrays."""
+        from .servo import pixel_az_el
+
+        sensor = self.scn.sensor
+        g = self.servo.gimbal
+        out = {"servo_look_at_m": look.copy(), "servo_az_el_deg": g.angle_deg.copy(),
+               "servo_rate_deg_s": g.rate_deg_s.copy()}
+        p = self.trajectory.pose(t).position_m - np.asarray(sensor.position_m, float)
+        b = look - np.asarray(sensor.position_m, float)
+        cos = p @ b / (np.linalg.norm(p) * np.linalg.norm(b))
+        out["servo_offaxis_deg"] = np.asarray(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
         center = None
         if state is not None and not state.lost and state.center_px is not None:
             c = np.asarray(state.center_px, float)
@@ -169,15 +207,14 @@ class ClosedLoop:
         out["servo_track_center_px"] = center.copy() if center is not None else np.full(2, NAN)
         out["servo_track_lost"] = np.asarray(center is None, np.uint8)
         out["servo_mode"] = np.asarray(MODES[mode], np.uint8)
-        self.next_index = index + 1
-        return _cast(self.specs, out)
+        return out
 
     def step(self, index: int) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray] | None]:
         """Simulate frame ``index`` (the next one) with the servo's pointing, track it and
         command the servo; returns the store arrays (frame's and loop's) and the events."""
         t, look = self._point(index)
         sim = self.simulator
-        data, events = sim.finish(index, sim.render(index, look_at_m=look))
+        data, events = sim.finish(index, sim.render(index, look_at_m=look, gate=self.gate))
         data = _cast(self.specs, data)
         data.update(self._observe(index, t, look, data))
         return data, events
@@ -192,6 +229,12 @@ class ClosedLoop:
             The replay differs from the store (other software or a damaged store).
         """
         t, look = self._point(index)
+        if self.gate is not None:
+            got_gate = {"gate_start_m": np.asarray(self.gate.start_m, float), "gate_width_m": np.asarray(self.gate.width_m, float)}
+            for k, v in got_gate.items():
+                if not np.array_equal(np.asarray(stored[k]), v):
+                    raise StoreError(f"frame {index}: replaying the closed loop to resume gives a different {k} than "
+                                     f"the store holds (made by other software?); use --force to start again")
         got = self._observe(index, t, look, stored)
         for k, v in got.items():
             if not np.array_equal(np.asarray(stored[k]), v, equal_nan=v.dtype.kind == "f"):
@@ -245,7 +288,7 @@ def _run(writer: SequenceWriter, loop: ClosedLoop, scn: Scenario, todo: range, p
     from rich.console import Console
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
-    cols = (TextColumn(f"simulate {scn.name} (closed loop, {scn.servo.tracker})"), BarColumn(), MofNCompleteColumn(),
+    cols = (TextColumn(f"simulate {scn.name} (closed loop, {scn.loop_tracker})"), BarColumn(), MofNCompleteColumn(),
             TimeElapsedColumn(), TimeRemainingColumn())
     with Progress(*cols, console=Console(file=sys.stderr), transient=False) as bar:
         task = bar.add_task("frames", total=scn.run.frames, completed=scn.run.frames - len(todo))

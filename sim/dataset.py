@@ -135,7 +135,7 @@ def make_dataset(spec_path, out, *, workers: int | None = None, scheduler: str |
     drawn = draw(spec)  # validates every scenario before anything is written
     if workers or scheduler:  # a closed-loop sequence cannot run on Dask: say so before writing any
         for k, (name, values, scn) in enumerate(drawn):
-            if scn.servo is not None:
+            if scn.loop_tracker is not None:
                 raise ValueError(f"dataset {spec['name']}, sequence {k} (scene {values['scene']}): servo: a closed-loop "
                                  f"scene runs in order in one process (each frame's pointing depends on the tracker's "
                                  f"output on the frames before it); drop --workers/--scheduler")

@@ -31,10 +31,12 @@ def array_specs(scn: Scenario) -> list[ArraySpec]:
     ``[[objects]]`` (distractors, clutter; the arrays above are the primary target's) add
     ``objects_center_px`` (n_objects, 2) projected origin of each object [px] and
     ``objects_range_m`` (n_objects,) its distance from the sensor [m], in ``[[objects]]``
-    order.
+    order. A tracker-driven gate (``detector.gate_mode = "tracker"``) adds
+    ``gate_width_m`` () [m], the frame's gate length (its histogram holds the gate's
+    ``round(gate_width_m / bin)`` first bins of the store's ``store_bins``; the rest are 0).
     """
     n = scn.sensor.pixels
-    k = scn.detector.n_bins
+    k = scn.detector.store_bins
     return [
         ArraySpec("intensity", (n, n), "f4", 0),
         ArraySpec("range_m", (n, n), "f4", NAN),
@@ -52,7 +54,8 @@ def array_specs(scn: Scenario) -> list[ArraySpec]:
         ArraySpec("time_s", (), "f8", NAN),
         ArraySpec("gate_start_m", (), "f8", NAN),
     ] + ([ArraySpec("objects_center_px", (len(scn.objects), 2), "f8", NAN),
-          ArraySpec("objects_range_m", (len(scn.objects),), "f8", NAN)] if scn.objects else [])
+          ArraySpec("objects_range_m", (len(scn.objects),), "f8", NAN)] if scn.objects else []) + (
+        [ArraySpec("gate_width_m", (), "f8", NAN)] if scn.detector.gate_mode == "tracker" else [])
 
 
 FRAME_STREAM = 0x46524D45  # "FRME": spawn key of the per-frame detector streams
@@ -124,13 +127,18 @@ def _rig_rotation(sensor, look_at_m) -> np.ndarray:
 @dataclass(frozen=True)
 class RenderedFrame:
     """What :meth:`FrameSimulator.render` hands to :meth:`FrameSimulator.finish`:
-    frame ``index``, its mid-time ``time_s`` [s], the gate start ``gate_start_m`` [m] and
-    the renderer's :class:`sim.render.RenderResult`."""
+    frame ``index``, its mid-time ``time_s`` [s], its range gate (:class:`sim.range_gate.Gate`)
+    and the renderer's :class:`sim.render.RenderResult` (rendered over the store's
+    ``store_bins``; the gate's first ``gate.n_bins`` go to the detector)."""
 
     index: int
     time_s: float
-    gate_start_m: float
+    gate: object
     result: object
+
+    @property
+    def gate_start_m(self) -> float:
+        return self.gate.start_m
 
 
 class FrameSimulator:
@@ -148,9 +156,10 @@ class FrameSimulator:
     rotating the target (and the scene's other objects, ``[[objects]]``) about the sensor
     into the sensor's initial frame (the laser rides with the sensor and the overcast sky is
     isotropic; for a clear sky the sun direction is kept fixed relative to the sensor,
-    an error of the pointing change, a few degrees at most). The gate follows the true
-    range when ``detector.gate_tracking`` (centred on it), else stays at
-    ``detector.gate_start_m``.
+    an error of the pointing change, a few degrees at most). The range gate is
+    :mod:`sim.range_gate`'s: fixed at ``detector.gate_start_m``, centred on the true range
+    (``gate_mode = "oracle-truth"``), or given by the caller (``gate_mode = "tracker"``:
+    the closed loop's range-gate servo, :mod:`sim.closed_loop`).
     """
 
     def __init__(self, scn: Scenario, *, seed: int | None = None):
@@ -165,25 +174,45 @@ class FrameSimulator:
         self.object_trajectories = object_trajectories(scn, self.seed)
         self.renderer = Renderer(scn, self.target)
         self.detector = Detector(scn.detector, scn.sensor.pixels, seed=self.seed)
+        self._detectors = {self.detector.n_bins: self.detector}
         self.times = None
 
-    def gate_start_m(self, true_range_m: float) -> float:
+    def detector_for(self, n_bins: int):
+        """The detector with a gate of ``n_bins`` TDC bins (the same defect map: it is
+        drawn from the seed alone); its background per gate is ``n_bins`` bins' worth."""
+        d = self._detectors.get(int(n_bins))
+        if d is None:
+            from .detector import Detector
+
+            cfg = self.scn.detector.model_copy(update={"gate_width_m": int(n_bins) * self.scn.detector.bin_width_m})
+            d = self._detectors[int(n_bins)] = Detector(cfg, self.scn.sensor.pixels, seed=self.seed)
+        return d
+
+    def gate(self, true_range_m: float):
+        """The gate of an open-loop frame (:class:`sim.range_gate.Gate`): fixed, or the
+        oracle's on ``true_range_m`` [m]."""
+        from .range_gate import fixed_gate, oracle_gate
+
         det = self.scn.detector
-        if det.gate_tracking:
-            return max(0.0, float(true_range_m) - det.gate_width_m / 2)
-        return det.gate_start_m
+        if det.gate_mode == "oracle-truth":
+            return oracle_gate(det, true_range_m)
+        if det.gate_mode == "tracker":
+            raise ValueError(f"{self.scn.name}: detector.gate_mode: 'tracker' gates are set by the closed loop's "
+                             f"range-gate servo (sim.closed_loop), not in an open-loop frame")
+        return fixed_gate(det)
 
     def frame(self, index: int) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray] | None]:
         """Arrays of frame ``index`` (names as :func:`array_specs`) and its raw events
         (events mode) or None."""
         return self.finish(index, self.render(index))
 
-    def render(self, index: int, *, look_at_m=None) -> RenderedFrame:
+    def render(self, index: int, *, look_at_m=None, gate=None) -> RenderedFrame:
         """First stage of :meth:`frame`: pose, gate and the renderer's photons (Mitsuba).
 
         ``look_at_m`` (3,) [m]: point the sensor there for this frame instead of the
         flight's pointing (the closed-loop servo, :mod:`sim.closed_loop`); the truth is
-        then in that sensor's image."""
+        then in that sensor's image. ``gate`` (:class:`sim.range_gate.Gate`): this frame's
+        range gate (the range-gate servo's); default :meth:`gate`."""
         from .flight import frame_times
 
         scn = self.scn
@@ -204,8 +233,9 @@ class FrameSimulator:
             objs = [np.array(tr.pose(t).matrix, float) for tr in self.object_trajectories]
             if moved:
                 objs = [rig @ o for o in objs]
-        gate = self.gate_start_m(pose.range_m)
-        res = self.renderer.render(m, t_s=t, seed=render_seed(self.seed, index), gate_start_m=gate,
+        if gate is None:
+            gate = self.gate(pose.range_m)
+        res = self.renderer.render(m, t_s=t, seed=render_seed(self.seed, index), gate_start_m=gate.start_m,
                                    object_poses=objs)
         return RenderedFrame(int(index), t, gate, res)
 
@@ -219,7 +249,10 @@ class FrameSimulator:
             raise ValueError(f"rendered: holds frame {rendered.index}, not frame {index}")
         scn, det = self.scn, self.scn.detector
         t, gate, res = rendered.time_s, rendered.gate_start_m, rendered.result
-        out = self.detector.sample(res.signal_photons, res.background_rate_hz, frame_rng(self.seed, index))
+        k_gate, k_store = rendered.gate.n_bins, det.store_bins
+        detector = self.detector_for(k_gate)
+        signal = res.signal_photons if k_gate == res.signal_photons.shape[-1] else res.signal_photons[..., :k_gate]
+        out = detector.sample(signal, res.background_rate_hz, frame_rng(self.seed, index))
         hist = out.histogram
         gate_start_s = 2 * gate / C_M_PER_S
         rng_img = reconstruct.range_image(hist, pulses=det.pulses_per_frame, bin_width_s=det.tdc_bin_s,
@@ -229,9 +262,9 @@ class FrameSimulator:
         data = {
             "intensity": reconstruct.intensity(hist).astype(np.float32),
             "range_m": rng_img.astype(np.float32),
-            "signal_photons": self.detector.expected_signal_pe(res.signal_photons),
-            "background_pe": self.detector.expected_background_pe(res.background_rate_hz),
-            "histogram": hist,
+            "signal_photons": detector.expected_signal_pe(signal),
+            "background_pe": detector.expected_background_pe(res.background_rate_hz),
+            "histogram": hist if k_gate == k_store else np.pad(hist, ((0, 0), (0, 0), (0, k_store - k_gate))),
             "coverage": tr.coverage.astype(np.float32),
             "range_map_m": tr.range_map_m.astype(np.float32),
             "center_px": np.asarray(tr.center_px, float),
@@ -243,6 +276,8 @@ class FrameSimulator:
             "time_s": np.asarray(t, float),
             "gate_start_m": np.asarray(gate, float),
         }
+        if det.gate_mode == "tracker":
+            data["gate_width_m"] = np.asarray(rendered.gate.width_m, float)
         if res.objects_center_px is not None:
             data["objects_center_px"] = np.asarray(res.objects_center_px, float)
             data["objects_range_m"] = np.asarray(res.objects_range_m, float)

@@ -247,7 +247,7 @@ class Renderer:
         sen, las, det, atm = scenario.sensor, scenario.laser, scenario.detector, scenario.atmosphere
         self.camera = Camera.from_sensor(sen)
         self.pixels = sen.pixels
-        self.n_bins = det.n_bins
+        self.n_bins = det.store_bins  # the widest gate (a tracker-driven gate: acquisition); a frame uses its first bins
         self.bin_width_m = C_M_PER_S * det.tdc_bin_s / 2
         self.sigma_ext_per_m = extinction_per_m(atm.visibility_km, las.wavelength_nm)
         self.sky = radiometry.scenario_sky(scenario)

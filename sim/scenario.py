@@ -129,7 +129,31 @@ class DetectorConfig(_Section):
     crosstalk_probability: float = Field(0.02, ge=0, lt=0.25, description="probability that a firing pixel fires each 4-neighbour in the same pulse (assumption)")
     pulses_per_frame: int = Field(200, ge=1, le=1_000_000, description="M laser pulses accumulated into one frame")
     mode: Literal["histogram", "events"] = Field("histogram", description="sampling: frame histograms, or raw per-pulse events")
-    gate_tracking: bool = Field(False, description="centre the gate on the target's true range each frame (a range-gate servo); gate_start_m is then ignored")
+    gate_mode: Literal["fixed", "tracker", "oracle-truth"] = Field("fixed", description="where the range gate is: 'fixed' at gate_start_m for every frame; 'tracker' a range-gate servo on the in-loop tracker's predicted range (sim.range_gate: the acquisition gate from gate_start_m, acquisition_gate_width_m long, until the tracker reports a range, then a gate_width_m gate centred on it, gate_latency_frames later; reopened on loss); 'oracle-truth' centred on the target's TRUE range each frame, an oracle no real sensor has (the leaderboard marks it)")
+    gate_tracking: bool | None = Field(None, description="deprecated: true is gate_mode = 'oracle-truth' (read so, with a DeprecationWarning); false or unset: gate_mode decides")
+    acquisition_gate_width_m: float | None = Field(None, gt=0, description="gate_mode 'tracker': length of the acquisition gate from gate_start_m [m], opened until the tracker reports a range and again on loss (cover the scene's range uncertainty; background grows with it); unset: gate_width_m")
+    gate_latency_frames: int = Field(1, ge=1, le=100, description="gate_mode 'tracker': the gate of frame k is set from the tracker's prediction after frame k - gate_latency_frames (1: the next frame, the least a causal servo can do)")
+    gate_tracker: str | None = Field(None, description="gate_mode 'tracker': registered tracker whose predicted_range_m() drives the gate (tracker.names()); with a [servo] it must be servo.tracker (one tracker in the loop); unset: servo.tracker")
+
+    _omit_if_default: ClassVar[frozenset[str]] = frozenset(
+        {"gate_mode", "gate_tracking", "acquisition_gate_width_m", "gate_latency_frames", "gate_tracker"})
+
+    @model_validator(mode="before")
+    @classmethod
+    def _migrate_gate_tracking(cls, data):
+        """``gate_tracking = true`` (deprecated) is read as ``gate_mode = "oracle-truth"``."""
+        if isinstance(data, dict) and data.get("gate_tracking") is True:
+            mode = data.get("gate_mode", "oracle-truth")
+            if mode != "oracle-truth":
+                raise ValueError(f"gate_tracking: true (deprecated: the oracle gate) conflicts with gate_mode = {mode!r}; remove gate_tracking")
+            import warnings
+
+            warnings.warn("detector.gate_tracking = true is deprecated: it is the oracle gate on the target's true range; "
+                          "write detector.gate_mode = \"oracle-truth\" (or \"tracker\" for a range-gate servo)",
+                          DeprecationWarning, stacklevel=2)
+            data = {k: v for k, v in data.items() if k != "gate_tracking"}
+            data["gate_mode"] = "oracle-truth"
+        return data
 
     @property
     def tdc_bin_s(self) -> float:
@@ -144,6 +168,24 @@ class DetectorConfig(_Section):
     def gate_start_s(self) -> float:
         return 2 * self.gate_start_m / C_M_PER_S
 
+    @property
+    def bin_width_m(self) -> float:
+        """Range extent of one TDC bin, c dt / 2 [m]."""
+        return C_M_PER_S * self.tdc_bin_s / 2
+
+    @property
+    def acquisition_bins(self) -> int:
+        """TDC bins of the acquisition gate (gate_mode 'tracker'; else ``n_bins``)."""
+        if self.gate_mode != "tracker" or self.acquisition_gate_width_m is None:
+            return self.n_bins
+        return int(round(self.acquisition_gate_width_m / self.bin_width_m))
+
+    @property
+    def store_bins(self) -> int:
+        """TDC bins of a stored histogram: the widest gate's (a narrower gate's frame
+        fills the first bins; its ``gate_width_m`` says how many)."""
+        return max(self.n_bins, self.acquisition_bins)
+
     @model_validator(mode="after")
     def _gate_holds_bins(self):
         bin_m = C_M_PER_S * self.tdc_bin_s / 2
@@ -151,6 +193,20 @@ class DetectorConfig(_Section):
             raise ValueError(f"gate_width_m: gate shorter than one TDC bin ({bin_m:.4g} m), got {self.gate_width_m}")
         if self.n_bins > 100_000:
             raise ValueError(f"gate_width_m: gate holds {self.n_bins} TDC bins, more than 100000")
+        if self.gate_mode == "tracker":
+            if self.acquisition_gate_width_m is not None and self.acquisition_gate_width_m < bin_m:
+                raise ValueError(f"acquisition_gate_width_m: gate shorter than one TDC bin ({bin_m:.4g} m), got {self.acquisition_gate_width_m}")
+            if self.acquisition_bins > 100_000:
+                raise ValueError(f"acquisition_gate_width_m: gate holds {self.acquisition_bins} TDC bins, more than 100000")
+        else:
+            for name in ("acquisition_gate_width_m", "gate_tracker"):
+                if getattr(self, name) is not None:
+                    raise ValueError(f"{name}: only used with gate_mode = 'tracker' (gate_mode is {self.gate_mode!r})")
+        if self.gate_tracker is not None:
+            import tracker  # registry of the trackers (imported only for a tracker-driven gate)
+
+            if self.gate_tracker not in tracker.names():
+                raise ValueError(f"gate_tracker: unknown tracker {self.gate_tracker!r}; known: {', '.join(tracker.names())}")
         return self
 
 
@@ -299,13 +355,29 @@ class Scenario(_Section):
     @model_validator(mode="after")
     def _cross_checks(self):
         period_m = C_M_PER_S / self.laser.repetition_hz / 2
-        gate_end = self.detector.gate_start_m + self.detector.gate_width_m
+        det = self.detector
+        gate_end = det.gate_start_m + max(det.gate_width_m, det.store_bins * det.bin_width_m)
         if gate_end > period_m:
             raise ValueError(f"detector.gate_width_m: gate ends at {gate_end:.1f} m, beyond the unambiguous range {period_m:.1f} m of laser.repetition_hz")
         name = _pointing_field(self.flight)
         if self.servo is not None and name is not None:
             raise ValueError(f"servo: cannot be combined with flight.{name} (the servo steers the sensor); remove one of them")
+        if det.gate_mode == "tracker":
+            if self.servo is None and det.gate_tracker is None:
+                raise ValueError("detector.gate_tracker: gate_mode 'tracker' needs the tracker whose range drives the gate (or a [servo] with its tracker)")
+            if self.servo is not None and det.gate_tracker not in (None, self.servo.tracker):
+                raise ValueError(f"detector.gate_tracker: {det.gate_tracker!r} differs from servo.tracker {self.servo.tracker!r}: one tracker runs in the loop")
         return self
+
+    @property
+    def loop_tracker(self) -> str | None:
+        """The registered tracker that runs in the closed loop (``servo.tracker``, or
+        ``detector.gate_tracker`` for a tracker-driven gate), or None: open loop."""
+        if self.servo is not None:
+            return self.servo.tracker
+        if self.detector.gate_mode == "tracker":
+            return self.detector.gate_tracker
+        return None
 
 
 _REQUIRED = ("sensor", "laser", "detector", "atmosphere", "target")

@@ -38,7 +38,9 @@ def frame_from_arrays(scn: Scenario, index: int, data) -> Frame:
     here, so they see the same Frame. ``data["histogram"]`` is read on each access to
     ``frame.histogram``, not here, and not kept (a tracker's :class:`tracker.base.FrameView`
     keeps it for the frame it is tracking). ``gate_start_m`` missing (older stores) or not
-    finite (a frame not written): ``scn.detector.gate_start_m``."""
+    finite (a frame not written): ``scn.detector.gate_start_m``. A tracker-driven gate's
+    frame (``gate_width_m`` stored) gives the histogram of its own gate: the first
+    ``round(gate_width_m / bin)`` bins of the stored ones."""
     det = scn.detector
     coverage = data["coverage"]
     truth = Truth(
@@ -49,10 +51,16 @@ def frame_from_arrays(scn: Scenario, index: int, data) -> Frame:
     gate_start = float(data["gate_start_m"]) if "gate_start_m" in data else det.gate_start_m
     if not np.isfinite(gate_start):
         gate_start = det.gate_start_m
+    histogram = lambda: data["histogram"]  # noqa: E731 (read on each access)
+    if "gate_width_m" in data:
+        width = float(data["gate_width_m"])
+        if np.isfinite(width) and round(width / det.bin_width_m) < det.store_bins:
+            k = max(1, int(round(width / det.bin_width_m)))
+            histogram = lambda: data["histogram"][..., :k]  # noqa: E731
     return Frame(
         index=int(index), time_s=float(data["time_s"]), intensity=data["intensity"], range_m=data["range_m"],
         signal_photons=data["signal_photons"], background_pe=data["background_pe"],
-        histogram=lambda: data["histogram"], truth=truth, ifov_deg=scn.sensor.fov_deg / scn.sensor.pixels,
+        histogram=histogram, truth=truth, ifov_deg=scn.sensor.fov_deg / scn.sensor.pixels,
         pulses=det.pulses_per_frame, gate_start_m=gate_start, bin_width_m=C_M_PER_S * det.tdc_bin_s / 2,
         extras={k: data[k] for k in EXTRAS if k in data},
     )

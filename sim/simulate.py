@@ -50,7 +50,7 @@ def simulate(scn: Scenario, out, *, frames: int | None = None, seed: int | None 
         scn = with_overrides(scn, **over)
     if workers is not None and workers < 1:
         raise ValueError(f"workers: must be >= 1, got {workers}")
-    if scn.servo is not None:  # closed loop: frames depend on each other (sim.closed_loop)
+    if scn.loop_tracker is not None:  # closed loop: frames depend on each other (sim.closed_loop)
         from .closed_loop import simulate_closed_loop
 
         return simulate_closed_loop(scn, out, workers=workers, scheduler=scheduler, client=client,

@@ -16,6 +16,15 @@ intensity array is accepted too: no histogram, no range, and without an explicit
 particular never ``frame.truth``. Every sensor quantity a tracker uses comes from the
 frame: no tracker holds a sensor constant.
 
+Predicted range (optional)
+--------------------------
+A tracker that estimates the target's range may define ``predicted_range_m() -> float |
+None``: its prediction [m] of the target's range in the *next* frame, asked after each
+``init``/``update``; None when it has no range (not locked, lost, or never measured).
+The closed loop's range-gate servo (``detector.gate_mode = "tracker"``,
+:mod:`sim.range_gate`) centres the next gate on it; a tracker without the method leaves
+the gate at the acquisition gate.
+
 Boxes
 -----
 ``box`` (for trackers that need a first box) is either
@@ -300,7 +309,8 @@ class Tracker:
     """Base class: subclasses implement :meth:`init` and :meth:`update`.
 
     Class attributes: ``name`` (registry name, set by :func:`register`) and
-    ``needs_box`` (True when :meth:`init` requires a first box).
+    ``needs_box`` (True when :meth:`init` requires a first box). Optional method:
+    ``predicted_range_m()`` (module docstring, "Predicted range"); the base class has none.
     """
 
     name: str = ""

@@ -149,6 +149,15 @@ class ImprovedMeanShift(Tracker):
                 return self._measure(f, regs[0], self.center, rho)
         return self._acquire(f, bg)  # lost: search the whole frame again
 
+    def predicted_range_m(self) -> float | None:
+        """The range [m] for the next frame (contract, :mod:`tracker.base`): the last
+        Eq. 28 range (the range image at the centroid pixel, :func:`tracker.size.target_range`),
+        held constant (no range rate is estimated), while the target is tracked; None
+        when lost or never ranged."""
+        if self.center is None or self.last_range is None or not np.isfinite(self.last_range):
+            return None
+        return float(self.last_range)
+
     # -- steps -------------------------------------------------------------------------
     def _acquire(self, f: FrameView, bg: Background, within=None) -> TrackState:
         self.model, self.center = None, None

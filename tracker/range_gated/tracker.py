@@ -207,6 +207,15 @@ class RangeGatedTracker(Tracker):
             return self._search(f, gh, None)
         return self._track(f, gh)
 
+    def predicted_range_m(self) -> float | None:
+        """The range [m] for the next frame (contract, :mod:`tracker.base`): the range
+        filter's one-step prediction ``R + vR`` (:class:`~tracker.range_gated.filter.RangeFilter`)
+        while a track is held (coasting included); None without a track or a range."""
+        if self.kf is None or self.rf is None:
+            return None
+        r = float(self.rf.x[0] + self.rf.x[1])
+        return r if math.isfinite(r) and r > 0 else None
+
     # -- fallback ------------------------------------------------------------------------
     def _sync_fallback(self, st: TrackState) -> None:
         """Keep the (x, y, R) track in step with the intensity-only tracker's output."""
