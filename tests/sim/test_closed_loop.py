@@ -12,7 +12,7 @@ from sim.store import manifest
 SCENE = {
     "name": "cross60",
     "sensor": {"position_m": [0.0, 0.0, 50.0], "look_at_m": [0.0, 51.0, 50.0]},
-    "laser": {}, "detector": {"gate_tracking": True}, "atmosphere": {},
+    "laser": {}, "detector": {"gate_mode": "oracle-truth"}, "atmosphere": {},
     "target": {"model": "elf4"},
     "render": {"spp": 4},
     "flight": {"kind": "waypoints", "waypoints_m": [[0.0, 60.0, 50.0], [3.0, 60.0, 50.5]], "speed_m_s": 5.0},

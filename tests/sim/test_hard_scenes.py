@@ -18,7 +18,7 @@ def test_hard_scenes_and_suite_load():
         scn = catalog.load(name)
         assert scn.objects and scn.description
         det = scn.detector
-        assert det.gate_tracking and det.gate_width_m == 30.0
+        assert det.gate_mode == "oracle-truth" and det.gate_width_m == 30.0
         # every object starts inside the 30 m gate centred on the tracked drone
         from sim.pipeline import object_trajectories
         from sim.flight import trajectory
