@@ -200,6 +200,7 @@ class SequenceData:
     shape: tuple[int, int]
     attributes: dict = field(default_factory=dict)  # name -> (N,) labels, see leaderboard
     designated: bool = False       # other objects in the scene: every tracker gets the first box
+    gate: str = "fixed"            # the range gate: "fixed", "tracker (NAME)" or "oracle" (benchmarks.leaderboard.gate_label)
 
     @property
     def n_frames(self) -> int:
@@ -234,7 +235,7 @@ def load_sequence(path, *, seq_id: str | None = None) -> SequenceData:
     arr = {k: seq.array(k) for k in (
         "intensity", "signal_photons", "background_pe", "coverage", "center_px", "corners_px",
         "true_range_m", "size_body_m", "size_deployed_m", "visible", "time_s")}
-    from .leaderboard import frame_attributes
+    from .leaderboard import frame_attributes, gate_label
 
     present = arr["visible"].astype(bool)
     attrs = frame_attributes(
@@ -249,7 +250,7 @@ def load_sequence(path, *, seq_id: str | None = None) -> SequenceData:
         size_body_m=arr["size_body_m"].astype(float),
         size_deployed_m=arr["size_deployed_m"].astype(float),
         present=present, shape=tuple(arr["intensity"].shape[1:3]), attributes=attrs,
-        designated="objects_center_px" in frames[0].extras)
+        designated="objects_center_px" in frames[0].extras, gate=gate_label(seq.scenario))
 
 
 # ---------------------------------------------------------------------- running

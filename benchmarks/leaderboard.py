@@ -34,6 +34,14 @@ Attributes (per frame, from the truth in the store; present scored frames only)
               medium 1-10, high >= 10.
 Per attribute value the frames are pooled over all sequences: precision at 2 px,
 average overlap (mean IoU), success AUC and mean CLE over those frames.
+
+Range gate
+----------
+Each scenario's ``gate`` column says where its range gate was (:mod:`sim.range_gate`):
+``fixed``, ``tracker (NAME)`` (a range-gate servo on the in-loop tracker NAME's predicted
+range) or ``oracle`` (centred on the target's true range each frame: an oracle no real
+sensor has). A note under the tables counts the oracle-gated sequences: their scores are
+upper bounds of what a tracker does behind a real range-gate servo.
 """
 from __future__ import annotations
 
@@ -92,6 +100,25 @@ PROTOCOL = (
     "The initialisation frame is not scored. Means over seeds (per scenario) or over "
     "sequences (overall) with 95 % percentile-bootstrap intervals."
 )
+
+
+ORACLE_GATE_NOTE = (
+    "gate oracle: the range gate was centred on the target's TRUE range every frame "
+    "(detector.gate_mode = \"oracle-truth\"), which no real sensor can do; scores on those "
+    "sequences are upper bounds. tracker (NAME): a range-gate servo on tracker NAME's "
+    "predicted range (wide acquisition gate until it has a range); fixed: a gate at a stated range."
+)
+
+
+def gate_label(scn) -> str:
+    """The leaderboard's label of a scenario's range gate: ``fixed``, ``tracker (NAME)``
+    or ``oracle``."""
+    det = scn.detector
+    if det.gate_mode == "oracle-truth":
+        return "oracle"
+    if det.gate_mode == "tracker":
+        return f"tracker ({scn.loop_tracker})"
+    return "fixed"
 
 
 # ------------------------------------------------------------------ frame attributes
@@ -273,7 +300,8 @@ def build(results: list[dict], sequences: list[SequenceData], *, suite: str = "c
             if not (init_of.get(name) == "designated" and r["init"] == "none"):
                 init_of[name] = r["init"]
         recs[(name, sid)] = r
-    seq_rows = [{"id": d.id, "scenario": d.scenario, "seed": d.seed, "n_frames": d.n_frames,
+    gate_of = {d.scenario: d.gate for d in sequences}
+    seq_rows = [{"id": d.id, "scenario": d.scenario, "seed": d.seed, "gate": d.gate, "n_frames": d.n_frames,
                  "n_present": int(d.present.sum()), "init_frame": d.init_frame,
                  "path": str(d.path)} for d in sequences]
     per_seq, crashed = [], []
@@ -304,7 +332,7 @@ def build(results: list[dict], sequences: list[SequenceData], *, suite: str = "c
         for name in names:
             rows = [r for r in per_seq if r["tracker"] == name and r["scenario"] == scn]
             ok = [r for r in rows if r["status"] == "ok"]
-            entry = {"tracker": name, "scenario": scn, "n_seeds": len(rows), "n_ok": len(ok),
+            entry = {"tracker": name, "scenario": scn, "gate": gate_of[scn], "n_seeds": len(rows), "n_ok": len(ok),
                      "n_crashed": sum(r["status"] == "crashed" for r in rows),
                      "n_missing": sum(r["status"] == "missing" for r in rows)}
             for m in AGGREGATED:
@@ -375,7 +403,16 @@ def build(results: list[dict], sequences: list[SequenceData], *, suite: str = "c
         "trackers": names, "sequences": seq_rows, "per_sequence": per_seq,
         "per_scenario": per_scn, "overall": overall, "attributes": attributes,
         "curves": curves, "crashed": crashed,
+        "oracle_gated_sequences": sum(d.gate == "oracle" for d in sequences),
     })
+
+
+def oracle_note(board: dict) -> str | None:
+    """The note under the tables when oracle-gated sequences are in the board, else None."""
+    n = board.get("oracle_gated_sequences", 0)
+    if not n:
+        return None
+    return f"{n} of {len(board['sequences'])} sequences are oracle-gated (gate = oracle). {ORACLE_GATE_NOTE}"
 
 
 # --------------------------------------------------------------------------- output
@@ -415,7 +452,7 @@ def overall_rows(board: dict) -> tuple[list[str], list[list[str]]]:
 
 
 def scenario_rows(board: dict) -> tuple[list[str], list[list[str]]]:
-    head = ["scenario", "tracker", "seeds"] + [lab for _, lab in HEADLINE]
+    head = ["scenario", "gate", "tracker", "seeds"] + [lab for _, lab in HEADLINE]
     rank = {e["tracker"]: e["rank"] for e in board["overall"]}
     rows = []
     for e in sorted(board["per_scenario"], key=lambda e: (e["scenario"], rank.get(e["tracker"], 0))):
@@ -424,7 +461,7 @@ def scenario_rows(board: dict) -> tuple[list[str], list[list[str]]]:
             seeds += f" ({e['n_crashed']} crashed)"
         cells = ["crashed" if e["n_ok"] == 0 and e["n_crashed"] else _cell(e, m)
                  for m, _ in HEADLINE]
-        rows.append([e["scenario"], e["tracker"], seeds] + cells)
+        rows.append([e["scenario"], e.get("gate", "fixed"), e["tracker"], seeds] + cells)
     return head, rows
 
 
@@ -456,8 +493,11 @@ def to_markdown(board: dict) -> str:
     out = [f"# Leaderboard: suite `{board['suite']}`", "", board["protocol"], "",
            "## Overall (mean over sequences, 95 % bootstrap CI)", "", _md_table(*overall_rows(board)),
            "", "## By scenario (mean over seeds, 95 % bootstrap CI)", "",
-           _md_table(*scenario_rows(board)), "",
-           "## By attribute (present scored frames pooled over sequences)", ""]
+           _md_table(*scenario_rows(board)), ""]
+    note = oracle_note(board)
+    if note:
+        out += [f"*{note}*", ""]
+    out += ["## By attribute (present scored frames pooled over sequences)", ""]
     for attr, a in board["attributes"].items():
         out += [f"### {a['title']}", "", _md_table(*attribute_rows(board, attr)), ""]
     if board["crashed"]:
@@ -539,7 +579,7 @@ def print_table(board: dict, console=None) -> None:
     def mean_only(cell: str) -> str:
         return cell.split(" [")[0]
 
-    n_fixed = {0: 5, 1: 3}
+    n_fixed = {0: 5, 1: 4}
     for k, (title, (head, rows)) in enumerate((
             (f"Leaderboard - suite {board['suite']} (mean over sequences; 95 % CIs in leaderboard.md)",
              overall_rows(board)),
@@ -550,6 +590,9 @@ def print_table(board: dict, console=None) -> None:
         for r in rows:
             t.add_row(*(r[:n_fixed[k]] + [mean_only(c) for c in r[n_fixed[k]:]]))
         console.print(t)
+    note = oracle_note(board)
+    if note:
+        console.print(note, markup=False, highlight=False, soft_wrap=True)
     console.print(board["protocol"], markup=False, highlight=False)
     console.print(board["rules"], markup=False, highlight=False, soft_wrap=True)
     for c in board["crashed"]:

@@ -8,7 +8,7 @@ import html
 import re
 from pathlib import Path
 
-from .leaderboard import attribute_rows, overall_rows, scenario_rows
+from .leaderboard import attribute_rows, oracle_note, overall_rows, scenario_rows
 
 _CSS = """
 body { font-family: system-ui, sans-serif; margin: 24px; color: #222; max-width: 1400px; }
@@ -72,6 +72,7 @@ def render(board: dict, *, plots=(), figures=(), claims=None) -> str:
         _table(*overall_rows(board), "overall"),
         "<h2>By scenario</h2><p>Mean over seeds with 95 % bootstrap interval.</p>",
         _table(*scenario_rows(board), "scenario"),
+        *([f"<p class=\"note\" id=\"oracle-gate\">{html.escape(oracle_note(board))}</p>"] if oracle_note(board) else []),
         "<h2>By attribute</h2><p>Present scored frames pooled over sequences: "
         "precision at 2 px / average overlap (frames).</p>",
     ]

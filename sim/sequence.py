@@ -25,7 +25,7 @@ EXTRAS = ("objects_center_px", "objects_range_m")  # per-frame arrays that go to
 
 FRAME_ARRAYS = ("time_s", "intensity", "range_m", "signal_photons", "background_pe", "coverage",
                 "range_map_m", "center_px", "corners_px", "true_range_m", "size_body_m",
-                "size_deployed_m", "visible", "gate_start_m")
+                "size_deployed_m", "visible", "gate_start_m", "gate_width_m")
 """The per-frame arrays a Frame is built from, besides ``histogram`` and :data:`EXTRAS`."""
 
 
