@@ -1,4 +1,12 @@
-"""The ``gmapd`` command line (typer). Bad input exits 2 with one ``error: ...`` line."""
+"""The ``gmapd`` command line (typer). Bad input exits 2 with one ``error: ...`` line.
+
+Each command imports what it runs in its body (function-local imports of the project's own
+modules, kept for start-up). ``python -X importtime -c "import
+benchmarks.app.cli"`` takes 0.2-0.3 s (typer); importing ``sim``, ``tracker`` and the rest
+of ``benchmarks`` at the top would add 3-9 s (trimesh, zarr, scipy.special, cv2, measured
+the same way on ``import benchmarks.bench``) to every command, ``gmapd --help``,
+``gmapd scenes`` and ``gmapd trackers`` included.
+"""
 from __future__ import annotations
 
 import json
@@ -24,37 +32,94 @@ def _input_errors():
     return (ScenarioError, StoreError, BackendError, InputError, FileNotFoundError)
 
 
+def _click_modules() -> list:
+    """The exception modules of the click that typer runs on: ``click`` itself (typer < 0.24)
+    and the copy typer vendors as ``typer._click`` (later typer; its exceptions are not
+    click's classes). Both are looked up so that either resolution of the pin works."""
+    import importlib
+
+    mods = []
+    for name in ("typer._click.exceptions", "click.exceptions"):
+        try:
+            mods.append(importlib.import_module(name))
+        except ImportError:
+            pass
+    return mods
+
+
+def _usage_error(exc: BaseException) -> int | None:
+    """Report a click/typer usage error (bad option, missing argument, bad value, unknown
+    command) as one ``error:`` line and the usage hint on stderr; its exit status (2), or
+    None when ``exc`` is no such error."""
+    mods = _click_modules()
+    if any(isinstance(exc, m.UsageError) for m in mods):
+        print(f"error: {exc.format_message()}", file=sys.stderr)
+        ctx = getattr(exc, "ctx", None)
+        if ctx is not None:
+            print(ctx.get_usage(), file=sys.stderr)
+            if ctx.command.get_help_option(ctx) is not None:
+                print(f"Try '{ctx.command_path} {ctx.help_option_names[0]}' for help.", file=sys.stderr)
+        return 2
+    if any(isinstance(exc, m.ClickException) for m in mods):
+        print(f"error: {exc.format_message()}", file=sys.stderr)
+        return exc.exit_code
+    return None
+
+
+def _is_abort(exc: BaseException) -> bool:
+    return isinstance(exc, typer.Abort) or any(isinstance(exc, m.Abort) for m in _click_modules() if hasattr(m, "Abort"))
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Console-script entry point."""
+    """Console-script entry point: the command's exit status. User errors exit 2 with one
+    ``error: ...`` line on stderr (usage errors add the usage hint), never a traceback."""
+    args = sys.argv[1:] if argv is None else list(argv)
+    if not args:  # the same on every click: the help, then the error line
+        group = typer.main.get_command(app)
+        print(group.get_help(typer.Context(group, info_name="gmapd")), file=sys.stderr)
+        print("error: missing command (the commands are listed above)", file=sys.stderr)
+        return 2
     try:
-        rv = app(args=argv, standalone_mode=False)
+        rv = app(args=args, prog_name="gmapd", standalone_mode=False)
         if isinstance(rv, int) and rv:
             return rv
     except _input_errors() as exc:
         print(f"error: {exc}", file=sys.stderr)
-        return _exit(2)
+        return 2
     except ValueError as exc:  # validation errors raised by library functions on user input
         print(f"error: {exc}", file=sys.stderr)
-        return _exit(2)
+        return 2
+    except (NotADirectoryError, IsADirectoryError, PermissionError) as exc:  # an output path the user gave
+        print(f"error: {exc.filename}: {exc.strerror.lower()}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print("error: interrupted", file=sys.stderr)
-        return _exit(130)
+        return 130
     except SystemExit as exc:
-        return _exit(exc.code if isinstance(exc.code, int) else 0)
-    except Exception as exc:  # click usage errors
-        import click
-
-        if isinstance(exc, click.exceptions.UsageError):
-            print(f"error: {exc.format_message()}", file=sys.stderr)
-            return _exit(2)
-        if isinstance(exc, click.exceptions.Abort):
-            return _exit(1)
+        return exc.code if isinstance(exc.code, int) else 0
+    except Exception as exc:  # click/typer usage errors, an abort
+        code = _usage_error(exc)
+        if code is not None:
+            return code
+        if _is_abort(exc):
+            print("error: aborted", file=sys.stderr)
+            return 1
         raise
-    return _exit(0)
+    return 0
 
 
-def _exit(code: int) -> int:
-    return code
+def _out_path(path: Path | None, option: str = "--out", *, directory: bool = False) -> Path | None:
+    """``path`` if it can be written: none of its parents may be an existing file, nor
+    ``path`` itself where it names a ``directory``."""
+    if path is not None:
+        if directory and Path(path).exists() and not Path(path).is_dir():
+            raise InputError(f"{option}: {path} is a file, not a directory")
+        for parent in Path(path).parents:
+            if parent.exists():
+                if not parent.is_dir():
+                    raise InputError(f"{option}: {parent} is a file, not a directory (in {path})")
+                break
+    return path
 
 
 @app.command()
@@ -68,13 +133,17 @@ def simulate(
     resume: bool = typer.Option(False, "--resume", help="continue an interrupted store"),
     force: bool = typer.Option(False, "--force", help="overwrite an existing store"),
     quiet: bool = typer.Option(False, "--quiet", help="no progress bar"),
+    yes: bool = typer.Option(False, "--yes", help="run even if the estimate says it takes over an hour"),
 ):
     """Simulate a scenario into a sequence store."""
-    from sim import catalog
-    from sim.simulate import simulate as run_sim
+    from benchmarks.simulation import simulate as run_sim
+    from sim import catalog, workload
+    from sim.scenario import with_overrides
 
     scn = catalog.load(scenario)
-    out = out or Path("runs") / scn.name
+    out = _out_path(out or Path("runs") / scn.name, directory=True)
+    over = {k: v for k, v in (("run.frames", frames), ("run.seed", seed)) if v is not None}
+    workload.check([with_overrides(scn, **over) if over else scn], workers=workers, yes=yes)
     seq = run_sim(scn, out, frames=frames, seed=seed, workers=workers, scheduler=scheduler,
                   resume=resume, force=force, progress=not quiet)
     print(f"wrote {len(seq)} frames to {out}")
@@ -124,8 +193,7 @@ def demo(out: Path = typer.Option(Path("gmapd-out"), "--out", help="output direc
     figures and HTML report under ./gmapd-out/, print the leaderboard."""
     from benchmarks.app.demo import run_demo
 
-    run_demo(out, suite=suite)
-
+    run_demo(_out_path(out, directory=True), suite=suite)
 
 
 # --- benchmark commands (benchmarks/): bench, track, view, export -------------------------
@@ -154,6 +222,7 @@ def bench(
     sequence: Optional[list[Path]] = typer.Option(None, "--sequence", help="benchmark this store instead of a suite (repeatable)"),
     force: bool = typer.Option(False, "--force", help="rerun (tracker, sequence) pairs already finished"),
     quiet: bool = typer.Option(False, "--quiet", help="no progress lines"),
+    wide: bool = typer.Option(False, "--wide", help="print every leaderboard column (default: those that fit 100 columns; all are in the files)"),
 ):
     """Run trackers on a suite (simulating missing sequences); write the leaderboard,
     figures and HTML report into --out and print the leaderboard."""
@@ -161,13 +230,15 @@ def bench(
 
     if frames is not None and frames < 2:
         raise InputError(f"--frames: must be >= 2, got {frames}")
+    _out_path(out, directory=True)
+    _out_path(data, "--data", directory=True)
     res = benchmarks.run(suite=suite, trackers=trackers, out=out, seeds=_int_list(seeds, "--seeds"),
                          frames=frames, sequences=sequence or None, data=data, import_dir=import_dir,
-                         force=force, progress=not quiet)
+                         force=force, progress=not quiet, wide=wide)
     if quiet:
         from benchmarks.leaderboard import print_table
 
-        print_table(res.board)
+        print_table(res.board, wide=wide)
     print(f"wrote {res.files['md']}, {res.files['csv']}, {res.files['json']}"
           + (f", {res.files['report']}" if "report" in res.files else ""))
 
@@ -178,11 +249,12 @@ def track(directory: Path = typer.Argument(..., help="sequence store"),
           out: Optional[Path] = typer.Option(None, "--out", help="result JSON (default ./<store>-<tracker>.json); an OTB .txt is written beside it")):
     """Run one tracker over a sequence store (one pass) and write its result file."""
     from benchmarks import harness
-    from benchmarks.importer import format_boxes, result_boxes_xywh
+    from benchmarks.boxes import format_boxes, result_boxes_xywh
 
+    _out_path(out)
     spec = harness.resolve_trackers([tracker_name])[0]
     data = harness.load_sequence(directory)
-    out = out or Path(f"{data.id}-{spec.name}.json")
+    out = _out_path(out or Path(f"{data.id}-{spec.name}.json"))
     rec = harness.track_sequence(spec, data)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.with_suffix(".txt").write_text(format_boxes(result_boxes_xywh(rec, convention="otb")))
@@ -218,6 +290,7 @@ def view(directory: Path = typer.Argument(..., help="sequence store"),
         raise InputError("--tracker and --result: give one of them")
     if panels < 1:
         raise InputError(f"--panels: must be >= 1, got {panels}")
+    _out_path(out)
     data = harness.load_sequence(directory)
     intensity = np.stack([f.intensity for f in data.frames])
     rec = None
@@ -240,6 +313,7 @@ def export(directory: Path = typer.Argument(..., help="sequence store"),
     frames (intensity, range, truth, transient)."""
     if fmt not in ("otb", "got10k", "exr"):
         raise InputError(f"--format: must be otb, got10k or exr, got {fmt!r}")
+    _out_path(out, directory=True)
     if fmt == "exr":
         from sim.export_exr import export_exr
 
@@ -259,11 +333,18 @@ def dataset(spec: Path = typer.Argument(..., help="dataset spec TOML (see scenes
             scheduler: Optional[str] = typer.Option(None, "--scheduler", help="address of a Dask scheduler"),
             resume: bool = typer.Option(False, "--resume", help="keep finished sequences, resume a partial one"),
             force: bool = typer.Option(False, "--force", help="overwrite an existing dataset"),
-            quiet: bool = typer.Option(False, "--quiet", help="no progress bars")):
+            quiet: bool = typer.Option(False, "--quiet", help="no progress bars"),
+            yes: bool = typer.Option(False, "--yes", help="run even if the estimate says it takes over an hour")):
     """Draw N sequences from the spec's distributions and simulate them, with a dataset card."""
-    from sim.dataset import make_dataset
+    from benchmarks.simulation import loop_tracker
+    from sim import workload
+    from sim.dataset import draw, load_spec, make_dataset
 
-    card = make_dataset(spec, out, workers=workers, scheduler=scheduler, resume=resume, force=force, progress=not quiet)
+    _out_path(out, directory=True)
+    workload.check([scn for _, _, scn in draw(load_spec(spec))], workers=workers, yes=yes)
+
+    card = make_dataset(spec, out, loop_tracker=loop_tracker, workers=workers, scheduler=scheduler,
+                        resume=resume, force=force, progress=not quiet)
     print(f"wrote {len(card['sequences'])} sequences and {out / 'dataset.md'}")
 
 
@@ -281,6 +362,8 @@ def figures(out: Path = typer.Option(Path("gmapd-out"), "--out", help="output di
 
     if frames is not None and frames < 2:
         raise InputError(f"--frames: must be >= 2, got {frames}")
+    _out_path(out, directory=True)
+    _out_path(data, "--data", directory=True)
     names = [n.strip() for n in only.split(",") if n.strip()] if only else None
     res = draw_all(out, suite=suite, cache_dir=data, frames=frames, seeds=_int_list(seeds, "--seeds"),
                    only=names, progress=not quiet)
@@ -304,6 +387,7 @@ def perf(out: Optional[Path] = typer.Option(None, "--out", help="write every ben
     """Run every performance benchmark (benchmarks/perf) and print one table of the goals."""
     from benchmarks.perf import suite
 
+    _out_path(out)
     counts = _int_list(memory, "--memory")
     if counts is not None and (len(counts) != 2 or min(counts) < 1):
         raise InputError(f"--memory: expected two positive frame counts N1,N2, got {memory!r}")

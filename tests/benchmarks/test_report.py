@@ -83,13 +83,55 @@ def test_report_renders_in_headless_chromium(bench_out, tmp_path):
     assert (a < 128).mean() > 0.01
 
 
+_PROBE = """<script>
+window.addEventListener('load', () => {
+  const nb = [...document.querySelectorAll('span.nb')];
+  const out = document.createElement('pre'); out.id = 'probe';
+  out.textContent = JSON.stringify({
+    n_nb: nb.length, wrapped: nb.filter(s => s.getClientRects().length > 1).map(s => s.textContent),
+    page: [document.documentElement.scrollWidth, window.innerWidth],
+    wide: Object.fromEntries([...document.querySelectorAll('div.wide')].map(d => [d.firstChild.className, [d.scrollWidth, d.clientWidth]])),
+    imgs_out: [...document.images].filter(i => i.getBoundingClientRect().right > window.innerWidth + 1).length});
+  (window.parent === window ? document.body : window.parent.document.body).appendChild(out);
+});
+</script>"""
+
+
+@pytest.mark.parametrize("width", [390, 1280])
+def test_report_reads_on_a_phone_and_a_laptop(bench_out, tmp_path, width):
+    """The viewport tag; at a phone's 390 px and at 1280 px no confidence interval wraps
+    inside its cell, the page never scrolls sideways (a wide table scrolls in its own box)
+    and no image overflows."""
+    import json
+
+    _need_chromium()
+    html = bench_out.files["report"].read_text()
+    assert '<meta name="viewport" content="width=device-width, initial-scale=1">' in html
+    page = tmp_path / "probe.html"
+    page.write_text(html.replace("</body>", _PROBE + "</body>"))
+    # headless Chromium's window is at least 500 px wide: a 390 px iframe gives the phone's viewport
+    frame = tmp_path / "phone.html"
+    frame.write_text(f'<!DOCTYPE html><html><body style="margin:0"><iframe src="{page.name}" '
+                     f'style="width:{width}px;height:900px;border:0"></iframe></body></html>')
+    r = _chromium("--allow-file-access-from-files", f"--window-size={max(width, 500) + 20},900",
+                  "--virtual-time-budget=5000", "--dump-dom", frame.as_uri())
+    assert r.returncode == 0, r.stderr[-2000:]
+    m = re.search(r'<pre id="probe">([^<]*)</pre>', r.stdout)
+    assert m, r.stdout[-2000:]
+    got = json.loads(m.group(1))
+    assert got["page"][1] == width
+    assert got["n_nb"] > 20 and got["wrapped"] == []
+    assert got["page"][0] <= width and got["imgs_out"] == 0
+    if width < 500:  # the overall table is wider than a phone: it scrolls in its box, not the page
+        sw, cw = got["wide"]["overall"]
+        assert sw > cw
+
+
 @pytest.mark.parametrize("suffix", [".png", ".gif", ".mp4"])
 def test_cli_view(drawn, cli, tmp_path, suffix):
     store = drawn("drawn-s0", n_frames=10, absent=(4,))
     out = tmp_path / f"view{suffix}"
     r = cli("view", store, "--out", out, "--tracker", "oracle")
-    if suffix == ".mp4" and r.returncode == 2 and "cannot write MP4" in r.stderr:
-        pytest.skip("this OpenCV build has no MP4 writer")
     assert r.returncode == 0, r.stderr
     assert out.is_file() and out.stat().st_size > 1000
     if suffix == ".gif":
@@ -103,3 +145,56 @@ def test_cli_view(drawn, cli, tmp_path, suffix):
             assert im.size[0] > 600
     r = cli("view", store, "--out", tmp_path / "v.bmp")
     assert r.returncode == 2 and "suffix must be" in r.stderr
+
+
+_PLAY_PAGE = """<!DOCTYPE html><html><body><pre id="out">pending</pre>
+<video id="v" muted playsinline preload="auto" src="%s"></video>
+<script>
+const v = document.getElementById('v'), out = document.getElementById('out');
+v.addEventListener('error', () => { out.textContent = 'error ' + (v.error && v.error.code); });
+v.addEventListener('loadeddata', () => {
+  const c = document.createElement('canvas'); c.width = v.videoWidth; c.height = v.videoHeight;
+  const g = c.getContext('2d'); g.drawImage(v, 0, 0);
+  const d = g.getImageData(0, 0, c.width, c.height).data;
+  let s = 0, red = 0;
+  for (let i = 0; i < d.length; i += 4) { s += d[i] + d[i+1] + d[i+2]; if (d[i] > 150 && d[i+1] < 100) red++; }
+  out.textContent = JSON.stringify({readyState: v.readyState, duration: v.duration, videoWidth: v.videoWidth,
+    videoHeight: v.videoHeight, mean: s / (d.length / 4 * 3), red: red});
+});
+</script></body></html>"""
+
+
+def test_view_mp4_is_h264_that_chromium_plays(drawn, cli, tmp_path):
+    """`gmapd view --out x.mp4` writes H.264 (yuv420p, even size, index first) and headless
+    Chromium decodes it: ready, its duration and size, and the first frame's pixels
+    (its mean level and the red tracker box as PyAV decodes them)."""
+    import json
+
+    import av
+
+    store = drawn("drawn-s0", n_frames=10, absent=(4,))
+    out = tmp_path / "view.mp4"
+    r = cli("view", store, "--out", out, "--tracker", "oracle")
+    assert r.returncode == 0, r.stderr
+    head = out.read_bytes()[:4096]
+    assert head[4:8] == b"ftyp" and b"moov" in head  # +faststart: the index before the data
+    with av.open(str(out)) as c:
+        st = c.streams.video[0]
+        assert st.codec_context.name == "h264" and st.pix_fmt == "yuv420p"
+        assert (st.width, st.height) == (384, 384) and st.width % 2 == 0 == st.height % 2
+        first = next(c.decode(st)).to_ndarray(format="rgb24").astype(float)
+        red = int(((first[..., 0] > 150) & (first[..., 1] < 100)).sum())
+        n = 1 + sum(1 for _ in c.decode(st))
+    assert n == 10
+    _need_chromium()
+    page = tmp_path / "play.html"
+    page.write_text(_PLAY_PAGE % out.name)
+    r = _chromium("--allow-file-access-from-files", "--virtual-time-budget=10000", "--dump-dom", page.as_uri())
+    assert r.returncode == 0, r.stderr[-2000:]
+    m = re.search(r'<pre id="out">([^<]*)</pre>', r.stdout)
+    assert m and m.group(1).startswith("{"), (m and m.group(1), r.stderr[-2000:])
+    got = json.loads(m.group(1))
+    assert got["readyState"] >= 2 and got["videoWidth"] == 384 and got["videoHeight"] == 384
+    assert got["duration"] == pytest.approx(10 / 12.0, abs=0.05)
+    assert got["mean"] == pytest.approx(first.mean(), abs=1.5)
+    assert red > 50 and got["red"] == pytest.approx(red, rel=0.2)

@@ -87,7 +87,6 @@ def test_gate_tracking_true_is_the_oracle_with_a_deprecation_warning():
     (dict(gate_tracking=True, gate_mode="fixed"), "gate_tracking"),
     (dict(gate_mode="fixed", acquisition_gate_width_m=60.0), "acquisition_gate_width_m"),
     (dict(gate_mode="oracle-truth", gate_tracker="range-gated"), "gate_tracker"),
-    (dict(gate_mode="tracker", gate_tracker="no-such"), "gate_tracker"),
     (dict(gate_mode="tracker"), "detector.gate_tracker"),
     (dict(gate_mode="tracker", gate_tracker="range-gated", gate_latency_frames=0), "gate_latency_frames"),
     (dict(gate_mode="tracker", gate_tracker="range-gated", acquisition_gate_width_m=-1.0), "acquisition_gate_width_m"),
@@ -177,8 +176,7 @@ def loop_frames():
     scn = scenario_from_dict({**SCENE, "run": {"frames": 6, "seed": 1}, "detector": dict(
         gate_mode="tracker", gate_tracker="range-gated", gate_start_m=45.0, acquisition_gate_width_m=60.0,
         gate_latency_frames=1)})
-    loop = ClosedLoop(scn)
-    loop.tracker = ScriptedRange(SCRIPT)
+    loop = ClosedLoop(scn, ScriptedRange(SCRIPT))
     return scn, [loop.step(k)[0] for k in range(6)]
 
 
@@ -215,12 +213,22 @@ def test_reader_frame_has_the_gate_bins(loop_frames):
     assert frame_from_arrays(scn, 2, frames[2]).histogram.shape[-1] == scn.detector.n_bins
 
 
+def test_an_unknown_gate_tracker_is_named():
+    from benchmarks.simulation import loop_tracker
+
+    scn = scene(gate_mode="tracker", gate_tracker="no-such")
+    with pytest.raises(ScenarioError, match="detector.gate_tracker: unknown tracker 'no-such'"):
+        loop_tracker(scn)
+    assert loop_tracker(scene(gate_mode="tracker", gate_tracker="range-gated")).name == "range-gated"
+
+
 def test_a_tracker_without_a_range_leaves_the_acquisition_gate():
+    import tracker
     from sim.closed_loop import ClosedLoop
 
     scn = scenario_from_dict({**SCENE, "run": {"frames": 3, "seed": 1}, "detector": dict(
         gate_mode="tracker", gate_tracker="meanshift", gate_start_m=45.0, acquisition_gate_width_m=60.0)})
-    loop = ClosedLoop(scn)
+    loop = ClosedLoop(scn, tracker.create("meanshift"))
     assert not hasattr(loop.tracker, "predicted_range_m")
     for k in range(3):
         loop._point(k)
