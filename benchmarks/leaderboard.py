@@ -447,7 +447,7 @@ def print_table(board: dict, console=None, *, wide: bool = False) -> None:
         _print_rich_table(console, "By scenario (mean over seeds)", head, rows, 4, None, width)
         return _print_notes(console, board, width)
     for scenario, gate in dict.fromkeys((r[0], r[1]) for r in rows):  # narrow: one table per scenario, its name the title
-        _print_rich_table(console, f"{scenario} (gate {gate}; mean over seeds)", head[2:],
+        _print_rich_table(console, f"{scenario} (mean over seeds; gate {gate})", head[2:],
                           [r[2:] for r in rows if r[0] == scenario], 2, ("tracker", "seeds") + labels, width)
     _print_notes(console, board, width)
 

@@ -13,6 +13,7 @@ import sim
 from benchmarks import figures
 from benchmarks import analysis, metrics
 from benchmarks.analysis import as_data
+from benchmarks.simulation import simulate
 from benchmarks.figures import common
 
 HOVER_FRAMES = 4
@@ -29,7 +30,7 @@ def stores(tmp_path_factory):
     out = {}
     for scene, n in (("elf4_hover_100m", HOVER_FRAMES), ("elf4_long_range", LONG_FRAMES)):
         path = data / f"{scene}-s0"
-        sim.simulate(catalog.load(scene), path, frames=n, seed=0, progress=False)
+        simulate(catalog.load(scene), path, frames=n, seed=0, progress=False)  # elf4_long_range: closed loop (its range gate)
         out[scene] = path
     out["data"] = data
     return out

@@ -164,7 +164,7 @@ def test_terminal_table_fits_100_columns_and_wide_prints_every_column(drawn, tk,
         assert label in tables, label
     for label in ("lock m", "in view", "on tgt", "size<25mm"):
         assert label not in tables, label
-    assert "elf4_recede_100m_1500m_10kw (mean over seeds)" in tables and " crash " in tables and "Absent frames" in text
+    assert "elf4_recede_100m_1500m_10kw (mean over seeds; gate" in tables and " crash " in tables and "Absent frames" in text
     assert "leaderboard.md/.csv/.json" in tables
     wide = printed(wide=True)
     assert max(len(line) for line in wide.splitlines()) > leaderboard.TERMINAL_COLUMNS

@@ -71,7 +71,7 @@ def test_frames_from_whole_reads_are_the_frames_of_seq_i_and_read_histograms_laz
 
 
 def test_beyond_700_m_the_target_covers_at_most_one_pixel(tmp_path):
-    seq = simulate(sim.load_scenario("scenes/elf4_long_range.toml"), tmp_path / "lr", frames=1, progress=False)
+    seq = simulate(sim.load_scenario("scenes/elf4_long_range_oracle_gate.toml"), tmp_path / "lr", frames=1, progress=False)
     f = seq[0]
     assert f.truth.range_m >= 700
     assert 0 < f.truth.coverage.sum() <= 1.0
