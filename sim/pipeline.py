@@ -12,6 +12,7 @@ from . import flight, reconstruct, targets
 from .camera import Camera
 from .constants import C_M_PER_S
 from .detector import Detector
+from .range_gate import fixed_gate, oracle_gate
 from .render import Renderer
 from .scenario import Scenario, ScenarioError
 from .store import ArraySpec
@@ -173,8 +174,6 @@ class FrameSimulator:
         drawn from the seed alone); its background per gate is ``n_bins`` bins' worth."""
         d = self._detectors.get(int(n_bins))
         if d is None:
-            from .detector import Detector
-
             cfg = self.scn.detector.model_copy(update={"gate_width_m": int(n_bins) * self.scn.detector.bin_width_m})
             d = self._detectors[int(n_bins)] = Detector(cfg, self.scn.sensor.pixels, seed=self.seed)
         return d
@@ -182,8 +181,6 @@ class FrameSimulator:
     def gate(self, true_range_m: float):
         """The gate of an open-loop frame (:class:`sim.range_gate.Gate`): fixed, or the
         oracle's on ``true_range_m`` [m]."""
-        from .range_gate import fixed_gate, oracle_gate
-
         det = self.scn.detector
         if det.gate_mode == "oracle-truth":
             return oracle_gate(det, true_range_m)
