@@ -36,9 +36,18 @@ from pathlib import Path
 
 import numpy as np
 
+from tracker.base import SEES
+
 from . import metrics
 from .attributes import ATTRIBUTES, attribute_values
 from .harness import INIT_LABELS, SequenceData, jsonable, prediction_arrays, score
+
+
+def sees_label(sees) -> str:
+    """``"intensity + range + histogram"`` for a result's ``sees`` list; ``?`` when unknown."""
+    if not sees:
+        return "?"
+    return " + ".join(SEES.get(k, k) for k in sees)
 from .stats import bootstrap_mean_ci
 
 HEADLINE = (
@@ -46,13 +55,14 @@ HEADLINE = (
     ("cle_mean_px", "CLE px"), ("state_accuracy", "SA"),
     ("size_under_25mm_body", "size<25mm"), ("lock_range_m", "lock m"),
     ("in_view_fraction", "in view"), ("on_target_fraction", "on tgt"), ("fps", "FPS"),
+    ("io_ms", "I/O ms"),
 )
 AGGREGATED = (
     "cle_mean_px", "cle_median_px", "precision_2px", "norm_precision_auc", "success_auc",
     "average_overlap", "success_rate_50", "size_err_w_body_mm", "size_err_h_body_mm",
     "size_under_25mm_body", "size_err_w_deployed_mm", "size_err_h_deployed_mm",
     "size_under_25mm_deployed", "state_accuracy", "lock_range_m", "in_view_fraction",
-    "on_target_fraction", "fps",
+    "on_target_fraction", "fps", "io_ms",
 )
 PROTOCOL = (
     "One-pass evaluation (OPE). Each tracker is initialised on the first frame where the "
@@ -62,7 +72,12 @@ PROTOCOL = (
     "the true first box (the target designated); the oracle replays the truth (an "
     "upper-bound reference, not a tracker). "
     "The initialisation frame is not scored. Means over seeds (per scenario) or over "
-    "sequences (overall) with 95 % percentile-bootstrap intervals."
+    "sequences (overall) with 95 % percentile-bootstrap intervals. "
+    "'sees' is what a tracker reads of a frame: the intensity (detections per pixel), its "
+    "8-bit image (grey = rint(255 x detections / pulses), for OpenCV's and outside "
+    "trackers), the range image, the TDC histogram. FPS is the tracker's own init/update "
+    "on a frame already in memory; 'I/O ms' is the time per frame spent before it, reading "
+    "the histogram from the store and converting the frame to the tracker's input."
 )
 
 
@@ -140,6 +155,7 @@ def build(results: list[dict], sequences: list[SequenceData], *, suite: str = "c
     by_id = {d.id: d for d in sequences}
     names: list[str] = []
     init_of: dict[str, str] = {}
+    sees_of: dict[str, list] = {}
     recs: dict[tuple[str, str], dict] = {}
     for r in results:
         sid = r["sequence"]["id"]
@@ -153,6 +169,8 @@ def build(results: list[dict], sequences: list[SequenceData], *, suite: str = "c
             # (other objects in view) is labelled "designated"
             if not (init_of.get(name) == "designated" and r["init"] == "none"):
                 init_of[name] = r["init"]
+        if r.get("sees") and (name not in sees_of or r["status"] == "ok"):
+            sees_of[name] = r["sees"]
         recs[(name, sid)] = r
     gate_of = {d.scenario: d.gate for d in sequences}
     seq_rows = [{"id": d.id, "scenario": d.scenario, "seed": d.seed, "gate": d.gate, "n_frames": d.n_frames,
@@ -206,6 +224,7 @@ def build(results: list[dict], sequences: list[SequenceData], *, suite: str = "c
             status = "crashed" if n_cr == len(rows) else ", ".join(parts)
         entry = {"tracker": name, "init": init_of.get(name, "none"),
                  "init_label": INIT_LABELS.get(init_of.get(name, "none"), init_of.get(name)),
+                 "sees": sees_of.get(name), "sees_label": sees_label(sees_of.get(name)),
                  "status": status, "n_sequences": len(rows), "n_ok": len(ok),
                  "n_crashed": n_cr, "n_missing": n_mi}
         for m in AGGREGATED:
@@ -276,6 +295,8 @@ def fmt_ci(c: dict | None, digits: int = 3) -> str:
 def _digits(metric: str) -> int:
     if metric.endswith("_range_m"):
         return 0
+    if metric == "io_ms":
+        return 2
     return 1 if metric == "fps" else (2 if metric.endswith("_px") or metric.endswith("_mm") else 3)
 
 
@@ -287,11 +308,11 @@ def _cell(e: dict, metric: str) -> str:
 
 def overall_rows(board: dict) -> tuple[list[str], list[list[str]]]:
     """Header and string cells of the overall table (shared by md, rich and HTML)."""
-    head = ["rank", "tracker", "init", "status", "seqs"] + [lab for _, lab in HEADLINE]
+    head = ["rank", "tracker", "init", "sees", "status", "seqs"] + [lab for _, lab in HEADLINE]
     rows = []
     for e in board["overall"]:
         ok = e["status"] != "crashed"
-        rows.append([str(e["rank"]), e["tracker"], e["init_label"], e["status"],
+        rows.append([str(e["rank"]), e["tracker"], e["init_label"], e.get("sees_label", "?"), e["status"],
                      f"{e['n_ok']}/{e['n_sequences']}"]
                     + [_cell(e, m) if ok else "crashed" for m, _ in HEADLINE])
     return head, rows
@@ -359,7 +380,7 @@ def to_csv(board: dict) -> str:
     cols = []
     for m in AGGREGATED:
         cols += [m, f"{m}_low", f"{m}_high", f"{m}_n"]
-    w.writerow(["tracker", "scenario", "rank", "init", "status", "n_sequences", "n_ok", "n_crashed"] + cols)
+    w.writerow(["tracker", "scenario", "rank", "init", "sees", "status", "n_sequences", "n_ok", "n_crashed"] + cols)
 
     def vals(e):
         out = []
@@ -369,12 +390,12 @@ def to_csv(board: dict) -> str:
         return out
 
     for e in board["overall"]:
-        w.writerow([e["tracker"], "ALL", e["rank"], e["init"], e["status"], e["n_sequences"],
+        w.writerow([e["tracker"], "ALL", e["rank"], e["init"], " ".join(e.get("sees") or []), e["status"], e["n_sequences"],
                     e["n_ok"], e["n_crashed"]] + vals(e))
     rank = {e["tracker"]: e for e in board["overall"]}
     for e in board["per_scenario"]:
         o = rank[e["tracker"]]
-        w.writerow([e["tracker"], e["scenario"], o["rank"], o["init"],
+        w.writerow([e["tracker"], e["scenario"], o["rank"], o["init"], " ".join(o.get("sees") or []),
                     "ok" if e["n_ok"] == e["n_seeds"] else f"ok {e['n_ok']}/{e['n_seeds']}",
                     e["n_seeds"], e["n_ok"], e["n_crashed"]] + vals(e))
     return buf.getvalue()
@@ -440,7 +461,7 @@ def print_table(board: dict, console=None, *, wide: bool = False) -> None:
     more = "" if wide else "; every column in leaderboard.md/.csv/.json, gmapd bench --wide prints them"
     head, rows = overall_rows(board)
     _print_rich_table(console, f"Leaderboard - suite {board['suite']} (mean over sequences; 95 % CIs in "
-                      f"leaderboard.md{more})", head, rows, 5, None if wide else ("rank", "tracker", "seqs") + labels,
+                      f"leaderboard.md{more})", head, rows, 6, None if wide else ("rank", "tracker", "seqs") + labels,
                       width)
     head, rows = scenario_rows(board)
     if wide:
@@ -465,7 +486,8 @@ def _print_rich_table(console, title: str, head, rows, n_fixed: int, keep: tuple
         rows = [[c.split(" (")[0] if h in ("seeds", "seqs") else ("crash" if c == "crashed" else c)
                  for h, c in zip(head, r)] for r in rows]
     t = Table(title=title, box=box.SIMPLE_HEAD, pad_edge=False)
-    n_names = sum(1 for h in head if h in ("rank", "tracker", "seqs", "seeds", "scenario", "init", "status"))
+    n_names = sum(1 for h in head if h in ("rank", "tracker", "seqs", "seeds", "scenario", "init", "sees",
+                                           "status"))
     for j, h in enumerate(head):
         if j < n_names or keep is None:
             t.add_column(h, overflow="fold")
@@ -485,4 +507,4 @@ def _print_notes(console, board: dict, width) -> None:
     console.print(board["rules"], markup=False, highlight=False, width=width)
     for c in board["crashed"]:
         console.print(f"crashed: {c['tracker']} on {c['sequence']} at frame {c['frame']}: "
-                      f"{c['error']}", markup=False, highlight=False, width=width)
+                      f"{c['error']}", markup=False, highlight=False, soft_wrap=True)  # one line each

@@ -37,7 +37,9 @@ def array_specs(scn: Scenario) -> list[ArraySpec]:
     ``[[objects]]`` (distractors, clutter; the arrays above are the primary target's) add
     ``objects_center_px`` (n_objects, 2) projected origin of each object [px] and
     ``objects_range_m`` (n_objects,) its distance from the sensor [m], in ``[[objects]]``
-    order. A tracker-driven gate (``detector.gate_mode = "tracker"``) adds
+    order. With ``atmosphere.backscatter`` a store adds ``backscatter_pe`` (n, n): expected
+    haze-backscatter photoelectrons per pulse in the gate (truth; not in ``signal_photons``).
+    A tracker-driven gate (``detector.gate_mode = "tracker"``) adds
     ``gate_width_m`` () [m], the frame's gate length (its histogram holds the gate's
     ``round(gate_width_m / bin)`` first bins of the store's ``store_bins``; the rest are 0).
     """
@@ -60,8 +62,9 @@ def array_specs(scn: Scenario) -> list[ArraySpec]:
         ArraySpec("time_s", (), "f8", NAN),
         ArraySpec("gate_start_m", (), "f8", NAN),
     ] + ([ArraySpec("objects_center_px", (len(scn.objects), 2), "f8", NAN),
-          ArraySpec("objects_range_m", (len(scn.objects),), "f8", NAN)] if scn.objects else []) + (
-        [ArraySpec("gate_width_m", (), "f8", NAN)] if scn.detector.gate_mode == "tracker" else [])
+          ArraySpec("objects_range_m", (len(scn.objects),), "f8", NAN)] if scn.objects else []) \
+        + ([ArraySpec("backscatter_pe", (n, n), "f4", 0)] if scn.atmosphere.backscatter else []) \
+        + ([ArraySpec("gate_width_m", (), "f8", NAN)] if scn.detector.gate_mode == "tracker" else [])
 
 
 FRAME_STREAM = 0x46524D45  # "FRME": spawn key of the per-frame detector streams
@@ -234,8 +237,11 @@ class FrameSimulator:
         t, gate, res = rendered.time_s, rendered.gate_start_m, rendered.result
         k_gate, k_store = rendered.gate.n_bins, det.store_bins
         detector = self.detector_for(k_gate)
-        signal = res.signal_photons if k_gate == res.signal_photons.shape[-1] else res.signal_photons[..., :k_gate]
-        out = detector.sample(signal, res.background_rate_hz, frame_rng(self.seed, index))
+        signal = res.signal_photons[..., :k_gate]  # the frame's gate: its first k_gate bins of the rendered ones
+        bs = getattr(res, "backscatter", None)
+        bs_dense = None if bs is None else bs.dense()[..., :k_gate]
+        flux = signal if bs is None else signal + bs_dense
+        out = detector.sample(flux, res.background_rate_hz, frame_rng(self.seed, index))
         hist = out.histogram
         gate_start_s = 2 * gate / C_M_PER_S
         rng_img = reconstruct.range_image(hist, pulses=det.pulses_per_frame, bin_width_s=det.tdc_bin_s,
@@ -259,6 +265,8 @@ class FrameSimulator:
             "time_s": np.asarray(t, float),
             "gate_start_m": np.asarray(gate, float),
         }
+        if bs is not None:
+            data["backscatter_pe"] = detector.expected_signal_pe(bs_dense)
         if det.gate_mode == "tracker":
             data["gate_width_m"] = np.asarray(rendered.gate.width_m, float)
         if res.objects_center_px is not None:
