@@ -64,7 +64,7 @@ def simulate(scn: Scenario, out, *, frames: int | None = None, seed: int | None 
     if workers is not None and workers < 1:
         raise ValueError(f"workers: must be >= 1, got {workers}")
     if scn.loop_tracker is not None:
-        raise ValueError(f"{scn.name}: servo: a closed-loop scenario ([servo] or detector.gate_mode = 'tracker') needs its in-loop tracker; simulate it with "
+        raise ValueError(f"{scn.name}: servo: a closed-loop scenario needs its in-loop tracker ([servo], or detector.gate_mode = 'tracker'); simulate it with "
                          f"sim.closed_loop.simulate_closed_loop(scn, out, tracker) or benchmarks.simulate")
     preflight(scn)  # fail on bad targets/flights before anything is written
     record = store_record(scn)
