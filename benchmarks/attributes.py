@@ -147,3 +147,15 @@ def attribute_values(name: str) -> list[str]:
     if bands is None:
         return [f"near edge <{EDGE_MARGIN_PX:g} px", "interior"]
     return [b[2] for b in bands]
+
+
+def gate_label(scn) -> str:
+    """A sequence's range-gate label (:mod:`sim.range_gate`), shown by the leaderboard:
+    ``fixed``, ``tracker (NAME)`` (a range-gate servo on the in-loop tracker NAME's
+    predicted range) or ``oracle`` (centred on the true range: an oracle)."""
+    det = scn.detector
+    if det.gate_mode == "oracle-truth":
+        return "oracle"
+    if det.gate_mode == "tracker":
+        return f"tracker ({scn.loop_tracker})"
+    return "fixed"

@@ -73,7 +73,7 @@ from tracker.base import TrackState
 from tracker.got10k_adapter import GOT10kAdapter, load_tracker_class, source_digest
 
 from . import metrics
-from .attributes import frame_attributes
+from .attributes import frame_attributes, gate_label
 from .boxes import format_boxes, result_boxes_xywh
 
 FORMAT = "gmapd-track-result"
@@ -230,6 +230,7 @@ class SequenceData:
     shape: tuple[int, int]
     attributes: dict = field(default_factory=dict)  # name -> (N,) labels, see leaderboard
     designated: bool = False       # other objects in the scene: every tracker gets the first box
+    gate: str = "fixed"            # the range gate: "fixed", "tracker (NAME)" or "oracle" (benchmarks.leaderboard.gate_label)
 
     @property
     def n_frames(self) -> int:
@@ -275,7 +276,7 @@ def load_sequence(path, *, seq_id: str | None = None) -> SequenceData:
         size_body_m=arr["size_body_m"].astype(float),
         size_deployed_m=arr["size_deployed_m"].astype(float),
         present=present, shape=tuple(arr["intensity"].shape[1:3]), attributes=attrs,
-        designated="objects_center_px" in frames[0].extras)
+        designated="objects_center_px" in frames[0].extras, gate=gate_label(seq.scenario))
 
 
 # ---------------------------------------------------------------------- running
