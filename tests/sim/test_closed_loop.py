@@ -99,19 +99,41 @@ def test_same_seed_same_bytes_and_resume_replays(runs, monkeypatch):
         assert np.array_equal(long.array(name)[:8], short.array(name), equal_nan=True)
 
 
-def test_resume_refuses_a_store_whose_replay_differs(runs):
+def test_replay_refuses_stored_frames_the_loop_does_not_reproduce(runs):
+    """A store whose chunks verify but whose frames this loop does not reproduce (made by
+    other software): the replay that resumes it names the frame and the array."""
     import zarr
 
+    from sim.closed_loop import ClosedLoop, closed_loop_specs
     from sim.store import StoreError
 
     root, _, _ = runs
     scn = scene(True, frames=3)
     closed_loop(scn, root / "c")
-    g = zarr.open_group(str(root / "c"), mode="r+")
-    g["servo_look_at_m"][1] = np.array([0.0, 51.0, 50.5])
-    g["checksum"][2] = np.zeros(32, np.uint8)  # frame 2 "not written": resume replays 0, 1
+    g = zarr.open_group(str(root / "c"), mode="r")
+    names = [s.name for s in closed_loop_specs(scn)]
+    loop = ClosedLoop(scn, tracker.create(scn.servo.tracker))
+    loop.replay(0, {n: np.asarray(g[n][0]) for n in names})  # as stored: replays
+    frame1 = {n: np.asarray(g[n][1]) for n in names}
+    frame1["servo_look_at_m"] = np.array([0.0, 51.0, 50.5])
     with pytest.raises(StoreError, match="frame 1: replaying the closed loop to resume gives a different servo_look_at_m"):
-        closed_loop(scn, root / "c", resume=True)
+        loop.replay(1, frame1)
+
+
+def test_resume_rerenders_a_tampered_closed_loop_frame_bit_exact(runs):
+    """A frame whose chunk no longer matches the manifest is corrupt: resume re-verifies,
+    reruns the loop from that frame and gives the bytes of an intact run."""
+    import zarr
+
+    root, _, _ = runs
+    scn = scene(True, frames=3)
+    closed_loop(scn, root / "intact")
+    closed_loop(scn, root / "tampered")
+    g = zarr.open_group(str(root / "tampered"), mode="r+")
+    g["servo_look_at_m"][1] = np.array([0.0, 51.0, 50.5])
+    seq = closed_loop(scn, root / "tampered", resume=True)
+    assert seq.written_frames == 2  # frames 1 and 2 rerun (2 depends on 1)
+    assert manifest(root / "tampered") == manifest(root / "intact")
 
 
 def test_servo_scenario_refuses_dask(tmp_path):

@@ -118,11 +118,11 @@ GEOMETRY_BAD = [
     (make(target={"model": "plate", "position_m": [0.0, -51.0, 50.0]}),
      "target.position_m: the target is behind the sensor (sensor.position_m, looking at sensor.look_at_m) in every frame"),
     (make(target={"model": "plate", "position_m": [0.0, 200.0, 50.0]}),
-     "detector.gate_width_m: the gate ends at 70 m (gate_start_m + gate_width_m), before the target (target.position_m) comes nearer than 200 m"),
+     "detector.gate_width_m: the gate ends at 69.98 m (gate_start_m + gate_width_m), before the target (target.position_m) comes nearer than 200 m"),
     (make(target={"model": "plate", "position_m": [0.0, 20.0, 50.0]}),
      "detector.gate_start_m: the gate starts at 40 m, beyond the target (target.position_m), which is never farther than 20 m"),
     (make(flight={"kind": "waypoints", "speed_m_s": 2.0, "waypoints_m": [[0.0, 200.0, 50.0], [0.0, 210.0, 50.0]]}),
-     "detector.gate_width_m: the gate ends at 70 m (gate_start_m + gate_width_m), before the target (flight.waypoints_m) comes nearer than 200 m"),
+     "detector.gate_width_m: the gate ends at 69.98 m (gate_start_m + gate_width_m), before the target (flight.waypoints_m) comes nearer than 200 m"),
     (make(flight={"kind": "hover", "position_m": [0.0, -60.0, 50.0]}),
      "flight.position_m: the target is behind the sensor"),
     (make(flight={"kind": "recede", "speed_m_s": 5.0, "start_range_m": 0.5, "end_range_m": 60.0}),
@@ -203,7 +203,7 @@ CLI_BAD = [
     ("[target]\nposition_m = [0.0, 51.0, -inf]\n", "target.position_m[2]: must be a finite number, got -inf"),
     ("[sensor]\nposition_m = [0.0, 51.0, 50.0]\nlook_at_m = [0.0, 100.0, 50.0]\n", "target.position_m: the target is 0 m from the sensor"),
     ("[target]\nposition_m = [0.0, -51.0, 50.0]\n", "target.position_m: the target is behind the sensor"),
-    ("[target]\nposition_m = [0.0, 300.0, 50.0]\n", "detector.gate_width_m: the gate ends at 70 m"),
+    ("[target]\nposition_m = [0.0, 300.0, 50.0]\n", "detector.gate_width_m: the gate ends at 69.98 m"),
     ("[run]\nframes = 5000000\n", "would take about"),
 ]
 
