@@ -59,6 +59,7 @@ from typing import Any, Callable, Iterable
 import numpy as np
 
 import tracker
+from sim.progress import track
 from sim.sequence import open_sequence
 from tracker.base import TrackState
 
@@ -216,8 +217,9 @@ class SequenceData:
         return int(idx[0]) if idx.size else 0
 
 
-def load_sequence(path, *, seq_id: str | None = None) -> SequenceData:
-    """Open a store and read what the harness needs (everything but the histograms).
+def load_sequence(path, *, seq_id: str | None = None, progress: bool = False) -> SequenceData:
+    """Open a store and read what the harness needs (everything but the histograms);
+    ``progress``: a bar over the frames read, on stderr.
 
     Raises
     ------
@@ -228,7 +230,7 @@ def load_sequence(path, *, seq_id: str | None = None) -> SequenceData:
     n = len(seq)
     if n < 2:
         raise ValueError(f"{path}: a sequence needs at least 2 frames to be scored, has {n}")
-    frames = seq.frames()
+    frames = seq.frames(progress=progress)
     arr = {k: seq.array(k) for k in (
         "intensity", "signal_photons", "background_pe", "coverage", "center_px", "corners_px",
         "true_range_m", "size_body_m", "size_deployed_m", "visible", "time_s")}
@@ -283,8 +285,9 @@ def _empty_frames(n: int) -> dict:
             "lost": [True] * n, "score": [0.0] * n, "time_s": [None] * n}
 
 
-def track_sequence(spec: TrackerSpec, data: SequenceData) -> dict:
-    """Run one tracker over one loaded sequence (one pass) and return the result record.
+def track_sequence(spec: TrackerSpec, data: SequenceData, *, progress: bool = False) -> dict:
+    """Run one tracker over one loaded sequence (one pass) and return the result record;
+    ``progress``: a bar over the frames on stderr (drawn outside the timed calls).
 
     Never raises because of the tracker: an exception (or an invalid state) ends the pass
     and is recorded with ``status = "crashed"``. A frame of the store that fails
@@ -318,12 +321,14 @@ def track_sequence(spec: TrackerSpec, data: SequenceData) -> dict:
             state = trk.init(data.frames[f0], box=box) if needs_box else trk.init(data.frames[f0])
             init_time = time.perf_counter() - t0
             _store(fr, f0, _check_state(state, data.shape), init_time)
-            for i in range(f0 + 1, n):
-                frame_i = i
-                t0 = time.perf_counter()
-                state = trk.update(data.frames[i])
-                dt = time.perf_counter() - t0
-                _store(fr, i, _check_state(state, data.shape), dt)
+            with track(range(f0 + 1, n), label=f"track {spec.name}", total=n, completed=f0 + 1,
+                       enabled=progress) as todo:
+                for i in todo:
+                    frame_i = i
+                    t0 = time.perf_counter()
+                    state = trk.update(data.frames[i])
+                    dt = time.perf_counter() - t0
+                    _store(fr, i, _check_state(state, data.shape), dt)
     except StoreError:  # a corrupt frame of the store, not the tracker's fault: the caller isolates the sequence
         raise
     except Exception as exc:  # isolate the tracker: record and go on

@@ -34,6 +34,7 @@ from pathlib import Path
 
 import numpy as np
 
+from sim.progress import track
 from sim.safe_output import replacing
 from sim.sequence import open_sequence
 
@@ -136,8 +137,10 @@ def import_results(directory, sequences, *, taken=(), convention: str | None = N
     return out
 
 
-def export_sequence(store, out, *, fmt: str = "otb", seq_id: str | None = None, force: bool = False) -> Path:
-    """Write a sequence store in the OTB or GOT-10k layout (see the module docstring).
+def export_sequence(store, out, *, fmt: str = "otb", seq_id: str | None = None, force: bool = False,
+                    progress: bool = False) -> Path:
+    """Write a sequence store in the OTB or GOT-10k layout (see the module docstring);
+    ``progress``: bars on stderr over the frames read, then the frames written.
 
     Returns the output directory. The export is written beside ``out`` and put in place
     when complete (:func:`sim.safe_output.replacing`, with a ``.gmapd`` marker); ``force``
@@ -150,7 +153,8 @@ def export_sequence(store, out, *, fmt: str = "otb", seq_id: str | None = None, 
     check_convention(conv)
     seq = open_sequence(store)
     out = Path(out)
-    inten = seq.array("intensity").astype(float)  # verified against the manifest, before any output
+    seq.load(("intensity", "corners_px", "visible"), progress=progress)  # verified, before any output
+    inten = seq.array("intensity").astype(float)
     corners = seq.array("corners_px").astype(float)
     present = seq.array("visible").astype(bool)
     with replacing(out, "export", force=force) as tmp:  # written beside out, put in place when complete
@@ -158,11 +162,12 @@ def export_sequence(store, out, *, fmt: str = "otb", seq_id: str | None = None, 
         scale = 255.0 / max(peak, 1.0)
         img_dir = tmp / "img" if fmt == "otb" else tmp
         img_dir.mkdir(parents=True, exist_ok=True)
-        for i, im in enumerate(inten):
-            g8 = np.clip(np.rint(np.nan_to_num(im) * scale), 0, 255).astype(np.uint8)
-            name = f"{i + 1:04d}.png" if fmt == "otb" else f"{i + 1:08d}.png"
-            if not cv2.imwrite(str(img_dir / name), g8):
-                raise ValueError(f"--out: cannot write {out / img_dir.relative_to(tmp) / name}")
+        with track(enumerate(inten), label=f"export {Path(store).name}", total=len(inten), enabled=progress) as todo:
+            for i, im in todo:
+                g8 = np.clip(np.rint(np.nan_to_num(im) * scale), 0, 255).astype(np.uint8)
+                name = f"{i + 1:04d}.png" if fmt == "otb" else f"{i + 1:08d}.png"
+                if not cv2.imwrite(str(img_dir / name), g8):
+                    raise ValueError(f"--out: cannot write {out / img_dir.relative_to(tmp) / name}")
         xywh = corners_to_xywh(corners, conv)
         xywh[~present] = np.nan
         (tmp / ("groundtruth_rect.txt" if fmt == "otb" else "groundtruth.txt")).write_text(format_boxes(xywh))

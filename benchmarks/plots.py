@@ -11,10 +11,13 @@
 """
 from __future__ import annotations
 
+import itertools
 from fractions import Fraction
 from pathlib import Path
 
 import numpy as np
+
+from sim.progress import track
 
 from . import metrics
 from .harness import prediction_arrays
@@ -253,12 +256,12 @@ def _strip(frames_idx, data, intensity, rec, path: Path, title: str) -> Path:
 
 
 def _raster_frames(frames_idx, data, intensity, rec, scale: int = 6):
+    """RGB PIL images of ``frames_idx``, drawn one by one as they are asked for (a generator)."""
     from PIL import Image, ImageDraw
 
     vmax = max(float(np.nanmax(intensity)), 1.0)
     truth_k, truth_c, present, pred = _overlay_arrays(data, rec)
     to_px = lambda pts: [((x + 0.5) * scale, (y + 0.5) * scale) for x, y in pts]  # noqa: E731
-    out = []
     for i in frames_idx:
         g = np.clip(np.nan_to_num(intensity[i]) / vmax * 255, 0, 255).astype(np.uint8)
         im = Image.fromarray(g).resize((g.shape[1] * scale, g.shape[0] * scale), Image.NEAREST).convert("RGB")
@@ -276,24 +279,25 @@ def _raster_frames(frames_idx, data, intensity, rec, scale: int = 6):
                 dr.line([(cx - 3, cy - 3), (cx + 3, cy + 3)], fill=(255, 40, 40))
                 dr.line([(cx - 3, cy + 3), (cx + 3, cy - 3)], fill=(255, 40, 40))
         dr.text((4, 2), f"{i}" + ("" if present[i] else " absent"), fill=(255, 255, 0))
-        out.append(im)
-    return out
+        yield im
 
 
 def _write_h264(images, out: Path, fps: float) -> Path:
-    """Encode RGB ``images`` (PIL, all one size) as H.264 in MP4 with PyAV (libx264): yuv420p
-    (what browsers decode), even dimensions (4:2:0 needs them; odd ones are padded by one
-    black row/column), the index at the front (``+faststart``, plays while loading)."""
+    """Encode RGB ``images`` (PIL, all one size; an iterable, consumed as it is encoded) as
+    H.264 in MP4 with PyAV (libx264): yuv420p (what browsers decode), even dimensions (4:2:0
+    needs them; odd ones are padded by one black row/column), the index at the front (``+faststart``, plays while loading)."""
     import av
 
-    w, h = images[0].size
+    images = iter(images)
+    first = next(images)
+    w, h = first.size
     W, H = w + w % 2, h + h % 2
     out.parent.mkdir(parents=True, exist_ok=True)
     with av.open(str(out), mode="w", options={"movflags": "+faststart"}) as container:
         stream = container.add_stream("libx264", rate=Fraction(fps).limit_denominator(1001))
         stream.width, stream.height, stream.pix_fmt = W, H, "yuv420p"
         stream.options = {"crf": "18", "preset": "medium"}
-        for im in images:
+        for im in itertools.chain([first], images):
             a = np.zeros((H, W, 3), np.uint8)
             a[:h, :w] = np.asarray(im.convert("RGB"))
             for packet in stream.encode(av.VideoFrame.from_ndarray(a, format="rgb24")):
@@ -304,7 +308,7 @@ def _write_h264(images, out: Path, fps: float) -> Path:
 
 
 def write_view(data, intensity, out, *, rec: dict | None = None, panels: int = 8,
-               max_frames: int = 400, fps: float = 12.0) -> Path:
+               max_frames: int = 400, fps: float = 12.0, progress: bool = False) -> Path:
     """Frames of a sequence with truth (green) and tracker (red, dashed) overlays.
 
     The format follows ``out``'s suffix: ``.png`` a strip of ``panels`` evenly spaced
@@ -314,6 +318,8 @@ def write_view(data, intensity, out, *, rec: dict | None = None, panels: int = 8
     Parameters
     ----------
     data : SequenceData (truth); intensity : (N, H, W) detections; rec : a result record
+    progress : a bar on stderr over the frames drawn into a GIF or MP4
+        (:func:`sim.progress.track`)
     """
     out = Path(out)
     suffix = out.suffix.lower()
@@ -322,12 +328,13 @@ def write_view(data, intensity, out, *, rec: dict | None = None, panels: int = 8
     if suffix == ".png":
         idx = np.unique(np.linspace(0, n - 1, min(panels, n)).round().astype(int))
         return _strip(idx.tolist(), data, intensity, rec, out, label)
-    idx = list(range(min(n, max_frames)))
-    if suffix == ".gif":
-        ims = _raster_frames(idx, data, intensity, rec)
+    if suffix not in (".gif", ".mp4"):
+        raise ValueError(f"--out: {out}: suffix must be .png (strip), .gif or .mp4, got {suffix or 'none'!r}")
+    with track(range(min(n, max_frames)), label=f"view {out.name}", enabled=progress) as idx:
+        ims = _raster_frames(idx, data, intensity, rec)  # drawn as they are asked for
+        if suffix == ".mp4":
+            return _write_h264(ims, out, fps)
+        ims = list(ims)
         out.parent.mkdir(parents=True, exist_ok=True)
         ims[0].save(out, save_all=True, append_images=ims[1:], duration=int(1000 / fps), loop=0)
         return out
-    if suffix == ".mp4":
-        return _write_h264(_raster_frames(idx, data, intensity, rec), out, fps)
-    raise ValueError(f"--out: {out}: suffix must be .png (strip), .gif or .mp4, got {suffix or 'none'!r}")

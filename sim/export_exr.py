@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .progress import track
 from .sequence import open_sequence
 
 
@@ -27,8 +28,10 @@ def _write(path: Path, channels: dict[str, np.ndarray], attrs: dict) -> None:
     os.replace(tmp, path)
 
 
-def export_exr(store, out, *, transient: bool = True, frames: range | None = None, force: bool = False) -> list[Path]:
-    """Write the frames of the store ``store`` under ``out``; returns the files written.
+def export_exr(store, out, *, transient: bool = True, frames: range | None = None, force: bool = False,
+               progress: bool = False) -> list[Path]:
+    """Write the frames of the store ``store`` under ``out``; returns the files written;
+    ``progress``: a bar over the frames on stderr (:func:`sim.progress.track`).
 
     The directory is written beside ``out`` and put in place when complete
     (:func:`sim.safe_output.replacing`); ``force`` replaces an export gmapd wrote, nothing
@@ -38,13 +41,15 @@ def export_exr(store, out, *, transient: bool = True, frames: range | None = Non
     seq = open_sequence(store)
     out = Path(out)
     with replacing(out, "export", force=force) as tmp:
-        written = _write_frames(seq, tmp, transient, frames)
+        todo = frames if frames is not None else range(len(seq))
+        with track(todo, label=f"export {seq.path.name}", enabled=progress) as todo:
+            written = _write_frames(seq, tmp, transient, todo)
     return [out / p.relative_to(tmp) for p in written]
 
 
 def _write_frames(seq, out: Path, transient: bool, frames) -> list[Path]:
     written = []
-    for i in frames if frames is not None else range(len(seq)):
+    for i in frames:
         f = seq[i]
         attrs = {"gmapd_frame": int(i), "time_s": float(f.time_s), "gate_start_m": float(f.gate_start_m),
                  "bin_width_m": float(f.bin_width_m), "pulses": int(f.pulses)}

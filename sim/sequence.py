@@ -118,19 +118,28 @@ class Sequence:
         if name not in self._names:
             raise KeyError(f"{name!r}: not in store (has {sorted(self._names)})")
         if name not in self._whole:
-            self._whole[name] = self._reader.read_all(name)  # every chunk verified against the manifest
+            self.load([name])  # every chunk verified against the manifest
         return self._whole[name]
 
     def read(self, name: str, index: int) -> np.ndarray:
         """Array ``name`` of frame ``index`` (verified), e.g. ``seq.read("histogram", 3)``."""
         return self._reader.read(name, int(index))
 
-    def frames(self) -> list[Frame]:
+    def load(self, names, *, progress: bool = False, label: str | None = None) -> None:
+        """Read the arrays ``names`` whole, frame by frame (every chunk verified), as
+        :meth:`array` keeps them; those the store lacks, or already read, are skipped.
+        ``progress``: a bar over the frames on stderr (:func:`sim.progress.track`, text
+        ``label``, default ``read <store>``)."""
+        todo = [n for n in names if n in self._names and n not in self._whole]
+        if todo:
+            self._whole.update(self._reader.read_arrays(todo, progress=progress,
+                                                        label=label or f"read {self.path.name}"))
+
+    def frames(self, *, progress: bool = False) -> list[Frame]:
         """Every frame, built from one whole read of each array (:data:`FRAME_ARRAYS`,
-        :data:`EXTRAS`); each frame's histogram is still read from its chunk when accessed."""
-        for name in FRAME_ARRAYS + EXTRAS:
-            if name in self._names:
-                self.array(name)
+        :data:`EXTRAS`, :meth:`load`; ``progress``: its bar); each frame's histogram is
+        still read from its chunk when accessed."""
+        self.load(FRAME_ARRAYS + EXTRAS, progress=progress)
         return [self[i] for i in range(self._n)]
 
     def _frame_array(self, name: str, i: int) -> np.ndarray:

@@ -55,6 +55,7 @@ from pathlib import Path
 import numpy as np
 import zarr
 
+from .progress import track
 from .safe_output import OutputError
 
 FORMAT = "gmapd-sequence"
@@ -743,12 +744,20 @@ class StoreReader:
 
     def read_all(self, name: str) -> np.ndarray:
         """(N, ...) array ``name``, every frame's chunk verified before it is decoded."""
-        if name not in self._meta:
-            raise KeyError(f"{name!r}: not in store (has {self.names})")
-        _, shape, dtype, _ = self._meta[name]
-        out = np.empty((self.n_frames, *shape), dtype)
-        for i in range(self.n_frames):
-            self.read(name, i, out=out[i:i + 1].reshape(shape))  # a view, also for scalars
+        return self.read_arrays([name])[name]
+
+    def read_arrays(self, names, *, progress: bool = False, label: str = "read") -> dict[str, np.ndarray]:
+        """The (N, ...) arrays ``names`` (name -> array), read frame by frame, every chunk
+        verified before it is decoded; with ``progress``, a bar over the frames on stderr
+        (:func:`sim.progress.track`, text ``label``)."""
+        for name in names:
+            if name not in self._meta:
+                raise KeyError(f"{name!r}: not in store (has {self.names})")
+        out = {name: np.empty((self.n_frames, *self._meta[name][1]), self._meta[name][2]) for name in names}
+        with track(range(self.n_frames), label=label, enabled=progress) as frames:
+            for i in frames:
+                for name, a in out.items():
+                    self.read(name, i, out=a[i:i + 1].reshape(a.shape[1:]))  # a view, also for scalars
         return out
 
     def _verify_v1(self, i: int) -> None:

@@ -5,43 +5,51 @@ from pathlib import Path
 
 import numpy as np
 
+from .progress import track
 from .store import StoreReader, open_group
 
 
-def summary(path) -> dict:
-    """A JSON-ready summary of the store at ``path``.
+def summary(path, *, progress: bool = False) -> dict:
+    """A JSON-ready summary of the store at ``path``; ``progress``: a bar over the frames
+    on stderr (:func:`sim.progress.track`).
 
     Keys: path, name, status, n_frames, written, seed, software, scenario (name,
     target, sensor pixels, bins; objects [{name, role, model}] for a scene with
     ``[[objects]]``), frames (list of per-frame dicts: index, time_s,
     signal_photons_total [expected signal PE per pulse summed over pixels],
     background_pe_total [expected primary events per gate summed over pixels],
-    detections_total, visible, true_range_m), problems (list of {frame, problem}).
+    detections_total, visible, true_range_m), problems (list of {frame, problem}), error
+    (the first problem as one line naming the store, frame and array; None when intact).
     """
     g = open_group(path, allow_partial=True)
     meta = dict(g.attrs["gmapd"])
     reader = StoreReader(path, g)
     frames, problems, n_written = [], [], 0
-    for i in range(reader.n_frames):
-        # hash first (nothing is decompressed for a frame that fails), then decode
-        probs = reader.frame_problems(i)
-        if probs == ["not written"]:
-            if meta.get("status") == "complete":
+    error = None
+    with track(range(reader.n_frames), label=f"inspect {Path(path).name}", enabled=progress) as todo:
+        for i in todo:
+            # hash first (nothing is decompressed for a frame that fails), then decode
+            probs = reader.frame_problems(i)
+            if probs == ["not written"] and meta.get("status") != "complete":
+                continue
+            if probs and error is None:  # "array 'x': ..." (format 2) or the frame's problem
+                error = f"{path}: frame {i}{',' if probs[0].startswith('array ') else ':'} {probs[0]}"
+            if probs == ["not written"]:
                 problems.append({"frame": i, "problem": "not written"})
-            continue
-        n_written += 1
-        if probs:
-            problems.append({"frame": i, "problem": "; ".join(probs)})
-            frames.append({"index": i, "error": "; ".join(probs)})
-            continue
-        sig, bg, inten = (reader.read(k, i) for k in ("signal_photons", "background_pe", "intensity"))
-        frames.append({
-            "index": i, "time_s": float(reader.read("time_s", i)),
-            "signal_photons_total": float(sig.sum(dtype=np.float64)),
-            "background_pe_total": float(bg.sum(dtype=np.float64)),
-            "detections_total": int(inten.sum(dtype=np.float64)),
-            "visible": bool(reader.read("visible", i)), "true_range_m": float(reader.read("true_range_m", i)),
-        })
+                continue
+            n_written += 1
+            if probs:
+                problems.append({"frame": i, "problem": "; ".join(probs)})
+                frames.append({"index": i, "error": "; ".join(probs)})
+                continue
+            sig, bg, inten = (reader.read(k, i) for k in ("signal_photons", "background_pe", "intensity"))
+            frames.append({
+                "index": i, "time_s": float(reader.read("time_s", i)),
+                "signal_photons_total": float(sig.sum(dtype=np.float64)),
+                "background_pe_total": float(bg.sum(dtype=np.float64)),
+                "detections_total": int(inten.sum(dtype=np.float64)),
+                "visible": bool(reader.read("visible", i)), "true_range_m": float(reader.read("true_range_m", i)),
+            })
     scn = meta.get("scenario", {})
     out = {
         "path": str(Path(path)), "name": meta.get("name"), "status": meta.get("status"),
@@ -50,7 +58,7 @@ def summary(path) -> dict:
         "scenario": {"target": scn.get("target", {}).get("model") or scn.get("target", {}).get("mesh"),
                      "pixels": scn.get("sensor", {}).get("pixels"),
                      "pulses_per_frame": scn.get("detector", {}).get("pulses_per_frame")},
-        "frames": frames, "problems": problems,
+        "frames": frames, "problems": problems, "error": error,
     }
     if scn.get("objects"):  # more objects in the scene (distractors, clutter)
         out["scenario"]["objects"] = [{"name": o.get("name", ""), "role": o.get("role", "distractor"),

@@ -10,7 +10,9 @@ the same way on ``import benchmarks.bench``) to every command, ``gmapd --help``,
 from __future__ import annotations
 
 import json
+import signal
 import sys
+import threading
 from pathlib import Path
 from typing import Optional
 
@@ -22,6 +24,16 @@ app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_
 
 class InputError(Exception):
     """Bad user input detected by the CLI itself."""
+
+
+class Terminated(BaseException):
+    """SIGTERM, raised in the main thread where it arrives (as Ctrl-C raises
+    KeyboardInterrupt): the command unwinds as when interrupted, then exits 143."""
+
+
+def _on_sigterm(signum, frame) -> None:
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)  # a second SIGTERM ends the process at once
+    raise Terminated
 
 
 def _input_errors():
@@ -79,6 +91,8 @@ def main(argv: list[str] | None = None) -> int:
         print(group.get_help(typer.Context(group, info_name="gmapd")), file=sys.stderr)
         print("error: missing command (the commands are listed above)", file=sys.stderr)
         return 2
+    in_main = threading.current_thread() is threading.main_thread()  # where signal handlers can be set
+    before = signal.signal(signal.SIGTERM, _on_sigterm) if in_main else None
     try:
         rv = app(args=args, prog_name="gmapd", standalone_mode=False)
         if isinstance(rv, int) and rv:
@@ -95,6 +109,9 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("error: interrupted", file=sys.stderr)
         return 130
+    except Terminated:
+        print("error: terminated", file=sys.stderr)
+        return 128 + signal.SIGTERM
     except SystemExit as exc:
         return exc.code if isinstance(exc.code, int) else 0
     except Exception as exc:  # click/typer usage errors, an abort
@@ -105,6 +122,9 @@ def main(argv: list[str] | None = None) -> int:
             print("error: aborted", file=sys.stderr)
             return 1
         raise
+    finally:
+        if in_main:
+            signal.signal(signal.SIGTERM, signal.SIG_DFL if before is None else before)
     return 0
 
 
@@ -154,19 +174,20 @@ def simulate(
 
 @app.command()
 def inspect(directory: Path = typer.Argument(..., help="sequence store"),
-            as_json: bool = typer.Option(False, "--json", help="machine-readable summary with per-frame totals")):
-    """Summary of a sequence store; verifies every frame against the checksum manifest."""
-    from sim.summary import summary
+            as_json: bool = typer.Option(False, "--json", help="machine-readable summary with per-frame totals"),
+            quiet: bool = typer.Option(False, "--quiet", help="no progress bar")):
+    """Summary of a sequence store; verifies every frame against the checksum manifest.
+    A damaged store is reported whole, then exits 2 with one line naming the first bad
+    frame and array."""
+    from sim.summary import render_text, summary
 
-    info = summary(directory)
-    if as_json:
-        print(json.dumps(info, indent=1))
-    else:
-        from sim.summary import render_text
-
-        print(render_text(info))
+    info = summary(directory, progress=not quiet)
+    print(json.dumps(info, indent=1) if as_json else render_text(info))
     if info["problems"]:
-        raise typer.Exit(1)
+        n = len(info["problems"])
+        print(f"error: {info['error']}; {n} bad frame{'s' if n > 1 else ''} in all, listed above; re-render "
+              f"{'them' if n > 1 else 'it'} with `gmapd simulate ... --out {directory} --resume`", file=sys.stderr)
+        raise typer.Exit(2)
 
 
 @app.command()
@@ -253,16 +274,17 @@ def bench(
 @app.command()
 def track(directory: Path = typer.Argument(..., help="sequence store"),
           tracker_name: str = typer.Option(..., "--tracker", help="tracker name ('oracle' = truth replayed)"),
-          out: Optional[Path] = typer.Option(None, "--out", help="result JSON (default ./<store>-<tracker>.json); an OTB .txt is written beside it")):
+          out: Optional[Path] = typer.Option(None, "--out", help="result JSON (default ./<store>-<tracker>.json); an OTB .txt is written beside it"),
+          quiet: bool = typer.Option(False, "--quiet", help="no progress bars")):
     """Run one tracker over a sequence store (one pass) and write its result file."""
     from benchmarks import harness
     from benchmarks.boxes import format_boxes, result_boxes_xywh
 
     _out_path(out)
     spec = harness.resolve_trackers([tracker_name])[0]
-    data = harness.load_sequence(directory)
+    data = harness.load_sequence(directory, progress=not quiet)
     out = _out_path(out or Path(f"{data.id}-{spec.name}.json"))
-    rec = harness.track_sequence(spec, data)
+    rec = harness.track_sequence(spec, data, progress=not quiet)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.with_suffix(".txt").write_text(format_boxes(result_boxes_xywh(rec, convention="otb")))
     out.write_text(json.dumps(harness.jsonable(rec), indent=1, allow_nan=False))
@@ -286,7 +308,8 @@ def view(directory: Path = typer.Argument(..., help="sequence store"),
          out: Path = typer.Option(..., "--out", help=".png (strip of frames), .gif or .mp4"),
          tracker_name: Optional[str] = typer.Option(None, "--tracker", help="run this tracker and overlay it"),
          result: Optional[Path] = typer.Option(None, "--result", help="overlay a result JSON (from gmapd track/bench)"),
-         panels: int = typer.Option(8, "--panels", help="frames in a PNG strip")):
+         panels: int = typer.Option(8, "--panels", help="frames in a PNG strip"),
+         quiet: bool = typer.Option(False, "--quiet", help="no progress bars")):
     """Frames of a store with the truth (green) and a tracker (red) drawn over them."""
     import numpy as np
 
@@ -298,16 +321,16 @@ def view(directory: Path = typer.Argument(..., help="sequence store"),
     if panels < 1:
         raise InputError(f"--panels: must be >= 1, got {panels}")
     _out_path(out)
-    data = harness.load_sequence(directory)
+    data = harness.load_sequence(directory, progress=not quiet)
     intensity = np.stack([f.intensity for f in data.frames])
     rec = None
     if tracker_name:
-        rec = harness.track_sequence(harness.resolve_trackers([tracker_name])[0], data)
+        rec = harness.track_sequence(harness.resolve_trackers([tracker_name])[0], data, progress=not quiet)
     elif result:
         rec = harness.read_result(result)
         if rec["sequence"]["n_frames"] != data.n_frames:
             raise InputError(f"--result: {result} has {rec['sequence']['n_frames']} frames, the store {data.n_frames}")
-    path = write_view(data, intensity, out, rec=rec, panels=panels)
+    path = write_view(data, intensity, out, rec=rec, panels=panels, progress=not quiet)
     print(f"wrote {path}")
 
 
@@ -315,7 +338,8 @@ def view(directory: Path = typer.Argument(..., help="sequence store"),
 def export(directory: Path = typer.Argument(..., help="sequence store"),
            fmt: str = typer.Option("otb", "--format", help="otb, got10k or exr"),
            out: Path = typer.Option(..., "--out", help="output directory (new or empty)"),
-           force: bool = typer.Option(False, "--force", help="replace an export gmapd wrote there (nothing else)")):
+           force: bool = typer.Option(False, "--force", help="replace an export gmapd wrote there (nothing else)"),
+           quiet: bool = typer.Option(False, "--quiet", help="no progress bars")):
     """Write a store as an OTB / GOT-10k sequence (PNG frames + ground-truth text) for
     outside trackers (rank their results with `gmapd bench --import`), or as OpenEXR
     frames (intensity, range, truth, transient)."""
@@ -325,12 +349,12 @@ def export(directory: Path = typer.Argument(..., help="sequence store"),
     if fmt == "exr":
         from sim.export_exr import export_exr
 
-        files = export_exr(directory, out, force=force)
+        files = export_exr(directory, out, force=force, progress=not quiet)
         print(f"wrote {len(files)} EXR files to {out}")
         return
     from benchmarks.importer import export_sequence
 
-    path = export_sequence(directory, out, fmt=fmt, force=force)
+    path = export_sequence(directory, out, fmt=fmt, force=force, progress=not quiet)
     print(f"wrote {path}")
 
 
