@@ -74,17 +74,19 @@ def count_done(store) -> int:
     return sum(1 for _ in d.glob("*/0")) if d.is_dir() else 0  # not zarr's *.partial temporaries
 
 
-def kill_after(proc, store, n_done: int, sig, timeout: float = 240.0) -> int:
-    """Send ``sig`` to the simulate process once ``n_done`` frames are finished; returns
-    the frames finished when it died (the run may have ended first: then all)."""
+def kill_after(proc, store, n_done: int, sig, timeout: float = 240.0, *, group: bool = True) -> int:
+    """Send ``sig`` to the simulate process (``group``: and every process it started)
+    once ``n_done`` frames are finished; returns the frames finished when it died (the
+    run may have ended first: then all). Its outputs are kept as ``proc.stdout_text``
+    and ``proc.stderr_text``."""
     t0 = time.monotonic()
     while proc.poll() is None and count_done(store) < n_done:
         if time.monotonic() - t0 > timeout:
             raise AssertionError("simulate did not reach the kill point")
         time.sleep(0.01)
     if proc.poll() is None:
-        os.killpg(proc.pid, sig)
-    proc.communicate(timeout=120)
+        (os.killpg if group else os.kill)(proc.pid, sig)
+    proc.stdout_text, proc.stderr_text = proc.communicate(timeout=120)
     return count_done(store)
 
 

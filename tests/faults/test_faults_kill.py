@@ -25,11 +25,26 @@ def intact_long(tmp_path_factory):
     return out
 
 
-def _kill_and_resume(out, ref, *, sig, k: int, frames: int, workers: int | None = None):
+def _check_terminated(p) -> None:
+    """A SIGTERM is handled like Ctrl-C: exit 143 (128 + SIGTERM), no traceback, and one
+    ``error:`` line, ``error: terminated``, the last on stderr."""
+    assert p.returncode == 128 + signal.SIGTERM, f"exit {p.returncode}: the run ended before the kill?"
+    err = p.stderr_text
+    assert "Traceback" not in err, err[-3000:]
+    assert [ln for ln in err.splitlines() if ln.startswith("error:")] == ["error: terminated"], err[-3000:]
+    assert err.rstrip().splitlines()[-1] == "error: terminated", err[-3000:]
+
+
+def _kill_and_resume(out, ref, *, sig, k: int, frames: int, workers: int | None = None, kill=kill_after):
+    """Kill the run at ``k`` finished frames (SIGKILL: at once; SIGTERM:
+    :func:`_check_terminated`), then --resume: the bytes of the uninterrupted ``ref``."""
     extra = ["--frames", frames] + (["--workers", workers] if workers else [])
     p = gmapd_popen("simulate", TINY, "--out", out, "--quiet", *extra)
-    done = kill_after(p, out, k, sig)
-    assert p.returncode == -sig, f"the run ended ({p.returncode}) before the kill at {k} frames"
+    done = kill(p, out, k, sig)
+    if sig == signal.SIGTERM:
+        _check_terminated(p)
+    else:
+        assert p.returncode == -sig, f"the run ended ({p.returncode}) before the kill at {k} frames"
     assert done < frames
     res = gmapd("simulate", TINY, "--out", out, "--quiet", "--resume", *extra)
     assert res.returncode == 0, res.stderr[-3000:]
@@ -41,6 +56,26 @@ def _kill_and_resume(out, ref, *, sig, k: int, frames: int, workers: int | None 
 def test_killed_run_resumes_bit_exact(intact, tmp_path, sig, seed):
     k = int(np.random.default_rng(seed).integers(1, FRAMES - 1))  # a fixed-seed "random" frame
     _kill_and_resume(tmp_path / "s", intact, sig=SIGNALS[sig], k=k, frames=FRAMES)
+
+
+@pytest.mark.slow
+def test_sigterm_on_two_workers_ends_cleanly_and_resumes_bit_exact(intact_long, tmp_path):
+    """``kill PID`` (SIGTERM to the simulate process alone) while two Dask workers compute:
+    one line ``error: terminated``, exit 143, no worker left running, and --resume gives
+    the bytes of an uninterrupted run."""
+    workers = []
+
+    def kill_main_only(p, out, k, sig):
+        t0 = time.monotonic()
+        while p.poll() is None and count_done(out) < k and time.monotonic() - t0 < 300:
+            time.sleep(0.02)
+        workers.extend(_worker_processes(p.pid))
+        return kill_after(p, out, k, sig, group=False)
+
+    _kill_and_resume(tmp_path / "s", intact_long, sig=signal.SIGTERM, k=8, frames=LONG, workers=2, kill=kill_main_only)
+    assert workers, "no Dask worker seen before the kill"
+    _, alive = psutil.wait_procs(workers, timeout=30)
+    assert not alive, alive
 
 
 def test_killed_force_replacement_leaves_the_old_store_whole(intact, copy_of):
