@@ -17,7 +17,7 @@ from sim.store import StoreError, read_meta
 
 from . import leaderboard
 from . import plots as plots_mod
-from .harness import RunLog, SequenceData, evaluate, load_sequence, resolve_trackers
+from .harness import RunLog, SequenceData, evaluate, load_sequence, outside_spec, resolve_trackers
 from .importer import import_results
 from .report import write_report
 from .simulation import simulate as simulate_scenario
@@ -93,7 +93,7 @@ class BenchResult:
 def run(suite: str | None = "default", trackers=None, out="gmapd-out", *,
         seeds: SequenceT[int] | None = None, frames: int | None = None,
         sequences: SequenceT | None = None, data=None, import_dir=None,
-        force: bool = False, plots: bool = True, report: bool = True,
+        tracker_modules: SequenceT[str] | None = None, force: bool = False, plots: bool = True, report: bool = True,
         progress: bool = True, console=None, wide: bool = False) -> BenchResult:
     """Benchmark trackers on a suite and write the leaderboard, plots and report.
 
@@ -112,6 +112,9 @@ def run(suite: str | None = "default", trackers=None, out="gmapd-out", *,
     data : where suite stores live / are simulated (default ``out/sequences``).
     import_dir : results of outside trackers in OTB or GOT-10k layout, ranked with the
         built-in ones (see :mod:`benchmarks.importer`).
+    tracker_modules : outside GOT-10k trackers ``"package.module:Class"`` to run as well
+        (:func:`benchmarks.harness.outside_spec`); a suite's ``tracker_module`` list is
+        added to them.
     force : rerun (tracker, sequence) pairs already finished.
     plots, report : write the PNG figures and the HTML report.
     progress : progress lines on stderr and the leaderboard printed on stdout.
@@ -124,6 +127,14 @@ def run(suite: str | None = "default", trackers=None, out="gmapd-out", *,
     out = Path(out)
     results_dir = out / "results"
     specs = resolve_trackers(trackers)  # fail on a bad name before simulating anything
+    modules = list(tracker_modules or [])
+    if sequences is None and suite is not None:
+        modules = list(dict.fromkeys(catalog.load_suite(suite)["tracker_modules"] + modules))
+    for m in modules:
+        spec = outside_spec(m)
+        if any(s.name == spec.name for s in specs):
+            raise ValueError(f"--tracker-module {m!r}: a tracker named {spec.name!r} is already in the run")
+        specs.append(spec)
     if import_dir is not None and not Path(import_dir).is_dir():
         raise FileNotFoundError(f"--import: {import_dir}: no such directory")
     if sequences is not None:
