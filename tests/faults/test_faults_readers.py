@@ -68,18 +68,34 @@ def test_bench_ranks_the_intact_sequences_and_leaves_the_damaged_one_out(intact,
 
 
 def test_inspect_never_crashes_on_a_half_truncated_blosc_chunk(intact, copy_of):
-    """The issue's segfault (7 of 11 runs): the chunk is hashed, found bad, never decoded."""
+    """The issue's segfault (7 of 11 runs): the chunk is hashed, found bad, never decoded;
+    inspect reports the store, then exits 2 with one line naming the first bad frame."""
     s = copy_of(intact)
     truncate(chunk(s, "histogram", BAD))
     for _ in range(5):
-        res = gmapd("inspect", s)
-        assert res.returncode == 1, (res.returncode, res.stderr[-2000:])  # 1: problems found, reported
-        assert "Traceback" not in res.stderr
+        res = gmapd("inspect", s, "--quiet")
+        line = one_error_line(res, str(s), f"frame {BAD}, array 'histogram'", "SHA-256", "1 bad frame", "--resume")
+        assert res.stderr.strip() == line  # --quiet: the line is all there is on stderr
         assert f"frame {BAD}: array 'histogram': chunk does not match its SHA-256" in res.stdout
     r = StoreReader(s)
     with pytest.raises(StoreError, match=f"frame {BAD}, array 'histogram'"):
         r.read("histogram", BAD)
     assert r.read("histogram", BAD + 1).shape[-1] > 1  # the others read
+
+
+def test_inspect_names_the_first_of_several_bad_frames(intact, copy_of):
+    """Every damage is in the report (stdout, or the JSON's ``problems``); the one error line
+    names the first: the lowest frame, its first damaged array."""
+    s = copy_of(intact)
+    damage(s, "deleted", "range_m")
+    (chunk(s, "intensity", BAD + 2)).write_bytes(chunk(s, "intensity", 0).read_bytes())
+    res = gmapd("inspect", s, "--json")
+    one_error_line(res, f"{s}: frame {BAD}, array 'range_m': chunk file missing", "2 bad frames")
+    info = json.loads(res.stdout)  # the bar went to stderr: stdout is the JSON alone
+    assert [(p["frame"], p["problem"]) for p in info["problems"]] == [
+        (BAD, "array 'range_m': chunk file missing"),
+        (BAD + 2, "array 'intensity': chunk does not match its SHA-256 in the manifest (corrupt, truncated or replaced)")]
+    assert info["error"] == f"{s}: frame {BAD}, array 'range_m': chunk file missing"
 
 
 def test_resume_rerenders_a_damaged_frame_bit_exact(intact, copy_of):

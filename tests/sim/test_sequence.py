@@ -142,7 +142,8 @@ def test_inspect_reports_totals_and_detects_corruption(hover_seq, tmp_path, cli)
     g = zarr.open_group(str(copy), mode="r+")
     g["intensity"][1] = np.asarray(g["intensity"][1]) + 1
     r = cli("inspect", copy)
-    assert r.returncode == 1 and "frame 1: array 'intensity': chunk does not match its SHA-256" in r.stdout
+    assert r.returncode == 2 and "frame 1: array 'intensity': chunk does not match its SHA-256" in r.stdout
+    assert r.stderr.splitlines()[-1].startswith(f"error: {copy}: frame 1, array 'intensity': chunk does not match")
 
 
 def test_exr_export_round_trips(hover_seq, tmp_path):
