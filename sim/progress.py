@@ -1,6 +1,6 @@
-"""The one progress writer of the project: a progress bar on stderr (rich) over a loop of
-frames, :func:`track`; :func:`write_frames`, a simulation's frames going to the store
-under it.
+"""The project's one progress bar, on stderr (rich), over a loop of frames: :func:`track`;
+and :func:`write_frames`, the one progress writer of a simulation (its frames going to
+the store under a bar).
 
 The bar goes to stderr only (stdout stays the command's output, e.g. ``inspect --json``).
 On a terminal it is redrawn as the loop runs; elsewhere (a pipe, a log file) rich prints
