@@ -71,6 +71,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.special import ive
 
+from .blade_states import SignalStates
 from .scenario import DetectorConfig
 
 DEFECT_STREAM = 0x44454645  # "DEFE": spawn key of the defect-map stream (> any frame index)
@@ -585,12 +586,15 @@ class Detector:
             First detections per bin summed over the M pulses.
         """
         rng = _validate_rng(rng)
-        law = self._law(signal_photons, background_rate_hz)
-        m, npx, k = self.pulses, self.n_pixels, self.n_bins
+        return self._histogram(self._law(signal_photons, background_rate_hz), self.pulses, rng)
+
+    def _histogram(self, law: _Law, m: int, rng) -> np.ndarray:
+        """(H, W, K) histogram of ``m`` pulses of the law ``law`` (see :meth:`sample_histogram`)."""
+        npx, k = self.n_pixels, self.n_bins
         xt_pix = xt_bins = None
         w_xt = 0
         if self.crosstalk > 0:
-            xt_pix, xt_bins = self._crosstalk_pairs(law, rng)
+            xt_pix, xt_bins = self._crosstalk_pairs(law, rng, m)
             w_xt = np.bincount(xt_pix, minlength=npx)
         counts = rng.binomial(m - w_xt, law.p_fire)
         half = self._jitter_half
@@ -642,16 +646,17 @@ class Detector:
             x += self._jitter_sampler.draw(rng, n)
         return x
 
-    def _crosstalk_pairs(self, law: _Law, rng) -> tuple[np.ndarray, np.ndarray]:
+    def _crosstalk_pairs(self, law: _Law, rng, m_: int) -> tuple[np.ndarray, np.ndarray]:
         """(pixel, pre-jitter bin) of each (pixel, pulse) that receives a crosstalk candidate.
 
         Tree (Bethe) sampling: a successful coin u -> v in pulse m brings v the firing time
         of u *excluding v*: ``T_u = min(X_u, T_w for w -> u coins, w != v)``, each X an
         independent draw of that pixel's own law, recursively (a subcritical branching
         process: 3 p < 1). Exact where the coin paths form no loop.
-        Sorted by pixel; each entry is one detection (the pixel surely fires in that pulse).
+        Sorted by pixel; each entry is one detection (the pixel surely fires in that pulse);
+        ``m_`` pulses.
         """
-        m_, npx, k = self.pulses, self.n_pixels, self.n_bins
+        npx, k = self.n_pixels, self.n_bins
         m, src, dst = self._coin_edges(m_, rng)
         levels = []  # per tree level: (firing time of the node's source, index of its parent node)
         cur, excl, parent = src, dst, None
@@ -742,9 +747,81 @@ class Detector:
         return pulse, pix, b
 
     # ---------------------------------------------------------------- dispatch
-    def sample(self, signal_photons, background_rate_hz, rng: np.random.Generator) -> DetectorOutput:
-        """One frame in the configured ``mode``: histogram, plus the raw events in events mode."""
+    def sample(self, signal_photons, background_rate_hz, rng: np.random.Generator, *,
+               states: SignalStates | None = None) -> DetectorOutput:
+        """One frame in the configured ``mode``: histogram, plus the raw events in events mode.
+
+        ``states``: the frame's pulses see different blade states (spinning propellers,
+        :mod:`sim.blade_states`); each pulse is drawn from its own state's law
+        (:meth:`sample_states`) and ``signal_photons`` / ``background_rate_hz`` are unused."""
+        if states is not None:
+            return self.sample_states(states, rng)
         if self.config.mode == "events":
             ev = self.sample_events(signal_photons, background_rate_hz, rng)
             return DetectorOutput(ev.to_histogram(), ev)
         return DetectorOutput(self.sample_histogram(signal_photons, background_rate_hz, rng), None)
+
+    # ---------------------------------------------------------------- blade states
+    def sample_states(self, states: SignalStates, rng: np.random.Generator) -> DetectorOutput:
+        """One frame whose pulses see different states (spinning propellers), both modes.
+
+        Pulse m is drawn from the first-detection law of its state ``states.pulse_state[m]``.
+        Given the states, pulses are independent and, without crosstalk, so are pixels,
+        so the histogram is exactly the sum over states j of per-pixel
+        ``Multinomial(n_j; P^(j))`` (n_j pulses in state j): drawn state by state with
+        :meth:`sample_histogram`'s sampler. Events mode draws each state's pulses with its
+        law and merges them in (pulse, row, col) order (crosstalk exact within a pulse).
+
+        Parameters
+        ----------
+        states : sim.blade_states.SignalStates
+            (J, H, W, K) photons, (J, H, W) background rates [Hz], (M,) state per pulse.
+        rng : numpy.random.Generator
+
+        Returns
+        -------
+        DetectorOutput
+        """
+        rng = _validate_rng(rng)
+        ps = np.asarray(states.pulse_state)
+        sig, bg = np.asarray(states.signal_photons), np.asarray(states.background_rate_hz)
+        if ps.shape != (self.pulses,) or not np.issubdtype(ps.dtype, np.integer):
+            raise ValueError(f"states.pulse_state: expected ({self.pulses},) integers, got {ps.shape} {ps.dtype}")
+        if sig.ndim != 4 or bg.shape != sig.shape[:3] or ps.min() < 0 or ps.max() >= sig.shape[0]:
+            raise ValueError(f"states: expected (J, H, W, K) photons, (J, H, W) background and states in 0..J-1, "
+                             f"got {sig.shape}, {bg.shape}, states {ps.min()}..{ps.max()}")
+        n_j = np.bincount(ps, minlength=sig.shape[0])
+        if self.config.mode != "events":
+            hist = np.zeros((*self.shape, self.n_bins), self._hist_dtype)
+            for j in np.flatnonzero(n_j):
+                hist += self._histogram(self._law(sig[j], bg[j]), int(n_j[j]), rng)
+            return DetectorOutput(hist, None)
+        parts = []
+        chunk = max(1, _PULSE_CHUNK_ELEMS // self.n_pixels)
+        for j in np.flatnonzero(n_j):
+            law = self._law(sig[j], bg[j])
+            idx = np.flatnonzero(ps == j)  # the pulses of state j
+            for m0 in range(0, idx.size, chunk):
+                pulse, pix, b = self._pulse_events(law, min(chunk, idx.size - m0), rng)
+                parts.append((idx[m0 + pulse], pix, b))
+        pulse = np.concatenate([p[0] for p in parts])
+        pix = np.concatenate([p[1] for p in parts])
+        b = np.concatenate([p[2] for p in parts])
+        order = np.lexsort((pix, pulse))
+        pulse, pix, b = pulse[order].astype(np.uint32), pix[order], b[order].astype(np.uint32)
+        row, col = np.divmod(pix, self.shape[1])
+        ev = Events(pulse, row.astype(np.uint16), col.astype(np.uint16), b, self.shape, self.n_bins, self.pulses)
+        return DetectorOutput(ev.to_histogram(), ev)
+
+    def states_law(self, states: SignalStates) -> tuple[np.ndarray, np.ndarray]:
+        """Per-pulse law of a frame of blade states: the mixture
+        ``sum_j (n_j / M) P^(j)`` of the states' :meth:`first_detection_law` (not the law
+        of the mean flux). Returns ``prob`` (H, W, K) and ``prob_none`` (H, W), float64."""
+        n_j = states.pulses_per_state
+        prob = np.zeros((*self.shape, self.n_bins))
+        none = np.zeros(self.shape)
+        for j in np.flatnonzero(n_j):
+            p, p0 = self.first_detection_law(states.signal_photons[j], states.background_rate_hz[j])
+            prob += n_j[j] / n_j.sum() * p
+            none += n_j[j] / n_j.sum() * p0
+        return prob, none

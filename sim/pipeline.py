@@ -160,6 +160,14 @@ class FrameSimulator:
         self.target = targets.from_config(scn.target)
         self.trajectory = flight.trajectory(scn, seed=self.seed)
         self.object_trajectories = object_trajectories(scn, self.seed)
+        self.blade_period_s = None  # propeller_model = "mixture": the blades, state by state
+        if scn.target.propeller_model == "mixture":
+            from .blade_states import blade_period_s
+
+            blades = targets.from_config(scn.target.model_copy(update={"propeller_blur": "blades"}))
+            self.blade_period_s = blade_period_s(blades)
+            if self.blade_period_s is not None:
+                self.target = blades
         self.renderer = Renderer(scn, self.target)
         self.detector = Detector(scn.detector, scn.sensor.pixels, seed=self.seed)
         self.times = None
@@ -202,8 +210,16 @@ class FrameSimulator:
             if moved:
                 objs = [rig @ o for o in objs]
         gate = self.gate_start_m(pose.range_m)
-        res = self.renderer.render(m, t_s=t, seed=render_seed(self.seed, index), gate_start_m=gate,
-                                   object_poses=objs)
+        if self.blade_period_s is not None:
+            from .blade_states import blade_schedule
+
+            sched = blade_schedule(self.blade_period_s, t, scn.detector.pulses_per_frame, scn.laser.repetition_hz,
+                                   scn.target.propeller_states)
+            res = self.renderer.render_states(m, sched, seed=render_seed(self.seed, index), gate_start_m=gate,
+                                              object_poses=objs)
+        else:
+            res = self.renderer.render(m, t_s=t, seed=render_seed(self.seed, index), gate_start_m=gate,
+                                       object_poses=objs)
         return RenderedFrame(int(index), t, gate, res)
 
     def finish(self, index: int, rendered: RenderedFrame) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray] | None]:
@@ -216,7 +232,8 @@ class FrameSimulator:
             raise ValueError(f"rendered: holds frame {rendered.index}, not frame {index}")
         scn, det = self.scn, self.scn.detector
         t, gate, res = rendered.time_s, rendered.gate_start_m, rendered.result
-        out = self.detector.sample(res.signal_photons, res.background_rate_hz, frame_rng(self.seed, index))
+        out = self.detector.sample(res.signal_photons, res.background_rate_hz, frame_rng(self.seed, index),
+                                   states=res.states)
         hist = out.histogram
         gate_start_s = 2 * gate / C_M_PER_S
         rng_img = reconstruct.range_image(hist, pulses=det.pulses_per_frame, bin_width_s=det.tdc_bin_s,

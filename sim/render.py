@@ -143,6 +143,8 @@ class RenderResult:
         Projection (x, y) of each scene object's origin [px] (None without objects).
     objects_range_m : (n_objects,) float64 or None
         Distance from the sensor to each object's origin [m].
+    states : sim.blade_states.SignalStates or None
+        Per-blade-state photons of :meth:`Renderer.render_states` (None from :meth:`Renderer.render`).
     """
 
     signal_photons: np.ndarray
@@ -152,6 +154,7 @@ class RenderResult:
     render_time_s: float
     objects_center_px: np.ndarray | None = None
     objects_range_m: np.ndarray | None = None
+    states: object = None
 
 
 def scenario_target(scenario):
@@ -549,6 +552,50 @@ class Renderer:
             obj_xy = self.camera.project(origins)[0]
             obj_rng = np.linalg.norm(origins - self.camera.position_m, axis=1)
         return RenderResult(signal, background, truth, win, time.perf_counter() - t0, obj_xy, obj_rng)
+
+    def render_states(self, pose, schedule, *, seed: int = 0, gate_start_m: float | None = None,
+                      object_poses=None) -> RenderResult:
+        """Render the blade states of one frame (``propeller_model = "mixture"``).
+
+        Each state j of ``schedule`` (:class:`sim.blade_states.BladeSchedule`) is one
+        :meth:`render` with the target at ``pose`` and its blades at ``schedule.times_s[j]``
+        (same ``seed``). The result's :attr:`RenderResult.states` holds the per-state
+        photons and background for the detector; its ``signal_photons``,
+        ``background_rate_hz`` and truth are the pulse-weighted means over the states
+        (coverage and signal are time averages of the instantaneous blades; the box and
+        ``corners_px`` take the target's swept envelope, as the disc model's do).
+        """
+        from .blade_states import SignalStates
+
+        t0 = time.perf_counter()
+        pose = target_pose(self.scenario) if pose is None else np.asarray(pose, float)
+        times = np.asarray(schedule.times_s, float)
+        w = np.bincount(schedule.pulse_state, minlength=times.size).astype(np.float64)
+        w /= w.sum()
+        runs = [self.render(pose, t_s=float(t), seed=seed, gate_start_m=gate_start_m if j == 0 else None,
+                            object_poses=object_poses) for j, t in enumerate(times)]
+        sig = np.stack([r.signal_photons for r in runs])
+        bg = np.stack([r.background_rate_hz for r in runs])
+        signal = np.tensordot(w, sig.astype(np.float64), axes=1).astype(np.float32)
+        background = np.tensordot(w, bg.astype(np.float64), axes=1).astype(np.float32)
+        cov = np.stack([r.truth.coverage.astype(np.float64) for r in runs])
+        rng_sum = np.stack([np.nan_to_num(r.truth.range_map_m.astype(np.float64)) for r in runs])
+        coverage = np.tensordot(w, cov, axes=1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            range_map = np.where(coverage > 0, np.tensordot(w, cov * rng_sum, axes=1) / coverage, np.nan)
+        t_mid = float(np.median(times))
+        verts = apply(pose, self.target.points(t_mid, which="deployed"))
+        truth = self._frame_truth(pose, t_mid, verts, signal, coverage.astype(np.float32),
+                                  range_map.astype(np.float32))
+        wins = np.array([r.window_px for r in runs if r.window_px[2] > 0])
+        if wins.size:
+            x0, y0 = wins[:, 0].min(), wins[:, 1].min()
+            win = (int(x0), int(y0), int((wins[:, 0] + wins[:, 2]).max() - x0), int((wins[:, 1] + wins[:, 3]).max() - y0))
+        else:
+            win = (0, 0, 0, 0)
+        states = SignalStates(sig, bg, np.asarray(schedule.pulse_state, np.int64))
+        return RenderResult(signal, background, truth, win, time.perf_counter() - t0, runs[0].objects_center_px,
+                            runs[0].objects_range_m, states)
 
     def _write_geometry(self, transforms: list[np.ndarray], verts: list[np.ndarray], t_s: float,
                         object_poses) -> tuple[np.ndarray, list[np.ndarray]]:

@@ -201,12 +201,15 @@ class TargetConfig(_Section):
     propeller_reflectance: Frac | None = Field(None, description="propeller reflectance at the laser wavelength; unset: the model's (elf4 polypropylene 0.40)")
     propeller_rpm: float | None = Field(None, ge=0, le=100_000, description="rotor speed [rev/min]; unset: the model's (elf4 5500, hover)")
     propeller_blur: Literal["disc", "blades"] = Field("disc", description="propellers within a frame: time-averaged swept disc, or the blades at each instant")
+    propeller_model: Literal["time-averaged", "mixture"] = Field("time-averaged", description="what the detector sees of spinning propellers: 'time-averaged' (the propeller_blur surface, averaged before the detector) or 'mixture' (the blades rendered at propeller_states phases of a blade period, each pulse drawn from its own phase's first-photon law; docs/physics.md#spinning-propellers)")
+    propeller_states: int = Field(16, ge=1, le=1024, description="mixture: blade-phase states rendered per frame (one render each), spread evenly over one blade period (half a revolution of a two-blade propeller)")
     flap_hz: float | None = Field(None, gt=0, le=50, description="bird wing-beat frequency [Hz]; unset: 4")
     width_m: float | None = Field(None, gt=0, le=1000, description="building: facade width; tree-line: length of the line [m]; unset: the model's (40 m)")
     height_m: float | None = Field(None, gt=0, le=500, description="building: facade height; tree-line: mean tree height [m]; unset: the model's (building 60 m, trees 10 m)")
     layout_seed: int | None = Field(None, ge=0, lt=2**32, description="tree-line: seed of the trees' sizes and spacing; unset: 0")
 
-    _omit_if_default: ClassVar[frozenset[str]] = frozenset({"width_m", "height_m", "layout_seed"})
+    _omit_if_default: ClassVar[frozenset[str]] = frozenset({"width_m", "height_m", "layout_seed", "propeller_model",
+                                                            "propeller_states"})
     # the clutter's fields and the models that use them (any other model or a mesh: an error)
     _CLUTTER_FIELDS: ClassVar[dict[str, tuple[str, ...]]] = {
         "width_m": ("building", "tree-line"), "height_m": ("building", "tree-line"), "layout_seed": ("tree-line",)}

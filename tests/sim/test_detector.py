@@ -488,3 +488,112 @@ def test_bad_arrays_are_rejected_naming_the_argument():
         Detector(config(), 4, seed=-1)
     with pytest.raises(TypeError, match="config"):
         Detector({"pde": 0.3}, 4, seed=0)
+
+
+# ------------------------------------------------------------------ spinning propellers: blade states
+RPM, F_REP = 5500.0, 20_000.0
+N_STATES = 36  # phase bins of 5 deg of blade angle over the 180 deg pattern period
+
+
+def blade_cover(psi_deg):
+    """Blade coverage of the test pixel at blade angle psi: the pixel's footprint lies
+    under a blade while psi mod 180 is in [40, 70) deg (both edges on the 5 deg phase grid)."""
+    p = np.mod(psi_deg, 180.0)
+    return ((p >= 40.0) & (p < 70.0)).astype(float)
+
+
+def blade_frames(det, body_pe, blade_pe, bg, frames, rng):
+    """Per frame: a random rotor phase, the per-pulse blade coverage (pulse by pulse, the
+    blade angle stepping 8.25 deg per pulse at 5500 rpm and 20 kHz) and the detector's
+    SignalStates for the same frame (one state per 5 deg phase bin that a pulse falls in)."""
+    from sim.blade_states import SignalStates, blade_schedule
+
+    period = 60.0 / (2 * RPM)
+    shape = det.shape
+    s_body, b = inputs(det, shape, body_pe, bg)
+    s_blade, _ = inputs(det, shape, blade_pe, bg, centre=14.0)
+    out = []
+    for _ in range(frames):
+        t_mid = rng.uniform(0, 10 * period)
+        t = t_mid + (np.arange(det.pulses) - (det.pulses - 1) / 2) / F_REP
+        cover = blade_cover(360.0 * RPM / 60.0 * t)  # (M,) per pulse
+        sched = blade_schedule(period, t_mid, det.pulses, F_REP, N_STATES)
+        c_state = blade_cover(360.0 * RPM / 60.0 * sched.times_s)
+        sig = (s_body[None] + c_state[:, None, None, None] * s_blade[None]).astype(np.float32)
+        states = SignalStates(sig, np.broadcast_to(b, sig.shape[:3]).astype(np.float32), sched.pulse_state)
+        out.append((cover, states, s_body, s_blade, b))
+    return out
+
+
+def per_pulse_reference(cfg, frame, rng):
+    """Independent per-pulse reference of one frame: each pulse its own blade coverage,
+    Bernoulli primaries per bin, the first one recorded (reference_times, one pulse at a time
+    grouped by coverage). Returns the (H, W, K) histogram."""
+    cover, _, s_body, s_blade, b = frame
+    k = cfg.n_bins
+    hist = 0
+    for c in np.unique(cover):
+        n = mean_events_by_hand(cfg, (s_body + c * s_blade).astype(np.float32), b)
+        hist = hist + times_to_hist(reference_times(n, pulses=int((cover == c).sum()), rng=rng), k)
+    return hist
+
+
+@pytest.mark.parametrize("flux", ["low", "high"])
+@pytest.mark.parametrize("mode", ["histogram", "events"])
+def test_blade_states_match_per_pulse_reference(flux, mode):
+    """Each pulse sees one blade angle: the detector's blade-state sampling matches a
+    pulse-by-pulse reference (chi-square, fixed seeds) at low flux, where the law of the
+    time-averaged flux agrees to first order, and at high flux, where the time-averaged
+    flux's law is rejected (it overstates the detections)."""
+    body_pe, blade_pe = (0.02, 0.05) if flux == "low" else (0.3, 20.0)
+    pulses, shape, frames = 200, (2, 2), 40
+    cfg = config(pulses_per_frame=pulses, mode=mode)
+    det = Detector(cfg, shape, seed=1)
+    rng = np.random.default_rng(20)
+    data = blade_frames(det, body_pe, blade_pe, 0.05, frames, rng)
+    ref = sum(per_pulse_reference(cfg, f, rng) for f in data)
+    mix = sum(det.sample(None, None, np.random.default_rng(100 + i), states=f[1]).histogram.astype(np.int64)
+              for i, f in enumerate(data))
+    avg_law = 0.0
+    avg = 0
+    for i, (cover, states, s_body, s_blade, b) in enumerate(data):
+        s_avg = (s_body + cover.mean() * s_blade).astype(np.float32)  # the time-averaged surface
+        avg = avg + det.sample(s_avg, b, np.random.default_rng(200 + i)).histogram.astype(np.int64)
+        avg_law = avg_law + det.first_detection_law(s_avg, b)[0][0, 0]
+    n_trials = pulses * frames * shape[0] * shape[1]
+    ref_c, mix_c, avg_c = (with_none(h.sum((0, 1)), n_trials) for h in (ref, mix, avg))
+    assert two_sample_p(ref_c, mix_c) > 1e-3
+    mix_law = sum(det.states_law(f[1])[0][0, 0] for f in data) / frames
+    assert gof_p(mix_c, np.append(mix_law, 1 - mix_law.sum())) > 1e-3
+    if flux == "low":
+        assert two_sample_p(ref_c, avg_c) > 1e-3
+        assert abs(avg_law.sum() / frames - mix_law.sum()) < 0.01 * mix_law.sum()
+    else:
+        assert two_sample_p(ref_c, avg_c) < 1e-9
+        assert avg_c[:-1].sum() > 1.2 * ref_c[:-1].sum()  # the time average overstates the detections
+        assert avg_law.sum() / frames > 1.2 * mix_law.sum()
+
+
+def test_blade_states_without_spread_are_the_plain_sampler():
+    """One state covering every pulse draws the same bytes as the plain sampler."""
+    from sim.blade_states import SignalStates
+
+    for mode in ("histogram", "events"):
+        cfg = config(pulses_per_frame=300, mode=mode, timing_jitter_ps=DT_PS, crosstalk_probability=0.05)
+        det = Detector(cfg, (5, 5), seed=3)
+        s, b = inputs(det, (5, 5), 2.0, 0.3)
+        plain = det.sample(s, b, np.random.default_rng(7)).histogram
+        st = SignalStates(s[None], b[None], np.zeros(300, np.int64))
+        one = det.sample(None, None, np.random.default_rng(7), states=st).histogram
+        assert np.array_equal(plain, one)
+
+
+def test_blade_states_bad_input_names_the_field():
+    from sim.blade_states import SignalStates
+
+    det = Detector(config(pulses_per_frame=10), (2, 2), seed=0)
+    s, b = inputs(det, (2, 2), 1.0, 0.1)
+    with pytest.raises(ValueError, match="states.pulse_state"):
+        det.sample_states(SignalStates(s[None], b[None], np.zeros(9, np.int64)), np.random.default_rng(0))
+    with pytest.raises(ValueError, match="states"):
+        det.sample_states(SignalStates(s[None], b[None], np.full(10, 1)), np.random.default_rng(0))
