@@ -5,9 +5,9 @@ all turn at ``rpm`` with two blades repeats every half revolution, ``T = 60 / (2
 (the Elf 4's four rotors are phase-locked: same speed, fixed phase offsets, so their joint
 pattern has the same period). A frame's M pulses at ``t_m = t_mid + (m - (M - 1) / 2) /
 f_rep`` fall at phases ``phi_m = frac(t_m / T)``; the period is cut into J equal phase
-bins, state j is rendered at the time nearest ``t_mid`` whose phase is the bin centre
-``(j + 1/2) / J``, and pulse m sees the state of its bin. Bins that no pulse falls into
-are dropped. :class:`SignalStates` carries the per-state photons to the detector.
+states, state j is rendered at the time nearest ``t_mid`` whose phase is ``(j + u) / J``
+(u in [0, 1) a per-frame grid offset) and pulse m sees the state nearest its phase. States
+that no pulse falls into are dropped. :class:`SignalStates` carries the per-state photons to the detector.
 """
 from __future__ import annotations
 
@@ -70,22 +70,30 @@ def blade_period_s(target) -> float | None:
 
 
 def blade_schedule(period_s: float | None, t_mid_s: float, pulses: int, repetition_hz: float,
-                   n_states: int) -> BladeSchedule:
+                   n_states: int, offset: float = 0.5) -> BladeSchedule:
     """The :class:`BladeSchedule` of a frame of ``pulses`` pulses at ``repetition_hz``
-    [Hz] centred on ``t_mid_s`` [s], with ``n_states`` phase bins over ``period_s`` [s]
-    (None: the blades do not move, one state at ``t_mid_s``)."""
+    [Hz] centred on ``t_mid_s`` [s], with ``n_states`` phase states over ``period_s`` [s]
+    (None: the blades do not move, one state at ``t_mid_s``).
+
+    State j is rendered at phase ``(j + offset) / J`` and a pulse takes the state whose
+    phase is nearest its own (within half a state's width). ``offset`` in [0, 1) shifts
+    the phase grid; the frame simulator draws it per frame from the frame's seed, so that
+    the grid's angles are not the same every frame (a blade narrower than the grid step is
+    then sampled without bias over frames).
+    """
     if int(n_states) < 1 or int(pulses) < 1:
         raise ValueError(f"n_states, pulses: must be >= 1, got {n_states!r}, {pulses!r}")
+    if not 0.0 <= offset < 1.0:
+        raise ValueError(f"offset: must be in [0, 1), got {offset!r}")
     if period_s is None:
         return BladeSchedule(np.array([float(t_mid_s)]), np.zeros(int(pulses), np.int64))
     j_n = int(n_states)
     t = t_mid_s + (np.arange(pulses) - (pulses - 1) / 2) / repetition_hz
     phase = np.mod(t / period_s, 1.0)
-    state = np.minimum((phase * j_n).astype(np.int64), j_n - 1)
+    state = np.mod(np.floor(phase * j_n - offset + 0.5).astype(np.int64), j_n)
     used = np.flatnonzero(np.bincount(state, minlength=j_n))
     remap = np.full(j_n, -1, np.int64)
     remap[used] = np.arange(used.size)
-    phase_mid = math.fmod(t_mid_s / period_s, 1.0)
-    d = (used + 0.5) / j_n - phase_mid  # phase offset of each bin centre from t_mid
-    d -= np.round(d)  # nearest: in [-1/2, 1/2]
+    d = (used + offset) / j_n - math.fmod(t_mid_s / period_s, 1.0)  # phase of each state from t_mid
+    d -= np.round(d)  # the nearest such time: |d| <= 1/2
     return BladeSchedule(t_mid_s + d * period_s, remap[state])

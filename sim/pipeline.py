@@ -59,6 +59,7 @@ def array_specs(scn: Scenario) -> list[ArraySpec]:
 FRAME_STREAM = 0x46524D45  # "FRME": spawn key of the per-frame detector streams
 RENDER_STREAM = 0x524E4452  # "RNDR": the renderer's per-frame sampler seeds
 OBJECT_STREAM = 0x4F424A53  # "OBJS": the flights of the scene's other objects
+BLADE_STREAM = 0x424C4144  # "BLAD": the per-frame offset of the blade-phase grid
 
 
 def frame_rng(seed: int, index: int) -> np.random.Generator:
@@ -69,6 +70,12 @@ def frame_rng(seed: int, index: int) -> np.random.Generator:
 def render_seed(seed: int, index: int) -> int:
     """The renderer's sampler seed of frame ``index`` (32-bit), from (seed, index) alone."""
     return int(np.random.SeedSequence(int(seed), spawn_key=(RENDER_STREAM, int(index))).generate_state(1)[0])
+
+
+def blade_offset(seed: int, index: int) -> float:
+    """Offset in [0, 1) of frame ``index``'s blade-phase grid (:func:`sim.blade_states.blade_schedule`),
+    from (seed, index) alone."""
+    return float(np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(BLADE_STREAM, int(index)))).random())
 
 
 def object_seed(seed: int, k: int) -> int:
@@ -214,7 +221,7 @@ class FrameSimulator:
             from .blade_states import blade_schedule
 
             sched = blade_schedule(self.blade_period_s, t, scn.detector.pulses_per_frame, scn.laser.repetition_hz,
-                                   scn.target.propeller_states)
+                                   scn.target.propeller_states, blade_offset(self.seed, index))
             res = self.renderer.render_states(m, sched, seed=render_seed(self.seed, index), gate_start_m=gate,
                                               object_poses=objs)
         else:
