@@ -14,24 +14,7 @@ Aggregation
   lacks) any sequence is ranked after those that completed them all, its means being
   over fewer sequences.
 
-Attributes (per frame, from the truth in the store; present scored frames only)
--------------------------------------------------------------------------------
-``range``     true range: < 150 m, 150-700 m, 700-1200 m, >= 1200 m (the paper loses
-              the drone beyond 1.2 km, Sec. 4.4).
-``speed``     apparent centre motion |c_t - c_(t-1)| [px/frame]: slow < 0.5, moderate
-              0.5-2, fast >= 2 (frame 0 and frames after a gap use the next frame).
-``attitude``  apparent attitude change of the true box from the previous frame, per
-              second of sequence time: "turning" when its long axis rotates at
-              >= 10 deg/s or its aspect ratio changes at >= 50 %/s (|d ln(aspect)/dt|
-              >= 0.5 /s; a yaw seen from the side changes the silhouette's width, not
-              its angle), else "steady". The rotation is left out when the box is
-              nearly square (aspect < 1.15: its axis is arbitrary).
-``edge``      near the FOV edge: the true centre within 8 px of the image border
-              (the border is at -0.5 and N - 0.5), else interior.
-``sbr``       signal-to-background ratio on the target pixels: sum of expected signal
-              photoelectrons per pulse over the pixels the target covers divided by the
-              expected background + dark events per gate over the same pixels: low < 1,
-              medium 1-10, high >= 10.
+Attributes: per frame, from the truth in the store (:mod:`benchmarks.attributes`).
 Per attribute value the frames are pooled over all sequences: precision at 2 px,
 average overlap (mean IoU), success AUC and mean CLE over those frames.
 """
@@ -40,47 +23,38 @@ from __future__ import annotations
 import csv
 import io
 import json
-import math
 import time
 from pathlib import Path
 
 import numpy as np
 
-from . import metrics
-from .harness import INIT_LABELS, SequenceData, jsonable, prediction_arrays, score
-from .stats import bootstrap_mean_ci
+from tracker.base import SEES
 
-RANGE_BANDS_M = ((0.0, 150.0, "<150 m"), (150.0, 700.0, "150-700 m"), (700.0, 1200.0, "700-1200 m"),
-                 (1200.0, math.inf, ">=1200 m"))
-SPEED_BANDS_PX = ((0.0, 0.5, "slow <0.5 px/f"), (0.5, 2.0, "moderate 0.5-2 px/f"),
-                  (2.0, math.inf, "fast >=2 px/f"))
-ATTITUDE_RATE_DEG_S = 10.0
-ATTITUDE_ASPECT_RATE_PER_S = 0.5
-ATTITUDE_MIN_ASPECT = 1.15
-ATTITUDE_LABELS = ("steady", f"turning >={ATTITUDE_RATE_DEG_S:g} deg/s or >="
-                   f"{100 * ATTITUDE_ASPECT_RATE_PER_S:g} %/s aspect")
-EDGE_MARGIN_PX = 8.0
-SBR_BANDS = ((0.0, 1.0, "low <1"), (1.0, 10.0, "medium 1-10"), (10.0, math.inf, "high >=10"))
-ATTRIBUTES = {
-    "range": ("true range", RANGE_BANDS_M),
-    "speed": ("apparent speed", SPEED_BANDS_PX),
-    "attitude": ("attitude change", None),
-    "edge": ("near the FOV edge", None),
-    "sbr": ("signal-to-background", SBR_BANDS),
-}
+from . import metrics
+from .attributes import ATTRIBUTES, attribute_values
+from .harness import INIT_LABELS, SequenceData, jsonable, prediction_arrays, score
+
+
+def sees_label(sees) -> str:
+    """``"intensity + range + histogram"`` for a result's ``sees`` list; ``?`` when unknown."""
+    if not sees:
+        return "?"
+    return " + ".join(SEES.get(k, k) for k in sees)
+from .stats import bootstrap_mean_ci
 
 HEADLINE = (
     ("precision_2px", "P@2px"), ("success_auc", "AUC"), ("average_overlap", "AO"),
     ("cle_mean_px", "CLE px"), ("state_accuracy", "SA"),
     ("size_under_25mm_body", "size<25mm"), ("lock_range_m", "lock m"),
     ("in_view_fraction", "in view"), ("on_target_fraction", "on tgt"), ("fps", "FPS"),
+    ("io_ms", "I/O ms"),
 )
 AGGREGATED = (
     "cle_mean_px", "cle_median_px", "precision_2px", "norm_precision_auc", "success_auc",
     "average_overlap", "success_rate_50", "size_err_w_body_mm", "size_err_h_body_mm",
     "size_under_25mm_body", "size_err_w_deployed_mm", "size_err_h_deployed_mm",
     "size_under_25mm_deployed", "state_accuracy", "lock_range_m", "in_view_fraction",
-    "on_target_fraction", "fps",
+    "on_target_fraction", "fps", "io_ms",
 )
 PROTOCOL = (
     "One-pass evaluation (OPE). Each tracker is initialised on the first frame where the "
@@ -90,115 +64,13 @@ PROTOCOL = (
     "the true first box (the target designated); the oracle replays the truth (an "
     "upper-bound reference, not a tracker). "
     "The initialisation frame is not scored. Means over seeds (per scenario) or over "
-    "sequences (overall) with 95 % percentile-bootstrap intervals."
+    "sequences (overall) with 95 % percentile-bootstrap intervals. "
+    "'sees' is what a tracker reads of a frame: the intensity (detections per pixel), its "
+    "8-bit image (grey = rint(255 x detections / pulses), for OpenCV's and outside "
+    "trackers), the range image, the TDC histogram. FPS is the tracker's own init/update "
+    "on a frame already in memory; 'I/O ms' is the time per frame spent before it, reading "
+    "the histogram from the store and converting the frame to the tracker's input."
 )
-
-
-# ------------------------------------------------------------------ frame attributes
-
-def _bands(values: np.ndarray, bands) -> np.ndarray:
-    out = np.full(values.shape, "", dtype=object)
-    for lo, hi, label in bands:
-        out[(values >= lo) & (values < hi)] = label
-    return out
-
-
-def _long_axis_angle_deg(corners: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Angle of the longer side (mod 180 deg) and aspect ratio of each (4, 2) box."""
-    s01 = corners[:, 1] - corners[:, 0]
-    s12 = corners[:, 2] - corners[:, 1]
-    l01, l12 = np.hypot(*s01.T), np.hypot(*s12.T)
-    side = np.where((l01 >= l12)[:, None], s01, s12)
-    ang = np.degrees(np.arctan2(side[:, 1], side[:, 0])) % 180.0
-    with np.errstate(invalid="ignore", divide="ignore"):
-        aspect = np.maximum(l01, l12) / np.minimum(l01, l12)
-    return ang, aspect
-
-
-def _backward_change(values: np.ndarray, ok: np.ndarray, diff) -> np.ndarray:
-    """Per-frame change from the previous frame (next frame where the previous is unusable)."""
-    n = len(values)
-    out = np.full(n, np.nan)
-    for i in range(n):
-        if not ok[i]:
-            continue
-        if i > 0 and ok[i - 1]:
-            out[i] = diff(values[i], values[i - 1])
-        elif i + 1 < n and ok[i + 1]:
-            out[i] = diff(values[i + 1], values[i])
-    return out
-
-
-def frame_attributes(*, center_px, corners_px, true_range_m, coverage, signal_photons,
-                     background_pe, present, time_s=None) -> dict[str, np.ndarray]:
-    """Attribute label of every frame (see the module docstring for the definitions).
-
-    Parameters
-    ----------
-    center_px : (N, 2) px; corners_px : (N, 4, 2) px; true_range_m : (N,) m
-    coverage, signal_photons, background_pe : (N, H, W)
-    present : (N,) bool
-    time_s : (N,) s, frame times (default: 1 s apart, i.e. rates per frame)
-
-    Returns
-    -------
-    dict
-        ``range``, ``speed``, ``attitude``, ``edge``, ``sbr``: (N,) object arrays of
-        labels, ``""`` where the attribute is undefined (absent frames always).
-        Also the underlying numbers: ``range_m``, ``speed_px`` [px/frame],
-        ``rotation_deg_s``, ``aspect_rate_per_s``, ``edge_dist_px`` and ``sbr_value``
-        (N,) float, NaN where undefined.
-    """
-    c = np.asarray(center_px, float)
-    k = np.asarray(corners_px, float)
-    present = np.asarray(present, bool)
-    cov = np.asarray(coverage)
-    h, w = cov.shape[1:3]
-    rng = np.where(present, np.asarray(true_range_m, float), np.nan)
-    ok_c = present & np.isfinite(c).all(axis=1)
-    speed = _backward_change(c, ok_c, lambda a, b: float(np.hypot(*(a - b))))
-    n = len(c)
-    t = np.arange(n, dtype=float) if time_s is None else np.asarray(time_s, float)
-    dt = _backward_change(t, np.isfinite(t), lambda a, b: a - b)
-    dt = np.where(dt > 0, dt, np.nan)
-    ang, aspect = _long_axis_angle_deg(np.where(np.isfinite(k), k, 0.0))
-    ok_box = present & np.isfinite(k).all(axis=(1, 2)) & np.isfinite(aspect)
-    ok_a = ok_box & (aspect >= ATTITUDE_MIN_ASPECT)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        rot = _backward_change(ang, ok_a, lambda a, b: abs((a - b + 90.0) % 180.0 - 90.0)) / dt
-        asp = _backward_change(np.log(np.where(ok_box, aspect, 1.0)), ok_box,
-                               lambda a, b: abs(a - b)) / dt
-    turning = (rot >= ATTITUDE_RATE_DEG_S) | (asp >= ATTITUDE_ASPECT_RATE_PER_S)
-    attitude = np.full(n, "", dtype=object)
-    attitude[np.isfinite(asp) | np.isfinite(rot)] = ATTITUDE_LABELS[0]
-    attitude[turning] = ATTITUDE_LABELS[1]
-    edge_d = np.min(np.stack([c[:, 0] + 0.5, w - 0.5 - c[:, 0], c[:, 1] + 0.5, h - 0.5 - c[:, 1]]), axis=0)
-    edge_d = np.where(ok_c, edge_d, np.nan)
-    mask = cov > 0
-    sig = np.where(mask, np.asarray(signal_photons, float), 0.0).sum(axis=(1, 2))
-    bg = np.where(mask, np.asarray(background_pe, float), 0.0).sum(axis=(1, 2))
-    with np.errstate(invalid="ignore", divide="ignore"):
-        sbr = np.where(bg > 0, sig / bg, np.where(sig > 0, np.inf, np.nan))
-    sbr = np.where(present & mask.any(axis=(1, 2)), sbr, np.nan)
-    edge = np.full(len(c), "", dtype=object)
-    edge[ok_c & (edge_d < EDGE_MARGIN_PX)] = f"near edge <{EDGE_MARGIN_PX:g} px"
-    edge[ok_c & (edge_d >= EDGE_MARGIN_PX)] = "interior"
-    return {
-        "range": _bands(rng, RANGE_BANDS_M), "speed": _bands(speed, SPEED_BANDS_PX),
-        "attitude": attitude, "edge": edge, "sbr": _bands(sbr, SBR_BANDS),
-        "range_m": rng, "speed_px": speed, "rotation_deg_s": rot, "aspect_rate_per_s": asp,
-        "edge_dist_px": edge_d, "sbr_value": sbr,
-    }
-
-
-def attribute_values(name: str) -> list[str]:
-    """The labels of attribute ``name`` in display order."""
-    bands = ATTRIBUTES[name][1]
-    if name == "attitude":
-        return list(ATTITUDE_LABELS)
-    if bands is None:
-        return [f"near edge <{EDGE_MARGIN_PX:g} px", "interior"]
-    return [b[2] for b in bands]
 
 
 # ---------------------------------------------------------------- per-frame scores
@@ -259,6 +131,7 @@ def build(results: list[dict], sequences: list[SequenceData], *, suite: str = "c
     by_id = {d.id: d for d in sequences}
     names: list[str] = []
     init_of: dict[str, str] = {}
+    sees_of: dict[str, list] = {}
     recs: dict[tuple[str, str], dict] = {}
     for r in results:
         sid = r["sequence"]["id"]
@@ -272,6 +145,8 @@ def build(results: list[dict], sequences: list[SequenceData], *, suite: str = "c
             # (other objects in view) is labelled "designated"
             if not (init_of.get(name) == "designated" and r["init"] == "none"):
                 init_of[name] = r["init"]
+        if r.get("sees") and (name not in sees_of or r["status"] == "ok"):
+            sees_of[name] = r["sees"]
         recs[(name, sid)] = r
     seq_rows = [{"id": d.id, "scenario": d.scenario, "seed": d.seed, "n_frames": d.n_frames,
                  "n_present": int(d.present.sum()), "init_frame": d.init_frame,
@@ -324,6 +199,7 @@ def build(results: list[dict], sequences: list[SequenceData], *, suite: str = "c
             status = "crashed" if n_cr == len(rows) else ", ".join(parts)
         entry = {"tracker": name, "init": init_of.get(name, "none"),
                  "init_label": INIT_LABELS.get(init_of.get(name, "none"), init_of.get(name)),
+                 "sees": sees_of.get(name), "sees_label": sees_label(sees_of.get(name)),
                  "status": status, "n_sequences": len(rows), "n_ok": len(ok),
                  "n_crashed": n_cr, "n_missing": n_mi}
         for m in AGGREGATED:
@@ -393,6 +269,8 @@ def fmt_ci(c: dict | None, digits: int = 3) -> str:
 def _digits(metric: str) -> int:
     if metric.endswith("_range_m"):
         return 0
+    if metric == "io_ms":
+        return 2
     return 1 if metric == "fps" else (2 if metric.endswith("_px") or metric.endswith("_mm") else 3)
 
 
@@ -404,11 +282,11 @@ def _cell(e: dict, metric: str) -> str:
 
 def overall_rows(board: dict) -> tuple[list[str], list[list[str]]]:
     """Header and string cells of the overall table (shared by md, rich and HTML)."""
-    head = ["rank", "tracker", "init", "status", "seqs"] + [lab for _, lab in HEADLINE]
+    head = ["rank", "tracker", "init", "sees", "status", "seqs"] + [lab for _, lab in HEADLINE]
     rows = []
     for e in board["overall"]:
         ok = e["status"] != "crashed"
-        rows.append([str(e["rank"]), e["tracker"], e["init_label"], e["status"],
+        rows.append([str(e["rank"]), e["tracker"], e["init_label"], e.get("sees_label", "?"), e["status"],
                      f"{e['n_ok']}/{e['n_sequences']}"]
                     + [_cell(e, m) if ok else "crashed" for m, _ in HEADLINE])
     return head, rows
@@ -475,7 +353,7 @@ def to_csv(board: dict) -> str:
     cols = []
     for m in AGGREGATED:
         cols += [m, f"{m}_low", f"{m}_high", f"{m}_n"]
-    w.writerow(["tracker", "scenario", "rank", "init", "status", "n_sequences", "n_ok", "n_crashed"] + cols)
+    w.writerow(["tracker", "scenario", "rank", "init", "sees", "status", "n_sequences", "n_ok", "n_crashed"] + cols)
 
     def vals(e):
         out = []
@@ -485,12 +363,12 @@ def to_csv(board: dict) -> str:
         return out
 
     for e in board["overall"]:
-        w.writerow([e["tracker"], "ALL", e["rank"], e["init"], e["status"], e["n_sequences"],
+        w.writerow([e["tracker"], "ALL", e["rank"], e["init"], " ".join(e.get("sees") or []), e["status"], e["n_sequences"],
                     e["n_ok"], e["n_crashed"]] + vals(e))
     rank = {e["tracker"]: e for e in board["overall"]}
     for e in board["per_scenario"]:
         o = rank[e["tracker"]]
-        w.writerow([e["tracker"], e["scenario"], o["rank"], o["init"],
+        w.writerow([e["tracker"], e["scenario"], o["rank"], o["init"], " ".join(o.get("sees") or []),
                     "ok" if e["n_ok"] == e["n_seeds"] else f"ok {e['n_ok']}/{e['n_seeds']}",
                     e["n_seeds"], e["n_ok"], e["n_crashed"]] + vals(e))
     return buf.getvalue()
@@ -525,33 +403,78 @@ def write(board: dict, out) -> dict[str, Path]:
     return files
 
 
-def print_table(board: dict, console=None) -> None:
+TERMINAL_COLUMNS = 100
+"""Width of the terminal leaderboard by default [characters]."""
+TERMINAL_METRICS = ("precision_2px", "success_auc", "average_overlap", "cle_mean_px", "state_accuracy", "fps")
+"""The metrics a tracking researcher reads first, printed by default (:func:`print_table`);
+every column is in leaderboard.md, .csv and .json, and ``wide=True`` prints them all."""
+
+
+def _narrow(head: list[str], rows: list[list[str]], keep: tuple[str, ...]) -> tuple[list[str], list[list[str]]]:
+    """Only the columns of ``head`` named in ``keep`` (labels), in their order."""
+    idx = [i for i, h in enumerate(head) if h in keep]
+    return [head[i] for i in idx], [[r[i] for i in idx] for r in rows]
+
+
+def print_table(board: dict, console=None, *, wide: bool = False) -> None:
     """Print the overall and per-scenario tables (rich; means, the 95 % intervals are in
-    leaderboard.md) followed by the protocol and the metric rules."""
+    leaderboard.md) followed by the protocol and the metric rules.
+
+    By default the tables hold :data:`TERMINAL_METRICS` and fit :data:`TERMINAL_COLUMNS`
+    columns; ``wide`` prints every column (:func:`overall_rows`, :func:`scenario_rows`)
+    at the console's width (200 when it is not a terminal)."""
     from rich.console import Console
-    from rich.table import Table
 
     if console is None:
         console = Console()
         if not console.is_terminal:
-            console = Console(width=200)
+            console = Console(width=200 if wide else TERMINAL_COLUMNS)
+    width = None if wide else min(console.width, TERMINAL_COLUMNS)
+    labels = tuple(lab for m, lab in HEADLINE if m in TERMINAL_METRICS)
+    more = "" if wide else "; every column in leaderboard.md/.csv/.json, gmapd bench --wide prints them"
+    head, rows = overall_rows(board)
+    _print_rich_table(console, f"Leaderboard - suite {board['suite']} (mean over sequences; 95 % CIs in "
+                      f"leaderboard.md{more})", head, rows, 6, None if wide else ("rank", "tracker", "seqs") + labels,
+                      width)
+    head, rows = scenario_rows(board)
+    if wide:
+        _print_rich_table(console, "By scenario (mean over seeds)", head, rows, 3, None, width)
+        return _print_notes(console, board, width)
+    for scenario in dict.fromkeys(r[0] for r in rows):  # narrow: one table per scenario, its name the title
+        _print_rich_table(console, f"{scenario} (mean over seeds)", head[1:], [r[1:] for r in rows if r[0] == scenario],
+                          2, ("tracker", "seeds") + labels, width)
+    _print_notes(console, board, width)
 
-    def mean_only(cell: str) -> str:
-        return cell.split(" [")[0]
 
-    n_fixed = {0: 5, 1: 3}
-    for k, (title, (head, rows)) in enumerate((
-            (f"Leaderboard - suite {board['suite']} (mean over sequences; 95 % CIs in leaderboard.md)",
-             overall_rows(board)),
-            ("By scenario (mean over seeds)", scenario_rows(board)))):
-        t = Table(title=title)
-        for h in head:
+def _print_rich_table(console, title: str, head, rows, n_fixed: int, keep: tuple[str, ...] | None, width) -> None:
+    """One leaderboard table on ``console``: its first ``n_fixed`` columns as they are, the
+    metrics as means (the intervals are in the files); ``keep`` (labels): only those
+    columns, numbers right-aligned and whole, crashed cells short (listed below)."""
+    from rich import box
+    from rich.table import Table
+
+    rows = [r[:n_fixed] + [c.split(" [")[0] for c in r[n_fixed:]] for r in rows]
+    if keep is not None:
+        head, rows = _narrow(head, rows, keep)
+        rows = [[c.split(" (")[0] if h in ("seeds", "seqs") else ("crash" if c == "crashed" else c)
+                 for h, c in zip(head, r)] for r in rows]
+    t = Table(title=title, box=box.SIMPLE_HEAD, pad_edge=False)
+    n_names = sum(1 for h in head if h in ("rank", "tracker", "seqs", "seeds", "scenario", "init", "sees",
+                                           "status"))
+    for j, h in enumerate(head):
+        if j < n_names or keep is None:
             t.add_column(h, overflow="fold")
-        for r in rows:
-            t.add_row(*(r[:n_fixed[k]] + [mean_only(c) for c in r[n_fixed[k]:]]))
-        console.print(t)
-    console.print(board["protocol"], markup=False, highlight=False)
-    console.print(board["rules"], markup=False, highlight=False, soft_wrap=True)
+        else:
+            t.add_column(h, justify="right", no_wrap=True)
+    for r in rows:
+        t.add_row(*r)
+    console.print(t, width=width)
+
+
+def _print_notes(console, board: dict, width) -> None:
+    """The protocol, the metric rules and the crashed runs, after the tables."""
+    console.print(board["protocol"], markup=False, highlight=False, width=width)
+    console.print(board["rules"], markup=False, highlight=False, width=width)
     for c in board["crashed"]:
         console.print(f"crashed: {c['tracker']} on {c['sequence']} at frame {c['frame']}: "
-                      f"{c['error']}", markup=False, highlight=False, soft_wrap=True)
+                      f"{c['error']}", markup=False, highlight=False, soft_wrap=True)  # one line each

@@ -8,8 +8,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from . import flight, reconstruct, targets
+from .blade_states import blade_period_s, blade_schedule
 from .camera import Camera
-from .scenario import Scenario
+from .constants import C_M_PER_S
+from .detector import Detector
+from .render import Renderer
+from .scenario import Scenario, ScenarioError
 from .store import ArraySpec
 
 NAN = float("nan")
@@ -32,7 +37,8 @@ def array_specs(scn: Scenario) -> list[ArraySpec]:
     ``[[objects]]`` (distractors, clutter; the arrays above are the primary target's) add
     ``objects_center_px`` (n_objects, 2) projected origin of each object [px] and
     ``objects_range_m`` (n_objects,) its distance from the sensor [m], in ``[[objects]]``
-    order.
+    order. With ``atmosphere.backscatter`` a store adds ``backscatter_pe`` (n, n): expected
+    haze-backscatter photoelectrons per pulse in the gate (truth; not in ``signal_photons``).
     """
     n = scn.sensor.pixels
     k = scn.detector.n_bins
@@ -53,7 +59,8 @@ def array_specs(scn: Scenario) -> list[ArraySpec]:
         ArraySpec("time_s", (), "f8", NAN),
         ArraySpec("gate_start_m", (), "f8", NAN),
     ] + ([ArraySpec("objects_center_px", (len(scn.objects), 2), "f8", NAN),
-          ArraySpec("objects_range_m", (len(scn.objects),), "f8", NAN)] if scn.objects else [])
+          ArraySpec("objects_range_m", (len(scn.objects),), "f8", NAN)] if scn.objects else []) \
+        + ([ArraySpec("backscatter_pe", (n, n), "f4", 0)] if scn.atmosphere.backscatter else [])
 
 
 FRAME_STREAM = 0x46524D45  # "FRME": spawn key of the per-frame detector streams
@@ -86,10 +93,8 @@ def object_seed(seed: int, k: int) -> int:
 
 def object_trajectory(scn: Scenario, seed: int, k: int):
     """The :class:`sim.flight.Trajectory` of ``scn.objects[k]`` (a static one too)."""
-    from .flight import Trajectory
-
     o = scn.objects[k]
-    return Trajectory(o.flight, sensor=scn.sensor, position_m=o.target.position_m,
+    return flight.Trajectory(o.flight, sensor=scn.sensor, position_m=o.target.position_m,
                       orientation_deg=o.target.orientation_deg, seed=object_seed(seed, k))
 
 
@@ -101,8 +106,6 @@ def object_trajectories(scn: Scenario, seed: int) -> list:
 def preflight(scn: Scenario) -> None:
     """Build what can fail on bad input (target geometry, flight) without rendering, so
     that ``simulate`` raises before anything is written."""
-    from . import flight, targets
-
     try:
         targets.from_config(scn.target)
         flight.trajectory(scn).pose(0.0)
@@ -114,8 +117,6 @@ def preflight(scn: Scenario) -> None:
                 msg = str(exc) if isinstance(exc, ValueError) else f"target: {exc}"
                 raise ValueError(f"objects[{k}].{msg}") from None
     except (ValueError, OSError) as exc:
-        from .scenario import ScenarioError
-
         raise ScenarioError(f"{scn.name}: {exc}") from None
 
 
@@ -158,10 +159,6 @@ class FrameSimulator:
     """
 
     def __init__(self, scn: Scenario, *, seed: int | None = None):
-        from . import flight, targets
-        from .detector import Detector
-        from .render import Renderer
-
         self.scn = scn
         self.seed = scn.run.seed if seed is None else int(seed)
         self.target = targets.from_config(scn.target)
@@ -169,8 +166,6 @@ class FrameSimulator:
         self.object_trajectories = object_trajectories(scn, self.seed)
         self.blade_period_s = None  # propeller_model = "mixture": the blades, state by state
         if scn.target.propeller_model == "mixture":
-            from .blade_states import blade_period_s
-
             blades = targets.from_config(scn.target.model_copy(update={"propeller_blur": "blades"}))
             self.blade_period_s = blade_period_s(blades)
             if self.blade_period_s is not None:
@@ -196,10 +191,8 @@ class FrameSimulator:
         ``look_at_m`` (3,) [m]: point the sensor there for this frame instead of the
         flight's pointing (the closed-loop servo, :mod:`sim.closed_loop`); the truth is
         then in that sensor's image."""
-        from .flight import frame_times
-
         scn = self.scn
-        t = float(frame_times(scn, frames=1, start=int(index))[0])
+        t = float(flight.frame_times(scn, frames=1, start=int(index))[0])
         pose = self.trajectory.pose(t)
         m = np.array(pose.matrix, float)
         look = pose.look_at_m if look_at_m is None else np.asarray(look_at_m, float)
@@ -218,8 +211,6 @@ class FrameSimulator:
                 objs = [rig @ o for o in objs]
         gate = self.gate_start_m(pose.range_m)
         if self.blade_period_s is not None:
-            from .blade_states import blade_schedule
-
             sched = blade_schedule(self.blade_period_s, t, scn.detector.pulses_per_frame, scn.laser.repetition_hz,
                                    scn.target.propeller_states, blade_offset(self.seed, index))
             res = self.renderer.render_states(m, sched, seed=render_seed(self.seed, index), gate_start_m=gate,
@@ -232,15 +223,13 @@ class FrameSimulator:
     def finish(self, index: int, rendered: RenderedFrame) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray] | None]:
         """Second stage of :meth:`frame` (NumPy only, no Mitsuba): the detector, the
         reconstruction and the truth of a :meth:`render` result."""
-        from . import reconstruct
-        from .constants import C_M_PER_S
-
         if rendered.index != int(index):
             raise ValueError(f"rendered: holds frame {rendered.index}, not frame {index}")
         scn, det = self.scn, self.scn.detector
         t, gate, res = rendered.time_s, rendered.gate_start_m, rendered.result
-        out = self.detector.sample(res.signal_photons, res.background_rate_hz, frame_rng(self.seed, index),
-                                   states=res.states)
+        bs = getattr(res, "backscatter", None)
+        flux = res.signal_photons if bs is None else res.signal_photons + bs.dense()
+        out = self.detector.sample(flux, res.background_rate_hz, frame_rng(self.seed, index), states=res.states)
         hist = out.histogram
         gate_start_s = 2 * gate / C_M_PER_S
         rng_img = reconstruct.range_image(hist, pulses=det.pulses_per_frame, bin_width_s=det.tdc_bin_s,
@@ -264,6 +253,8 @@ class FrameSimulator:
             "time_s": np.asarray(t, float),
             "gate_start_m": np.asarray(gate, float),
         }
+        if bs is not None:
+            data["backscatter_pe"] = self.detector.expected_signal_pe(bs.dense())
         if res.objects_center_px is not None:
             data["objects_center_px"] = np.asarray(res.objects_center_px, float)
             data["objects_range_m"] = np.asarray(res.objects_range_m, float)

@@ -43,7 +43,7 @@ from .constants import LUMINOUS_EFFICACY_LM_PER_W, photon_energy_j
 
 __all__ = [
     "photon_energy_j", "photons_per_pulse", "beam_solid_angle_sr", "beam_profile",
-    "beam_cutoff_rad", "radiant_intensity_j_per_sr", "pixel_solid_angle_sr",
+    "beam_cutoff_rad", "radiant_intensity_j_per_sr",
     "lidar_signal_photons", "photons_per_exposure", "solar_spectral_irradiance",
     "SkyModel", "sky_model", "sun_direction", "background_rate_hz", "CLEAR_SKY_RADIANCE",
     "SOLAR_IRRADIANCE_1064_PER_KW", "scenario_intensity_j_per_sr", "scenario_photons_per_exposure",
@@ -231,7 +231,7 @@ def scenario_photons_per_exposure(scn) -> float:
     s = scn.sensor
     return photons_per_exposure(aperture_area_m2=s.aperture_area_m2,
                                 pixel_solid_angle_sr=s.pixel_solid_angle_sr,
-                                optics_transmission=s.optics_transmission,
+                                optics_transmission=s.receiver_transmission,
                                 wavelength_nm=scn.laser.wavelength_nm)
 
 

@@ -26,10 +26,11 @@ import tomllib
 from pathlib import Path
 from typing import Annotated, ClassVar, Literal
 
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, field_validator, model_validator
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, ValidationInfo, model_validator
 
 from .constants import C_M_PER_S
-from .flight import FlightConfig
+from .flight import FlightConfig, trajectory
 
 
 REPOSITORY_ROOT = Path(__file__).resolve().parent.parent
@@ -46,7 +47,9 @@ Frac = Annotated[float, Field(gt=0, le=1)]
 
 
 class _Section(BaseModel):
-    model_config = ConfigDict(extra="forbid", validate_default=True, frozen=True)
+    # allow_inf_nan=False: every float field and every vector element must be finite (TOML
+    # reads ``inf`` and ``nan``); the one field where inf means something opts back in
+    model_config = ConfigDict(extra="forbid", validate_default=True, frozen=True, allow_inf_nan=False)
     # Fields added after stores existed: left out of model_dump while they hold their
     # default, so that the dump (and a store's fingerprint) of an older scenario is unchanged.
     _omit_if_default: ClassVar[frozenset[str]] = frozenset()
@@ -80,9 +83,20 @@ class SensorConfig(_Section):
     aperture_diameter_m: float = Field(0.1, gt=0, le=2, description="receiver aperture diameter [m] (assumption)")
     optics_transmission: Frac = Field(0.8, description="receiver optics transmission, filter excluded (assumption)")
     filter_bandwidth_nm: float = Field(0.5, gt=0, le=200, description="band-pass filter FWHM [nm] (assumption)")
+    filter_transmission: Frac = Field(1.0, description="peak transmission of the band-pass filter, on signal, haze backscatter and background alike (1: an ideal filter, the default; 0.5-0.9 for 0.5-1 nm interference filters)")
+    focus_distance_m: float | None = Field(None, gt=0, description="range the receiver is focused at [m] (inf: focused at infinity); a return from range R is blurred by a disc of angular diameter D |1/R - 1/R_focus| (geometric optics); unset: ideal imaging, no defocus")
+    diffraction: bool = Field(False, description="blur the signal image with the Airy pattern of the aperture (first zero at 1.22 lambda / D; 13 urad for 100 mm at 1064 nm, 0.03 px); false: no diffraction")
     position_m: Vec3 = (0.0, 0.0, 50.0)
     look_at_m: Vec3 = (0.0, 51.0, 50.0)
     up: Vec3 = (0.0, 0.0, 1.0)
+
+    _omit_if_default: ClassVar[frozenset[str]] = frozenset({"filter_transmission", "focus_distance_m", "diffraction"})
+
+    @property
+    def receiver_transmission(self) -> float:
+        """eta_rx = optics_transmission * filter_transmission: the receiver's transmission
+        at the laser line, for signal, backscatter and background alike."""
+        return self.optics_transmission * self.filter_transmission
 
     @property
     def ifov_rad(self) -> float:
@@ -116,19 +130,62 @@ class SensorConfig(_Section):
         return self
 
 
+_POWER_FIELDS = ("peak_power_w", "pulse_energy_j", "average_power_w")
+PULSE_ENERGY_PER_PEAK_POWER_FWHM = math.sqrt(math.pi / (4 * math.log(2)))  # E_p = 1.0645 P tau (Gaussian pulse)
+
+
 class LaserConfig(_Section):
+    """The ``[laser]`` table. The pulse is given by exactly one of ``peak_power_w``
+    (default 10 W, the paper's "< 10 W peak"), ``pulse_energy_j`` or ``average_power_w``
+    (= E_p * repetition_hz); the latter two are converted to the peak power of the
+    Gaussian pulse (``P = E_p / (1.0645 tau)``), which is what the scenario stores, so a
+    scenario's dump and fingerprint hold one canonical field and ``pulse_energy_j`` is
+    always derived from it."""
+
     wavelength_nm: float = Field(1064.0, ge=200, le=20000, description="laser wavelength [nm] (paper: 1064)")
-    peak_power_w: float = Field(10.0, gt=0, description="peak power [W] (paper: < 10 W)")
+    peak_power_w: float = Field(10.0, gt=0, description="peak power [W] (paper: < 10 W); or give pulse_energy_j [J] or average_power_w [W] instead (exactly one of the three)")
     pulse_width_ns: float = Field(5.0, gt=0, le=1000, description="Gaussian pulse FWHM [ns] (assumption; paper gives none)")
     repetition_hz: float = Field(20_000.0, gt=0, description="pulse repetition frequency [Hz] (paper: 20 kHz)")
     divergence_deg: float = Field(2.6, gt=0, lt=180, description="full angle of the flood-illumination cone [deg] (assumption: 2.6 deg covers the diagonal of the 1.8 deg square FOV)")
     transmission: Frac = Field(0.9, description="transmitter optics transmission (assumption)")
     profile: Literal["tophat", "gaussian"] = Field("tophat", description="beam profile: top-hat cone, or Gaussian with 1/e^2 full angle = divergence")
 
+    @model_validator(mode="before")
+    @classmethod
+    def _one_power(cls, data):
+        """Accept ``pulse_energy_j`` or ``average_power_w`` in place of ``peak_power_w``."""
+        if not isinstance(data, dict):
+            return data
+        given = [k for k in _POWER_FIELDS if k in data]
+        if len(given) > 1:
+            raise ValueError(f"{given[1]}: give only one of laser.peak_power_w, laser.pulse_energy_j, "
+                             f"laser.average_power_w (got {' and '.join(given)})")
+        if not given or given[0] == "peak_power_w":
+            return data
+        name = given[0]
+        data = dict(data)
+        value = data.pop(name)
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ValueError(f"{name}: must be a number, got {value!r}")
+        if not (math.isfinite(value) and value > 0):
+            raise ValueError(f"{name}: must be finite and > 0, got {value!r}")
+        width, rep = data.get("pulse_width_ns", 5.0), data.get("repetition_hz", 20_000.0)
+        if (isinstance(width, bool) or not isinstance(width, (int, float)) or not width > 0
+                or isinstance(rep, bool) or not isinstance(rep, (int, float)) or not rep > 0):
+            return {**data, "peak_power_w": value}  # the field validators name the bad width / rate
+        energy = value if name == "pulse_energy_j" else value / rep
+        data["peak_power_w"] = energy / (width * 1e-9 * PULSE_ENERGY_PER_PEAK_POWER_FWHM)
+        return data
+
     @property
     def pulse_energy_j(self) -> float:
         """E_p = P tau sqrt(pi / (4 ln 2)) for a Gaussian pulse of FWHM tau [J]."""
         return self.peak_power_w * self.pulse_width_ns * 1e-9 * math.sqrt(math.pi / (4 * math.log(2)))
+
+    @property
+    def average_power_w(self) -> float:
+        """Mean optical power E_p * repetition_hz [W]."""
+        return self.pulse_energy_j * self.repetition_hz
 
     @property
     def pulse_sigma_s(self) -> float:
@@ -181,11 +238,17 @@ class DetectorConfig(_Section):
 
 
 class AtmosphereConfig(_Section):
-    visibility_km: float = Field(3.0, gt=0, description="meteorological visibility [km]; inf for no extinction (paper: < 3 km)")
+    visibility_km: float = Field(3.0, gt=0, allow_inf_nan=True, description="meteorological visibility [km]; inf for no extinction (paper: < 3 km)")
     illuminance_lux: float = Field(2219.0, ge=0, le=200_000, description="ambient illuminance [lux] (paper: 2219, cloudy)")
     sky: Literal["overcast", "clear"] = "overcast"
     sun_elevation_deg: float = Field(45.0, ge=-90, le=90, description="sun elevation for a clear sky [deg]")
     sun_azimuth_deg: float = Field(180.0, ge=-360, le=360, description="sun azimuth from north towards east [deg]")
+    sky_distribution: Literal["uniform", "cie"] = Field("uniform", description="angular distribution of the ambient light: 'uniform' (default) a uniform dome over the whole sphere that lights every surface alike; 'cie' the CIE standard overcast sky (Moon-Spencer, horizon a third of the zenith) or CIE standard clear sky with the sun, seen per pixel direction, a flat ground of ground_albedo below the horizon (z = 0), and surfaces lit by the sky above and the ground below them")
+    ground_albedo: float = Field(0.3, ge=0, le=1, description="Lambertian albedo of the ground at the laser wavelength (sky_distribution = 'cie' only; assumption: 0.3, between soil ~0.25 and grass ~0.45 at 1064 nm)")
+    backscatter: bool = Field(False, description="add the single-scatter return of the haze between the sensor and the end of the gate (volume backscatter = extinction / lidar_ratio_sr) to the flux per TDC bin; false: no backscatter")
+    lidar_ratio_sr: float = Field(50.0, gt=0, le=200, description="extinction-to-backscatter (lidar) ratio S [sr] of the haze (default 50 sr: continental aerosol at 1064 nm, 30-70 sr; fog ~20 sr; Ansmann and Muller, Lidar, Springer 2005, ch. 4)")
+
+    _omit_if_default: ClassVar[frozenset[str]] = frozenset({"sky_distribution", "ground_albedo", "backscatter", "lidar_ratio_sr"})
 
 
 class TargetConfig(_Section):
@@ -219,10 +282,13 @@ class TargetConfig(_Section):
         if (self.model is None) == (self.mesh is None):
             raise ValueError("model: give exactly one of target.model or target.mesh")
         if self.model is not None:
-            from .targets import names  # registry lives with the generators
+            # start-up: sim.targets (the registry lives with the generators) imports trimesh,
+            # 3-5 s of `python -X importtime -c "import sim.targets"` on the shared 2-core machine,
+            # which `import sim`, `gmapd scenes` and store readers do not need
+            from . import targets
 
-            if self.model not in names():
-                raise ValueError(f"model: unknown target model {self.model!r}; known: {', '.join(names())}")
+            if self.model not in targets.names():
+                raise ValueError(f"model: unknown target model {self.model!r}; known: {', '.join(targets.names())}")
         if self.mesh is not None and not Path(self.mesh).is_file():
             where = "" if Path(self.mesh).is_absolute() else " (relative to the repository root or the scenario's directory)"
             raise ValueError(f"mesh: file does not exist: {self.mesh}{where}")
@@ -281,7 +347,9 @@ class ServoConfig(_Section):
     """The ``[servo]`` table: a closed-loop pointing servo (:mod:`sim.servo`,
     :mod:`sim.closed_loop`). The in-loop ``tracker`` runs on each frame as it is simulated
     and its estimate steers a two-axis (azimuth, elevation) gimbal; frames then depend on
-    each other and are simulated in order, in-process. Unset: the open-loop sensor."""
+    each other and are simulated in order, in-process. Unset: the open-loop sensor.
+    The simulator knows no tracker registry: the name is checked, and the tracker created,
+    where trackers are known (:func:`benchmarks.simulation.loop_tracker`)."""
 
     tracker: str = Field("range-gated", description="registered tracker that steers the sensor (tracker.names()); one that needs a first box gets the true box of the first frame the target is visible in (an operator's designation)")
     max_rate_deg_s: float = Field(20.0, gt=0, le=1000, description="gimbal rate limit per axis [deg/s] (assumption: a light counter-UAS pan-tilt head)")
@@ -293,15 +361,6 @@ class ServoConfig(_Section):
     feedforward: bool = Field(True, description="feed the filtered target rate forward and extrapolate the reference over the latency; false: position loop on the last measured angle (no rate, no extrapolation), held while coasting")
     coast_s: float = Field(0.5, ge=0, le=60, description="after the tracker loses the target, follow the predicted motion this long [s], then brake and hold")
     substep_s: float = Field(1e-3, gt=0, le=0.1, description="integration step of the gimbal [s]")
-
-    @field_validator("tracker")
-    @classmethod
-    def _known_tracker(cls, v: str) -> str:
-        import tracker  # registry of the trackers (imported only for a servo)
-
-        if v not in tracker.names():
-            raise ValueError(f"unknown tracker {v!r}; known: {', '.join(tracker.names())}")
-        return v
 
 
 class Scenario(_Section):
@@ -327,7 +386,7 @@ class Scenario(_Section):
         return self.detector.pulses_per_frame / self.laser.repetition_hz
 
     @model_validator(mode="after")
-    def _cross_checks(self):
+    def _cross_checks(self, info: ValidationInfo):
         period_m = C_M_PER_S / self.laser.repetition_hz / 2
         gate_end = self.detector.gate_start_m + self.detector.gate_width_m
         if gate_end > period_m:
@@ -335,7 +394,81 @@ class Scenario(_Section):
         name = _pointing_field(self.flight)
         if self.servo is not None and name is not None:
             raise ValueError(f"servo: cannot be combined with flight.{name} (the servo steers the sensor); remove one of them")
+        if (info.context or {}).get("geometry", True):
+            _check_geometry(self)
         return self
+
+
+MIN_RANGE_M = 1.0
+"""Nearest the target may come to the sensor [m]: nearer, the aperture is inside or against
+the target (and the lidar equation's far field is long gone)."""
+GATE_MARGIN_M = 5.0
+"""How far the target's reference point may lie outside the range gate and still return
+into it [m]: its own depth and the pulse's tail (a 5 ns pulse is 0.75 m FWHM)."""
+_EXTENDED_MODELS = ("building", "tree-line")  # surfaces, not a point to range to
+_GEOMETRY_SAMPLES = 2000  # frame times sampled over the run for the checks below
+
+
+def _where_field(scn: "Scenario") -> str:
+    """The scenario field that says where the target is (named in geometry errors)."""
+    f = scn.flight
+    if f is None:
+        return "target.position_m"
+    if f.kind == "waypoints":
+        return "flight.waypoints_m"
+    if f.kind in ("hover", "turn"):
+        return "flight.position_m" if f.position_m is not None else "target.position_m"
+    if f.kind == "drift":
+        return "flight.range_m" if f.range_m is not None else "target.position_m"
+    return "flight.start_range_m" if f.kind == "approach" else "flight.end_range_m"
+
+
+def _check_geometry(scn: "Scenario") -> None:
+    """Reject geometry that cannot render, before any output: the target's path (its flight,
+    or its static position), sampled at up to ``_GEOMETRY_SAMPLES`` frame times over the
+    run, must keep ``MIN_RANGE_M`` from the sensor, be in front of the sensor (the pointing
+    of that frame; a servo's initial pointing) in at least one frame and, with a fixed gate,
+    come within ``GATE_MARGIN_M`` of the range gate in at least one frame.
+
+    Raises
+    ------
+    ValueError
+        Naming the field that places the target (or the gate field) and the distances.
+    """
+    where = _where_field(scn)
+    traj = trajectory(scn)  # a flight whose path cannot be built raises, naming its field
+    n = scn.run.frames
+    k = np.unique(np.linspace(0, n - 1, min(n, _GEOMETRY_SAMPLES)).round())
+    t = (k + 0.5) * scn.frame_time_s
+    p = traj.sample(t)["position_m"]
+    s = np.asarray(scn.sensor.position_m, float)
+    rng_m = np.linalg.norm(p - s, axis=1)
+    i = int(np.argmin(rng_m))
+    if rng_m[i] < MIN_RANGE_M:
+        at = "" if scn.flight is None else f" at t = {t[i]:.3g} s"
+        raise ValueError(f"{where}: the target is {rng_m[i]:.3g} m from the sensor (sensor.position_m){at}; "
+                         f"it must stay at least {MIN_RANGE_M:g} m away")
+    if scn.target.model in _EXTENDED_MODELS:
+        return
+    if scn.servo is None:
+        look = np.array([traj.look_at(float(ti)) for ti in t])
+    else:
+        look = np.broadcast_to(np.asarray(scn.sensor.look_at_m, float), p.shape)
+    if not np.any(np.einsum("ij,ij->i", p - s, look - s) > 0):
+        pointing = "flight.look_at_schedule" if scn.flight is not None and scn.flight.look_at_schedule else "sensor.look_at_m"
+        raise ValueError(f"{where}: the target is behind the sensor (sensor.position_m, looking at "
+                         f"{pointing}) in every frame")
+    det = scn.detector
+    if det.gate_tracking:
+        return
+    g0, g1 = det.gate_start_m, det.gate_start_m + det.gate_width_m
+    if rng_m.min() > g1 + GATE_MARGIN_M:
+        raise ValueError(f"detector.gate_width_m: the gate ends at {g1:.4g} m (gate_start_m + gate_width_m), "
+                         f"before the target ({where}) comes nearer than {rng_m.min():.4g} m; widen the gate, "
+                         f"move it or set detector.gate_tracking")
+    if rng_m.max() < g0 - GATE_MARGIN_M:
+        raise ValueError(f"detector.gate_start_m: the gate starts at {g0:.4g} m, beyond the target ({where}), "
+                         f"which is never farther than {rng_m.max():.4g} m; move the gate or set detector.gate_tracking")
 
 
 _REQUIRED = ("sensor", "laser", "detector", "atmosphere", "target")
@@ -346,6 +479,8 @@ def _format_error(err: dict) -> str:
     kind = err["type"]
     ctx = err.get("ctx") or {}
     got = err.get("input")
+    if kind == "finite_number":
+        return f"{loc}: must be a finite number, got {got!r}"
     if kind == "missing":
         return f"{loc}: required field is missing"
     if kind == "extra_forbidden":
@@ -363,10 +498,13 @@ def _format_error(err: dict) -> str:
     return f"{loc}: {err['msg'].lower()}, got {got!r}"
 
 
-def scenario_from_dict(data: dict, *, source: str = "<dict>", base_dir: Path | None = None) -> Scenario:
+def scenario_from_dict(data: dict, *, source: str = "<dict>", base_dir: Path | None = None,
+                       geometry: bool = True) -> Scenario:
     """Validate a parsed scenario mapping. Relative mesh paths resolve against the
     repository root, then ``base_dir`` (default: the working directory; see the module
-    docstring).
+    docstring). ``geometry=False`` skips the checks that the geometry can render (sensor
+    clear of the target, target in front, gate reaching it): for a scenario a store
+    already holds.
 
     Raises
     ------
@@ -389,7 +527,7 @@ def scenario_from_dict(data: dict, *, source: str = "<dict>", base_dir: Path | N
         data["objects"] = [{**o, "target": resolve(o.get("target"))} if isinstance(o, dict) and "target" in o else o
                            for o in data["objects"]]
     try:
-        return Scenario.model_validate(data)
+        return Scenario.model_validate(data, context={"geometry": geometry})
     except ValidationError as exc:
         raise ScenarioError(f"{source}: {_format_error(exc.errors()[0])}") from None
 
@@ -437,6 +575,9 @@ def _set_dotted(data: dict, key: str, value) -> None:
     node = data
     for p in parts[:-1]:
         node = node.setdefault(p, {})
+    if parts[-2:-1] == ["laser"] and parts[-1] in _POWER_FIELDS:
+        for other in _POWER_FIELDS:  # a new pulse power replaces the one given before
+            node.pop(other, None)
     node[parts[-1]] = value
 
 

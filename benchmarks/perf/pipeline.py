@@ -40,6 +40,13 @@ import tempfile
 import time
 from pathlib import Path
 
+import sim
+from sim import execution, reconstruct
+from sim.constants import C_M_PER_S
+from sim.pipeline import FrameSimulator, array_specs, frame_rng, preflight
+from sim.simulate import store_record
+from sim.store import SequenceWriter
+
 GOAL_PIPELINE_OVER_RENDER = 1.3
 GOAL_PIPELINE_FPS = 25.0
 
@@ -63,13 +70,6 @@ def pipeline_rows(frames: int = 40, scene: str = "elf4_hover_100m", repeats: int
     import statistics
 
     import drjit as dr
-
-    import sim
-    from sim import execution, reconstruct
-    from sim.constants import C_M_PER_S
-    from sim.pipeline import FrameSimulator, array_specs, frame_rng
-    from sim.simulate import store_record
-    from sim.store import SequenceWriter
 
     scn = sim.with_overrides(sim.catalog.load(scene), **{"run.frames": frames + 1})
     fs = FrameSimulator(scn)
@@ -174,12 +174,6 @@ def scale_rows(frames: int = 24, scene: str = "elf4_hover_100m", chunk_size: int
     per frame under load average 9 (28-39 ms before, arrays received and written), the
     CPU bound 1.61 x; the wall ratio is set by the CPU share the machine leaves.
     """
-    import sim
-    from sim import execution
-    from sim.pipeline import array_specs, preflight
-    from sim.simulate import store_record
-    from sim.store import SequenceWriter
-
     scn = sim.with_overrides(sim.catalog.load(scene), **{"run.frames": frames})
     preflight(scn)
     scenario_json = json.dumps(scn.model_dump(mode="json"))

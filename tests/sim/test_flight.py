@@ -11,7 +11,7 @@ from sim.camera import Camera
 from sim.pose import rotation_ypr, ypr_from_rotation
 from sim.scenario import ScenarioError, SensorConfig, scenario_from_dict
 
-BASE = {"sensor": {}, "laser": {}, "detector": {}, "atmosphere": {}, "target": {"model": "elf4"}}
+BASE = {"sensor": {}, "laser": {}, "detector": {"gate_tracking": True}, "atmosphere": {}, "target": {"model": "elf4"}}  # gate follows: any range
 SENSOR = SensorConfig()
 IFOV = math.radians(1.8) / 64
 
