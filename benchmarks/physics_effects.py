@@ -30,6 +30,7 @@ CONFIGS = [
     ("cie", {"atmosphere.sky_distribution": "cie"}),
     ("filter0.7", {"sensor.filter_transmission": 0.7}),
     ("focus-inf", {"sensor.focus_distance_m": math.inf}),
+    ("propellers", {"target.propeller_model": "mixture"}),  # 16 renders per frame
     ("all", {"atmosphere.backscatter": True, "atmosphere.sky_distribution": "cie", "sensor.filter_transmission": 0.7,
              "sensor.focus_distance_m": math.inf, "sensor.diffraction": True}),
 ]

@@ -4,11 +4,13 @@
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 
 from . import flight, reconstruct, targets
+from .blade_states import blade_period_s, blade_schedule
 from .camera import Camera
 from .constants import C_M_PER_S
 from .detector import Detector
@@ -70,6 +72,7 @@ def array_specs(scn: Scenario) -> list[ArraySpec]:
 FRAME_STREAM = 0x46524D45  # "FRME": spawn key of the per-frame detector streams
 RENDER_STREAM = 0x524E4452  # "RNDR": the renderer's per-frame sampler seeds
 OBJECT_STREAM = 0x4F424A53  # "OBJS": the flights of the scene's other objects
+BLADE_STREAM = 0x424C4144  # "BLAD": the per-frame offset of the blade-phase grid
 
 
 def frame_rng(seed: int, index: int) -> np.random.Generator:
@@ -80,6 +83,12 @@ def frame_rng(seed: int, index: int) -> np.random.Generator:
 def render_seed(seed: int, index: int) -> int:
     """The renderer's sampler seed of frame ``index`` (32-bit), from (seed, index) alone."""
     return int(np.random.SeedSequence(int(seed), spawn_key=(RENDER_STREAM, int(index))).generate_state(1)[0])
+
+
+def blade_offset(seed: int, index: int) -> float:
+    """Offset in [0, 1) of frame ``index``'s blade-phase grid (:func:`sim.blade_states.blade_schedule`),
+    from (seed, index) alone."""
+    return float(np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(BLADE_STREAM, int(index)))).random())
 
 
 def object_seed(seed: int, k: int) -> int:
@@ -167,6 +176,12 @@ class FrameSimulator:
         self.target = targets.from_config(scn.target)
         self.trajectory = flight.trajectory(scn, seed=self.seed)
         self.object_trajectories = object_trajectories(scn, self.seed)
+        self.blade_period_s = None  # propeller_model = "mixture": the blades, state by state
+        if scn.target.propeller_model == "mixture":
+            blades = targets.from_config(scn.target.model_copy(update={"propeller_blur": "blades"}))
+            self.blade_period_s = blade_period_s(blades)
+            if self.blade_period_s is not None:
+                self.target = blades
         self.renderer = Renderer(scn, self.target)
         self.detector = Detector(scn.detector, scn.sensor.pixels, seed=self.seed)
         self._detectors = {self.detector.n_bins: self.detector}
@@ -224,8 +239,14 @@ class FrameSimulator:
                 objs = [rig @ o for o in objs]
         if gate is None:
             gate = self.gate(pose.range_m)
-        res = self.renderer.render(m, t_s=t, seed=render_seed(self.seed, index), gate_start_m=gate.start_m,
-                                   object_poses=objs)
+        if self.blade_period_s is not None:
+            sched = blade_schedule(self.blade_period_s, t, scn.detector.pulses_per_frame, scn.laser.repetition_hz,
+                                   scn.target.propeller_states, blade_offset(self.seed, index))
+            res = self.renderer.render_states(m, sched, seed=render_seed(self.seed, index), gate_start_m=gate.start_m,
+                                              object_poses=objs)
+        else:
+            res = self.renderer.render(m, t_s=t, seed=render_seed(self.seed, index), gate_start_m=gate.start_m,
+                                       object_poses=objs)
         return RenderedFrame(int(index), t, gate, res)
 
     def finish(self, index: int, rendered: RenderedFrame) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray] | None]:
@@ -241,7 +262,10 @@ class FrameSimulator:
         bs = getattr(res, "backscatter", None)
         bs_dense = None if bs is None else bs.dense()[..., :k_gate]
         flux = signal if bs is None else signal + bs_dense
-        out = detector.sample(flux, res.background_rate_hz, frame_rng(self.seed, index))
+        states = res.states
+        if states is not None and states.signal_photons.shape[-1] != k_gate:  # the frame's gate only
+            states = dataclasses.replace(states, signal_photons=states.signal_photons[..., :k_gate])
+        out = detector.sample(flux, res.background_rate_hz, frame_rng(self.seed, index), states=states)
         hist = out.histogram
         gate_start_s = 2 * gate / C_M_PER_S
         rng_img = reconstruct.range_image(hist, pulses=det.pulses_per_frame, bin_width_s=det.tdc_bin_s,
