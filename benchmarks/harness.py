@@ -67,13 +67,14 @@ import numpy as np
 
 import tracker
 from sim.frame import Frame
+from sim.progress import track
 from sim.sequence import open_sequence
 from sim.store import StoreError
 from tracker.base import TrackState
 from tracker.got10k_adapter import GOT10kAdapter, load_tracker_class, source_digest
 
 from . import metrics
-from .attributes import frame_attributes
+from .attributes import frame_attributes, gate_label
 from .boxes import format_boxes, result_boxes_xywh
 
 FORMAT = "gmapd-track-result"
@@ -230,6 +231,7 @@ class SequenceData:
     shape: tuple[int, int]
     attributes: dict = field(default_factory=dict)  # name -> (N,) labels, see leaderboard
     designated: bool = False       # other objects in the scene: every tracker gets the first box
+    gate: str = "fixed"            # the range gate: "fixed", "tracker (NAME)" or "oracle" (benchmarks.leaderboard.gate_label)
 
     @property
     def n_frames(self) -> int:
@@ -246,8 +248,9 @@ class SequenceData:
         return int(idx[0]) if idx.size else 0
 
 
-def load_sequence(path, *, seq_id: str | None = None) -> SequenceData:
-    """Open a store and read what the harness needs (everything but the histograms).
+def load_sequence(path, *, seq_id: str | None = None, progress: bool = False) -> SequenceData:
+    """Open a store and read what the harness needs (everything but the histograms);
+    ``progress``: a bar over the frames read, on stderr.
 
     Raises
     ------
@@ -258,7 +261,7 @@ def load_sequence(path, *, seq_id: str | None = None) -> SequenceData:
     n = len(seq)
     if n < 2:
         raise ValueError(f"{path}: a sequence needs at least 2 frames to be scored, has {n}")
-    frames = seq.frames()
+    frames = seq.frames(progress=progress)
     arr = {k: seq.array(k) for k in (
         "intensity", "signal_photons", "background_pe", "coverage", "center_px", "corners_px",
         "true_range_m", "size_body_m", "size_deployed_m", "visible", "time_s")}
@@ -275,7 +278,7 @@ def load_sequence(path, *, seq_id: str | None = None) -> SequenceData:
         size_body_m=arr["size_body_m"].astype(float),
         size_deployed_m=arr["size_deployed_m"].astype(float),
         present=present, shape=tuple(arr["intensity"].shape[1:3]), attributes=attrs,
-        designated="objects_center_px" in frames[0].extras)
+        designated="objects_center_px" in frames[0].extras, gate=gate_label(seq.scenario))
 
 
 # ---------------------------------------------------------------------- running
@@ -336,8 +339,9 @@ def _frame_input(frame, reads_histogram: bool, prepare) -> tuple[Any, float]:
     return frame, time.perf_counter() - t0
 
 
-def track_sequence(spec: TrackerSpec, data: SequenceData) -> dict:
-    """Run one tracker over one loaded sequence (one pass) and return the result record.
+def track_sequence(spec: TrackerSpec, data: SequenceData, *, progress: bool = False) -> dict:
+    """Run one tracker over one loaded sequence (one pass) and return the result record;
+    ``progress``: a bar over the frames on stderr (drawn outside the timed calls).
 
     Never raises because of the tracker: an exception (or an invalid state) ends the pass
     and is recorded with ``status = "crashed"``. A frame of the store that fails
@@ -374,13 +378,15 @@ def track_sequence(spec: TrackerSpec, data: SequenceData) -> dict:
             state = trk.init(x, box=box) if needs_box else trk.init(x)
             init_time = time.perf_counter() - t0
             _store(fr, f0, _check_state(state, data.shape), init_time, io)
-            for i in range(f0 + 1, n):
-                frame_i = i
-                x, io = _frame_input(data.frames[i], reads_hist, prepare)
-                t0 = time.perf_counter()
-                state = trk.update(x)
-                dt = time.perf_counter() - t0
-                _store(fr, i, _check_state(state, data.shape), dt, io)
+            with track(range(f0 + 1, n), label=f"track {spec.name}", total=n, completed=f0 + 1,
+                       enabled=progress) as todo:
+                for i in todo:
+                    frame_i = i
+                    x, io = _frame_input(data.frames[i], reads_hist, prepare)
+                    t0 = time.perf_counter()
+                    state = trk.update(x)
+                    dt = time.perf_counter() - t0
+                    _store(fr, i, _check_state(state, data.shape), dt, io)
     except StoreError:  # a corrupt frame of the store, not the tracker's fault: the caller isolates the sequence
         raise
     except Exception as exc:  # isolate the tracker: record and go on

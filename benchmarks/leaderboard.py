@@ -17,6 +17,14 @@ Aggregation
 Attributes: per frame, from the truth in the store (:mod:`benchmarks.attributes`).
 Per attribute value the frames are pooled over all sequences: precision at 2 px,
 average overlap (mean IoU), success AUC and mean CLE over those frames.
+
+Range gate
+----------
+Each scenario's ``gate`` column says where its range gate was (:mod:`sim.range_gate`):
+``fixed``, ``tracker (NAME)`` (a range-gate servo on the in-loop tracker NAME's predicted
+range) or ``oracle`` (centred on the target's true range each frame: an oracle no real
+sensor has). A note under the tables counts the oracle-gated sequences: their scores are
+upper bounds of what a tracker does behind a real range-gate servo.
 """
 from __future__ import annotations
 
@@ -71,6 +79,22 @@ PROTOCOL = (
     "on a frame already in memory; 'I/O ms' is the time per frame spent before it, reading "
     "the histogram from the store and converting the frame to the tracker's input."
 )
+
+
+ORACLE_GATE_NOTE = (
+    "gate oracle: the range gate was centred on the target's TRUE range every frame "
+    "(detector.gate_mode = \"oracle-truth\"), which no real sensor can do; scores on those "
+    "sequences are upper bounds. tracker (NAME): a range-gate servo on tracker NAME's "
+    "predicted range (wide acquisition gate until it has a range); fixed: a gate at a stated range."
+)
+
+
+def oracle_note(board: dict) -> str | None:
+    """The note under the tables when oracle-gated sequences are in the board, else None."""
+    n = board.get("oracle_gated_sequences", 0)
+    if not n:
+        return None
+    return f"{n} of {len(board['sequences'])} sequences are oracle-gated (gate = oracle). {ORACLE_GATE_NOTE}"
 
 
 # ---------------------------------------------------------------- per-frame scores
@@ -148,7 +172,8 @@ def build(results: list[dict], sequences: list[SequenceData], *, suite: str = "c
         if r.get("sees") and (name not in sees_of or r["status"] == "ok"):
             sees_of[name] = r["sees"]
         recs[(name, sid)] = r
-    seq_rows = [{"id": d.id, "scenario": d.scenario, "seed": d.seed, "n_frames": d.n_frames,
+    gate_of = {d.scenario: d.gate for d in sequences}
+    seq_rows = [{"id": d.id, "scenario": d.scenario, "seed": d.seed, "gate": d.gate, "n_frames": d.n_frames,
                  "n_present": int(d.present.sum()), "init_frame": d.init_frame,
                  "path": str(d.path)} for d in sequences]
     per_seq, crashed = [], []
@@ -179,7 +204,7 @@ def build(results: list[dict], sequences: list[SequenceData], *, suite: str = "c
         for name in names:
             rows = [r for r in per_seq if r["tracker"] == name and r["scenario"] == scn]
             ok = [r for r in rows if r["status"] == "ok"]
-            entry = {"tracker": name, "scenario": scn, "n_seeds": len(rows), "n_ok": len(ok),
+            entry = {"tracker": name, "scenario": scn, "gate": gate_of[scn], "n_seeds": len(rows), "n_ok": len(ok),
                      "n_crashed": sum(r["status"] == "crashed" for r in rows),
                      "n_missing": sum(r["status"] == "missing" for r in rows)}
             for m in AGGREGATED:
@@ -251,6 +276,7 @@ def build(results: list[dict], sequences: list[SequenceData], *, suite: str = "c
         "trackers": names, "sequences": seq_rows, "per_sequence": per_seq,
         "per_scenario": per_scn, "overall": overall, "attributes": attributes,
         "curves": curves, "crashed": crashed,
+        "oracle_gated_sequences": sum(d.gate == "oracle" for d in sequences),
     })
 
 
@@ -293,7 +319,7 @@ def overall_rows(board: dict) -> tuple[list[str], list[list[str]]]:
 
 
 def scenario_rows(board: dict) -> tuple[list[str], list[list[str]]]:
-    head = ["scenario", "tracker", "seeds"] + [lab for _, lab in HEADLINE]
+    head = ["scenario", "gate", "tracker", "seeds"] + [lab for _, lab in HEADLINE]
     rank = {e["tracker"]: e["rank"] for e in board["overall"]}
     rows = []
     for e in sorted(board["per_scenario"], key=lambda e: (e["scenario"], rank.get(e["tracker"], 0))):
@@ -302,7 +328,7 @@ def scenario_rows(board: dict) -> tuple[list[str], list[list[str]]]:
             seeds += f" ({e['n_crashed']} crashed)"
         cells = ["crashed" if e["n_ok"] == 0 and e["n_crashed"] else _cell(e, m)
                  for m, _ in HEADLINE]
-        rows.append([e["scenario"], e["tracker"], seeds] + cells)
+        rows.append([e["scenario"], e.get("gate", "fixed"), e["tracker"], seeds] + cells)
     return head, rows
 
 
@@ -335,6 +361,7 @@ def to_markdown(board: dict) -> str:
            "## Overall (mean over sequences, 95 % bootstrap CI)", "", _md_table(*overall_rows(board)),
            "", "## By scenario (mean over seeds, 95 % bootstrap CI)", "",
            _md_table(*scenario_rows(board)), "",
+           *([f"*{oracle_note(board)}*", ""] if oracle_note(board) else []),
            "## By attribute (present scored frames pooled over sequences)", ""]
     for attr, a in board["attributes"].items():
         out += [f"### {a['title']}", "", _md_table(*attribute_rows(board, attr)), ""]
@@ -438,11 +465,11 @@ def print_table(board: dict, console=None, *, wide: bool = False) -> None:
                       width)
     head, rows = scenario_rows(board)
     if wide:
-        _print_rich_table(console, "By scenario (mean over seeds)", head, rows, 3, None, width)
+        _print_rich_table(console, "By scenario (mean over seeds)", head, rows, 4, None, width)
         return _print_notes(console, board, width)
-    for scenario in dict.fromkeys(r[0] for r in rows):  # narrow: one table per scenario, its name the title
-        _print_rich_table(console, f"{scenario} (mean over seeds)", head[1:], [r[1:] for r in rows if r[0] == scenario],
-                          2, ("tracker", "seeds") + labels, width)
+    for scenario, gate in dict.fromkeys((r[0], r[1]) for r in rows):  # narrow: one table per scenario, its name the title
+        _print_rich_table(console, f"{scenario} (mean over seeds; gate {gate})", head[2:],
+                          [r[2:] for r in rows if r[0] == scenario], 2, ("tracker", "seeds") + labels, width)
     _print_notes(console, board, width)
 
 
@@ -472,7 +499,10 @@ def _print_rich_table(console, title: str, head, rows, n_fixed: int, keep: tuple
 
 
 def _print_notes(console, board: dict, width) -> None:
-    """The protocol, the metric rules and the crashed runs, after the tables."""
+    """The oracle-gate note, the protocol, the metric rules and the crashed runs, after the tables."""
+    note = oracle_note(board)
+    if note:
+        console.print(note, markup=False, highlight=False, width=width)
     console.print(board["protocol"], markup=False, highlight=False, width=width)
     console.print(board["rules"], markup=False, highlight=False, width=width)
     for c in board["crashed"]:

@@ -145,9 +145,9 @@ def make_dataset(spec_path, out, *, loop_tracker=None, workers: int | None = Non
     """
     spec = load_spec(spec_path)
     drawn = draw(spec)  # validates every scenario before anything is written
-    trackers = {}  # sequence name -> the in-loop tracker of a [servo] sequence
+    trackers = {}  # sequence name -> the in-loop tracker of a closed-loop sequence
     for k, (name, values, scn) in enumerate(drawn):
-        if scn.servo is None:
+        if scn.loop_tracker is None:
             continue
         if workers or scheduler:  # a closed-loop sequence cannot run on Dask: say so before writing any
             raise ValueError(f"dataset {spec['name']}, sequence {k} (scene {values['scene']}): servo: a closed-loop "
@@ -175,7 +175,7 @@ def make_dataset(spec_path, out, *, loop_tracker=None, workers: int | None = Non
                     done = read_meta(path).get("status") == "complete"
                 except StoreError:
                     done = False
-            if not done and scn.servo is not None:
+            if not done and scn.loop_tracker is not None:
                 simulate_closed_loop(scn, path, trackers[name], resume=path.exists(), progress=progress)
             elif not done:
                 simulate(scn, path, resume=path.exists(), progress=progress, client=client)

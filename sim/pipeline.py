@@ -4,14 +4,17 @@
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import numpy as np
 
 from . import flight, reconstruct, targets
+from .blade_states import blade_period_s, blade_schedule
 from .camera import Camera
 from .constants import C_M_PER_S
 from .detector import Detector
+from .range_gate import fixed_gate, oracle_gate
 from .render import Renderer
 from .scenario import Scenario, ScenarioError
 from .store import ArraySpec
@@ -38,9 +41,12 @@ def array_specs(scn: Scenario) -> list[ArraySpec]:
     ``objects_range_m`` (n_objects,) its distance from the sensor [m], in ``[[objects]]``
     order. With ``atmosphere.backscatter`` a store adds ``backscatter_pe`` (n, n): expected
     haze-backscatter photoelectrons per pulse in the gate (truth; not in ``signal_photons``).
+    A tracker-driven gate (``detector.gate_mode = "tracker"``) adds
+    ``gate_width_m`` () [m], the frame's gate length (its histogram holds the gate's
+    ``round(gate_width_m / bin)`` first bins of the store's ``store_bins``; the rest are 0).
     """
     n = scn.sensor.pixels
-    k = scn.detector.n_bins
+    k = scn.detector.store_bins
     return [
         ArraySpec("intensity", (n, n), "f4", 0),
         ArraySpec("range_m", (n, n), "f4", NAN),
@@ -59,12 +65,14 @@ def array_specs(scn: Scenario) -> list[ArraySpec]:
         ArraySpec("gate_start_m", (), "f8", NAN),
     ] + ([ArraySpec("objects_center_px", (len(scn.objects), 2), "f8", NAN),
           ArraySpec("objects_range_m", (len(scn.objects),), "f8", NAN)] if scn.objects else []) \
-        + ([ArraySpec("backscatter_pe", (n, n), "f4", 0)] if scn.atmosphere.backscatter else [])
+        + ([ArraySpec("backscatter_pe", (n, n), "f4", 0)] if scn.atmosphere.backscatter else []) \
+        + ([ArraySpec("gate_width_m", (), "f8", NAN)] if scn.detector.gate_mode == "tracker" else [])
 
 
 FRAME_STREAM = 0x46524D45  # "FRME": spawn key of the per-frame detector streams
 RENDER_STREAM = 0x524E4452  # "RNDR": the renderer's per-frame sampler seeds
 OBJECT_STREAM = 0x4F424A53  # "OBJS": the flights of the scene's other objects
+BLADE_STREAM = 0x424C4144  # "BLAD": the per-frame offset of the blade-phase grid
 
 
 def frame_rng(seed: int, index: int) -> np.random.Generator:
@@ -75,6 +83,12 @@ def frame_rng(seed: int, index: int) -> np.random.Generator:
 def render_seed(seed: int, index: int) -> int:
     """The renderer's sampler seed of frame ``index`` (32-bit), from (seed, index) alone."""
     return int(np.random.SeedSequence(int(seed), spawn_key=(RENDER_STREAM, int(index))).generate_state(1)[0])
+
+
+def blade_offset(seed: int, index: int) -> float:
+    """Offset in [0, 1) of frame ``index``'s blade-phase grid (:func:`sim.blade_states.blade_schedule`),
+    from (seed, index) alone."""
+    return float(np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(BLADE_STREAM, int(index)))).random())
 
 
 def object_seed(seed: int, k: int) -> int:
@@ -121,13 +135,18 @@ def _rig_rotation(sensor, look_at_m) -> np.ndarray:
 @dataclass(frozen=True)
 class RenderedFrame:
     """What :meth:`FrameSimulator.render` hands to :meth:`FrameSimulator.finish`:
-    frame ``index``, its mid-time ``time_s`` [s], the gate start ``gate_start_m`` [m] and
-    the renderer's :class:`sim.render.RenderResult`."""
+    frame ``index``, its mid-time ``time_s`` [s], its range gate (:class:`sim.range_gate.Gate`)
+    and the renderer's :class:`sim.render.RenderResult` (rendered over the store's
+    ``store_bins``; the gate's first ``gate.n_bins`` go to the detector)."""
 
     index: int
     time_s: float
-    gate_start_m: float
+    gate: object
     result: object
+
+    @property
+    def gate_start_m(self) -> float:
+        return self.gate.start_m
 
 
 class FrameSimulator:
@@ -145,9 +164,10 @@ class FrameSimulator:
     rotating the target (and the scene's other objects, ``[[objects]]``) about the sensor
     into the sensor's initial frame (the laser rides with the sensor and the overcast sky is
     isotropic; for a clear sky the sun direction is kept fixed relative to the sensor,
-    an error of the pointing change, a few degrees at most). The gate follows the true
-    range when ``detector.gate_tracking`` (centred on it), else stays at
-    ``detector.gate_start_m``.
+    an error of the pointing change, a few degrees at most). The range gate is
+    :mod:`sim.range_gate`'s: fixed at ``detector.gate_start_m``, centred on the true range
+    (``gate_mode = "oracle-truth"``), or given by the caller (``gate_mode = "tracker"``:
+    the closed loop's range-gate servo, :mod:`sim.closed_loop`).
     """
 
     def __init__(self, scn: Scenario, *, seed: int | None = None):
@@ -156,27 +176,49 @@ class FrameSimulator:
         self.target = targets.from_config(scn.target)
         self.trajectory = flight.trajectory(scn, seed=self.seed)
         self.object_trajectories = object_trajectories(scn, self.seed)
+        self.blade_period_s = None  # propeller_model = "mixture": the blades, state by state
+        if scn.target.propeller_model == "mixture":
+            blades = targets.from_config(scn.target.model_copy(update={"propeller_blur": "blades"}))
+            self.blade_period_s = blade_period_s(blades)
+            if self.blade_period_s is not None:
+                self.target = blades
         self.renderer = Renderer(scn, self.target)
         self.detector = Detector(scn.detector, scn.sensor.pixels, seed=self.seed)
+        self._detectors = {self.detector.n_bins: self.detector}
         self.times = None
 
-    def gate_start_m(self, true_range_m: float) -> float:
+    def detector_for(self, n_bins: int):
+        """The detector with a gate of ``n_bins`` TDC bins (the same defect map: it is
+        drawn from the seed alone); its background per gate is ``n_bins`` bins' worth."""
+        d = self._detectors.get(int(n_bins))
+        if d is None:
+            cfg = self.scn.detector.model_copy(update={"gate_width_m": int(n_bins) * self.scn.detector.bin_width_m})
+            d = self._detectors[int(n_bins)] = Detector(cfg, self.scn.sensor.pixels, seed=self.seed)
+        return d
+
+    def gate(self, true_range_m: float):
+        """The gate of an open-loop frame (:class:`sim.range_gate.Gate`): fixed, or the
+        oracle's on ``true_range_m`` [m]."""
         det = self.scn.detector
-        if det.gate_tracking:
-            return max(0.0, float(true_range_m) - det.gate_width_m / 2)
-        return det.gate_start_m
+        if det.gate_mode == "oracle-truth":
+            return oracle_gate(det, true_range_m)
+        if det.gate_mode == "tracker":
+            raise ValueError(f"{self.scn.name}: detector.gate_mode: 'tracker' gates are set by the closed loop's "
+                             f"range-gate servo (sim.closed_loop), not in an open-loop frame")
+        return fixed_gate(det)
 
     def frame(self, index: int) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray] | None]:
         """Arrays of frame ``index`` (names as :func:`array_specs`) and its raw events
         (events mode) or None."""
         return self.finish(index, self.render(index))
 
-    def render(self, index: int, *, look_at_m=None) -> RenderedFrame:
+    def render(self, index: int, *, look_at_m=None, gate=None) -> RenderedFrame:
         """First stage of :meth:`frame`: pose, gate and the renderer's photons (Mitsuba).
 
         ``look_at_m`` (3,) [m]: point the sensor there for this frame instead of the
         flight's pointing (the closed-loop servo, :mod:`sim.closed_loop`); the truth is
-        then in that sensor's image."""
+        then in that sensor's image. ``gate`` (:class:`sim.range_gate.Gate`): this frame's
+        range gate (the range-gate servo's); default :meth:`gate`."""
         scn = self.scn
         t = float(flight.frame_times(scn, frames=1, start=int(index))[0])
         pose = self.trajectory.pose(t)
@@ -195,9 +237,16 @@ class FrameSimulator:
             objs = [np.array(tr.pose(t).matrix, float) for tr in self.object_trajectories]
             if moved:
                 objs = [rig @ o for o in objs]
-        gate = self.gate_start_m(pose.range_m)
-        res = self.renderer.render(m, t_s=t, seed=render_seed(self.seed, index), gate_start_m=gate,
-                                   object_poses=objs)
+        if gate is None:
+            gate = self.gate(pose.range_m)
+        if self.blade_period_s is not None:
+            sched = blade_schedule(self.blade_period_s, t, scn.detector.pulses_per_frame, scn.laser.repetition_hz,
+                                   scn.target.propeller_states, blade_offset(self.seed, index))
+            res = self.renderer.render_states(m, sched, seed=render_seed(self.seed, index), gate_start_m=gate.start_m,
+                                              object_poses=objs)
+        else:
+            res = self.renderer.render(m, t_s=t, seed=render_seed(self.seed, index), gate_start_m=gate.start_m,
+                                       object_poses=objs)
         return RenderedFrame(int(index), t, gate, res)
 
     def finish(self, index: int, rendered: RenderedFrame) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray] | None]:
@@ -207,9 +256,16 @@ class FrameSimulator:
             raise ValueError(f"rendered: holds frame {rendered.index}, not frame {index}")
         scn, det = self.scn, self.scn.detector
         t, gate, res = rendered.time_s, rendered.gate_start_m, rendered.result
+        k_gate, k_store = rendered.gate.n_bins, det.store_bins
+        detector = self.detector_for(k_gate)
+        signal = res.signal_photons[..., :k_gate]  # the frame's gate: its first k_gate bins of the rendered ones
         bs = getattr(res, "backscatter", None)
-        flux = res.signal_photons if bs is None else res.signal_photons + bs.dense()
-        out = self.detector.sample(flux, res.background_rate_hz, frame_rng(self.seed, index))
+        bs_dense = None if bs is None else bs.dense()[..., :k_gate]
+        flux = signal if bs is None else signal + bs_dense
+        states = res.states
+        if states is not None and states.signal_photons.shape[-1] != k_gate:  # the frame's gate only
+            states = dataclasses.replace(states, signal_photons=states.signal_photons[..., :k_gate])
+        out = detector.sample(flux, res.background_rate_hz, frame_rng(self.seed, index), states=states)
         hist = out.histogram
         gate_start_s = 2 * gate / C_M_PER_S
         rng_img = reconstruct.range_image(hist, pulses=det.pulses_per_frame, bin_width_s=det.tdc_bin_s,
@@ -219,9 +275,9 @@ class FrameSimulator:
         data = {
             "intensity": reconstruct.intensity(hist).astype(np.float32),
             "range_m": rng_img.astype(np.float32),
-            "signal_photons": self.detector.expected_signal_pe(res.signal_photons),
-            "background_pe": self.detector.expected_background_pe(res.background_rate_hz),
-            "histogram": hist,
+            "signal_photons": detector.expected_signal_pe(signal),
+            "background_pe": detector.expected_background_pe(res.background_rate_hz),
+            "histogram": hist if k_gate == k_store else np.pad(hist, ((0, 0), (0, 0), (0, k_store - k_gate))),
             "coverage": tr.coverage.astype(np.float32),
             "range_map_m": tr.range_map_m.astype(np.float32),
             "center_px": np.asarray(tr.center_px, float),
@@ -234,7 +290,9 @@ class FrameSimulator:
             "gate_start_m": np.asarray(gate, float),
         }
         if bs is not None:
-            data["backscatter_pe"] = self.detector.expected_signal_pe(bs.dense())
+            data["backscatter_pe"] = detector.expected_signal_pe(bs_dense)
+        if det.gate_mode == "tracker":
+            data["gate_width_m"] = np.asarray(rendered.gate.width_m, float)
         if res.objects_center_px is not None:
             data["objects_center_px"] = np.asarray(res.objects_center_px, float)
             data["objects_range_m"] = np.asarray(res.objects_range_m, float)

@@ -24,7 +24,7 @@ EXTRAS = ("objects_center_px", "objects_range_m")  # per-frame arrays that go to
 
 FRAME_ARRAYS = ("time_s", "intensity", "range_m", "signal_photons", "background_pe", "coverage",
                 "range_map_m", "center_px", "corners_px", "true_range_m", "size_body_m",
-                "size_deployed_m", "visible", "gate_start_m")
+                "size_deployed_m", "visible", "gate_start_m", "gate_width_m")
 """The per-frame arrays a Frame is built from, besides ``histogram`` and :data:`EXTRAS`."""
 
 
@@ -37,7 +37,9 @@ def frame_from_arrays(scn: Scenario, index: int, data) -> Frame:
     here, so they see the same Frame. ``data["histogram"]`` is read on each access to
     ``frame.histogram``, not here, and not kept (a tracker's :class:`tracker.base.FrameView`
     keeps it for the frame it is tracking). ``gate_start_m`` missing (older stores) or not
-    finite (a frame not written): ``scn.detector.gate_start_m``."""
+    finite (a frame not written): ``scn.detector.gate_start_m``. A tracker-driven gate's
+    frame (``gate_width_m`` stored) gives the histogram of its own gate: the first
+    ``round(gate_width_m / bin)`` bins of the stored ones."""
     det = scn.detector
     coverage = data["coverage"]
     truth = Truth(
@@ -48,10 +50,16 @@ def frame_from_arrays(scn: Scenario, index: int, data) -> Frame:
     gate_start = float(data["gate_start_m"]) if "gate_start_m" in data else det.gate_start_m
     if not np.isfinite(gate_start):
         gate_start = det.gate_start_m
+    histogram = lambda: data["histogram"]  # noqa: E731 (read on each access)
+    if "gate_width_m" in data:
+        width = float(data["gate_width_m"])
+        if np.isfinite(width) and round(width / det.bin_width_m) < det.store_bins:
+            k = max(1, int(round(width / det.bin_width_m)))
+            histogram = lambda: data["histogram"][..., :k]  # noqa: E731
     return Frame(
         index=int(index), time_s=float(data["time_s"]), intensity=data["intensity"], range_m=data["range_m"],
         signal_photons=data["signal_photons"], background_pe=data["background_pe"],
-        histogram=lambda: data["histogram"], truth=truth, ifov_deg=scn.sensor.ifov_deg,
+        histogram=histogram, truth=truth, ifov_deg=scn.sensor.ifov_deg,
         pulses=det.pulses_per_frame, gate_start_m=gate_start, bin_width_m=det.bin_width_m,
         extras={k: data[k] for k in EXTRAS if k in data},
     )
@@ -118,19 +126,28 @@ class Sequence:
         if name not in self._names:
             raise KeyError(f"{name!r}: not in store (has {sorted(self._names)})")
         if name not in self._whole:
-            self._whole[name] = self._reader.read_all(name)  # every chunk verified against the manifest
+            self.load([name])  # every chunk verified against the manifest
         return self._whole[name]
 
     def read(self, name: str, index: int) -> np.ndarray:
         """Array ``name`` of frame ``index`` (verified), e.g. ``seq.read("histogram", 3)``."""
         return self._reader.read(name, int(index))
 
-    def frames(self) -> list[Frame]:
+    def load(self, names, *, progress: bool = False, label: str | None = None) -> None:
+        """Read the arrays ``names`` whole, frame by frame (every chunk verified), as
+        :meth:`array` keeps them; those the store lacks, or already read, are skipped.
+        ``progress``: a bar over the frames on stderr (:func:`sim.progress.track`, text
+        ``label``, default ``read <store>``)."""
+        todo = [n for n in names if n in self._names and n not in self._whole]
+        if todo:
+            self._whole.update(self._reader.read_arrays(todo, progress=progress,
+                                                        label=label or f"read {self.path.name}"))
+
+    def frames(self, *, progress: bool = False) -> list[Frame]:
         """Every frame, built from one whole read of each array (:data:`FRAME_ARRAYS`,
-        :data:`EXTRAS`); each frame's histogram is still read from its chunk when accessed."""
-        for name in FRAME_ARRAYS + EXTRAS:
-            if name in self._names:
-                self.array(name)
+        :data:`EXTRAS`, :meth:`load`; ``progress``: its bar); each frame's histogram is
+        still read from its chunk when accessed."""
+        self.load(FRAME_ARRAYS + EXTRAS, progress=progress)
         return [self[i] for i in range(self._n)]
 
     def _frame_array(self, name: str, i: int) -> np.ndarray:

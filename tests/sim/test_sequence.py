@@ -71,7 +71,7 @@ def test_frames_from_whole_reads_are_the_frames_of_seq_i_and_read_histograms_laz
 
 
 def test_beyond_700_m_the_target_covers_at_most_one_pixel(tmp_path):
-    seq = simulate(sim.load_scenario("scenes/elf4_long_range.toml"), tmp_path / "lr", frames=1, progress=False)
+    seq = simulate(sim.load_scenario("scenes/elf4_long_range_oracle_gate.toml"), tmp_path / "lr", frames=1, progress=False)
     f = seq[0]
     assert f.truth.range_m >= 700
     assert 0 < f.truth.coverage.sum() <= 1.0
@@ -142,7 +142,8 @@ def test_inspect_reports_totals_and_detects_corruption(hover_seq, tmp_path, cli)
     g = zarr.open_group(str(copy), mode="r+")
     g["intensity"][1] = np.asarray(g["intensity"][1]) + 1
     r = cli("inspect", copy)
-    assert r.returncode == 1 and "frame 1: array 'intensity': chunk does not match its SHA-256" in r.stdout
+    assert r.returncode == 2 and "frame 1: array 'intensity': chunk does not match its SHA-256" in r.stdout
+    assert r.stderr.splitlines()[-1].startswith(f"error: {copy}: frame 1, array 'intensity': chunk does not match")
 
 
 def test_exr_export_round_trips(hover_seq, tmp_path):
