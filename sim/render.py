@@ -582,7 +582,8 @@ class Renderer:
         size_deployed = self.target.image_extent_m(t_s, pose, sen.position_m, which="deployed", up=sen.up)[:2]
         truth = make_truth(self.camera, origin_m=pose[:3, 3], vertices_m=all_verts, size_body_m=size_body,
                            size_deployed_m=size_deployed, coverage=coverage, range_map_m=range_map,
-                           visible=visible)
+                           visible=visible,
+                           body_vertices_m=np.concatenate([v for v, b in zip(verts, self.target.body) if b]))
         obj_xy = obj_rng = None
         if self.objects:
             origins = np.array([p[:3, 3] for p in self._object_poses], float)

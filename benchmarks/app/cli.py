@@ -154,6 +154,8 @@ def bench(
     sequence: Optional[list[Path]] = typer.Option(None, "--sequence", help="benchmark this store instead of a suite (repeatable)"),
     force: bool = typer.Option(False, "--force", help="rerun (tracker, sequence) pairs already finished"),
     quiet: bool = typer.Option(False, "--quiet", help="no progress lines"),
+    truth: str = typer.Option("body", "--truth", help="truth box scored against and given as the first box: body (the paper's reference), deployed (with the propeller discs) or imaged (pixels returning >= half a full pixel's signal)"),
+    rank_by: Optional[str] = typer.Option(None, "--rank-by", help="rank by this column first (e.g. success_auc or AUC; default: P@2px, then CLE, then size error)"),
 ):
     """Run trackers on a suite (simulating missing sequences); write the leaderboard,
     figures and HTML report into --out and print the leaderboard."""
@@ -161,9 +163,18 @@ def bench(
 
     if frames is not None and frames < 2:
         raise InputError(f"--frames: must be >= 2, got {frames}")
+    from benchmarks.leaderboard import rank_columns
+    from sim.truth_boxes import TRUTH_BOXES
+
+    if truth not in TRUTH_BOXES:
+        raise InputError(f"--truth: must be one of {', '.join(TRUTH_BOXES)}, got {truth!r}")
+    try:
+        rank_columns(rank_by)
+    except ValueError as exc:
+        raise InputError(f"--{exc}") from None
     res = benchmarks.run(suite=suite, trackers=trackers, out=out, seeds=_int_list(seeds, "--seeds"),
                          frames=frames, sequences=sequence or None, data=data, import_dir=import_dir,
-                         force=force, progress=not quiet)
+                         force=force, progress=not quiet, truth=truth, rank_by=rank_by)
     if quiet:
         from benchmarks.leaderboard import print_table
 
@@ -185,7 +196,7 @@ def track(directory: Path = typer.Argument(..., help="sequence store"),
     out = out or Path(f"{data.id}-{spec.name}.json")
     rec = harness.track_sequence(spec, data)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.with_suffix(".txt").write_text(format_boxes(result_boxes_xywh(rec, convention="otb")))
+    out.with_suffix(".txt").write_text(format_boxes(result_boxes_xywh(rec, convention="otb"), none="0,0,0,0"))
     out.write_text(json.dumps(harness.jsonable(rec), indent=1, allow_nan=False))
     if rec["status"] != "ok":
         e = rec["error"]
@@ -232,11 +243,14 @@ def view(directory: Path = typer.Argument(..., help="sequence store"),
 
 
 @app.command()
-def export(directory: Path = typer.Argument(..., help="sequence store"),
+def export(directory: Path = typer.Argument(..., help="sequence store, or a folder of stores (a dataset)"),
            fmt: str = typer.Option("otb", "--format", help="otb, got10k or exr"),
-           out: Path = typer.Option(..., "--out", help="output directory (new or empty)")):
-    """Write a store as an OTB / GOT-10k sequence (PNG frames + ground-truth text) for
-    outside trackers (rank their results with `gmapd bench --import`), or as OpenEXR
+           out: Path = typer.Option(..., "--out", help="output directory (new or empty)"),
+           truth: str = typer.Option("body", "--truth", help="truth box written: body, deployed or imaged"),
+           otb_names: bool = typer.Option(False, "--otb-names", help="name the folders by OTB-2015 sequences (the OTB toolkit loads no others); sequence_names.tsv maps them back")):
+    """Write stores as one OTB / GOT-10k dataset root (JPEG + PNG frames, ground truth,
+    list.txt, labels, meta_info.ini) that the toolkits read unmodified, for outside
+    trackers (rank their results with `gmapd bench --import`); or a store as OpenEXR
     frames (intensity, range, truth, transient)."""
     if fmt not in ("otb", "got10k", "exr"):
         raise InputError(f"--format: must be otb, got10k or exr, got {fmt!r}")
@@ -246,9 +260,17 @@ def export(directory: Path = typer.Argument(..., help="sequence store"),
         files = export_exr(directory, out)
         print(f"wrote {len(files)} EXR files to {out}")
         return
-    from benchmarks.importer import export_sequence
+    from benchmarks.importer import export_dataset
+    from sim.truth_boxes import TRUTH_BOXES
 
-    path = export_sequence(directory, out, fmt=fmt)
+    if truth not in TRUTH_BOXES:
+        raise InputError(f"--truth: must be one of {', '.join(TRUTH_BOXES)}, got {truth!r}")
+    if not directory.exists():
+        raise InputError(f"{directory}: no such store or folder")
+    try:
+        path = export_dataset(directory, out, fmt=fmt, truth=truth, otb_names=otb_names)
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
     print(f"wrote {path}")
 
 
