@@ -14,8 +14,8 @@ This project (docs/architecture.md#image-coordinates) uses continuous image coor
 
 Both directions use these offsets (``OFFSET_PX``), so a box survives export and import
 unchanged, and an outside tracker that reports boxes in the convention its first box
-came in is scored exactly. Values are written with 6 decimals (sub-pixel boxes are
-normal here). A line of ``NaN`` (any field) or ``0,0,0,0`` means "no target"; a line with
+came in is scored exactly. Values are written with 12 decimals (sub-pixel boxes are
+normal here, and the toolkits must score the boxes we score). A line of ``NaN`` (any field) or ``0,0,0,0`` means "no target"; a line with
 finite ``x, y`` and ``w`` or ``h`` <= 0 reports a centre without a box (IoU 0). Fields may
 be separated by commas, tabs or spaces.
 
@@ -129,7 +129,7 @@ def result_boxes_xywh(rec: dict, *, convention: str = "otb") -> np.ndarray:
 
 
 def format_boxes(xywh, *, none: str = "NaN,NaN,NaN,NaN") -> str:
-    """Text lines ``x,y,w,h`` (6 decimals; ``none`` for no target: ``NaN,NaN,NaN,NaN``
+    """Text lines ``x,y,w,h`` (12 decimals: the toolkits then score the numbers we do; ``none`` for no target: ``NaN,NaN,NaN,NaN``
     by default, ``0,0,0,0`` for result files, which the toolkits score as a miss where
     NaN would make GOT-10k's mean IoU NaN)."""
     lines = []
@@ -137,7 +137,7 @@ def format_boxes(xywh, *, none: str = "NaN,NaN,NaN,NaN") -> str:
         if not np.isfinite(b).all():
             lines.append(none)
         else:
-            lines.append(",".join(f"{v:.6f}" for v in b))
+            lines.append(",".join(f"{v:.12f}" for v in b))
     return "\n".join(lines) + "\n"
 
 
@@ -466,7 +466,8 @@ def export_dataset(source, out, *, fmt: str = "got10k", truth: str = "body",
     frame, where the toolkit gives the tracker its first box), so no first box is NaN;
     a sequence whose target is never present is left out (named in ``OUT/skipped.txt``).
     The truth written is ``truth`` (:mod:`sim.truth_boxes`) as its axis-aligned bounding
-    rectangle; ``groundtruth_rotated.txt`` holds the rotated box (8 corner coordinates in
+    rectangle; ``rotated_groundtruth.txt`` (a name the OTB loader's ``groundtruth*.txt`` glob
+    does not take) holds the rotated box (8 corner coordinates in
     the file's convention), ``meta.json`` the rest. Frames are 8-bit JPEG (quality
     :data:`JPEG_QUALITY`), with a lossless PNG alongside (``png``), of the intensity scaled
     by one factor per sequence (``intensity_scale`` in ``meta.json``).
@@ -523,8 +524,8 @@ def export_dataset(source, out, *, fmt: str = "got10k", truth: str = "body",
         gt = "groundtruth_rect.txt" if fmt == "otb" else "groundtruth.txt"
         (d / gt).write_text(format_boxes(xywh))
         rot = corners.reshape(-1, 8) + OFFSET_PX[conv]  # corner points, in the box file's frame
-        (d / "groundtruth_rotated.txt").write_text(
-            "".join(("NaN," * 8)[:-1] + "\n" if not np.isfinite(r).all() else ",".join(f"{v:.6f}" for v in r) + "\n"
+        (d / "rotated_groundtruth.txt").write_text(
+            "".join(("NaN," * 8)[:-1] + "\n" if not np.isfinite(r).all() else ",".join(f"{v:.12f}" for v in r) + "\n"
                     for r in rot))
         h, w = data.shape
         lo, hi = corners.min(axis=1), corners.max(axis=1)
@@ -552,7 +553,7 @@ def export_dataset(source, out, *, fmt: str = "got10k", truth: str = "body",
                     "in 0-based pixel-centre coordinates" if fmt == "otb" else
                     "x,y = top-left pixel index, 0-based (GOT-10k); centre = (x + w/2 - 0.5, y + h/2 - 0.5) "
                     "in 0-based pixel-centre coordinates"),
-                "groundtruth_rotated": "x0,y0,...,x3,y3 corners of the rotated truth box in the frame "
+                "rotated_groundtruth": "x0,y0,...,x3,y3 corners of the rotated truth box in the frame "
                                        "of groundtruth's x,y (its axis-aligned bounding rectangle is "
                                        f"the groundtruth line): 0-based pixel-centre coordinate + {OFFSET_PX[conv]:g}",
                 "intensity_scale": scale, "intensity_unit": "grey = round(detections * intensity_scale)",

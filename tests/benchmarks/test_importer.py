@@ -162,7 +162,7 @@ def test_export_dataset_layout(drawn, tmp_path, fmt, cli):
     assert importer.xywh_to_centers(gt[ok], fmt) == pytest.approx(data.center_px[1:][ok])
     iou = benchmarks.metrics.rotated_iou(importer.xywh_to_corners(gt[ok], fmt), data.corners_px[1:][ok])
     assert iou == pytest.approx(1.0)  # the drawn box is axis-aligned here
-    rot = np.loadtxt(seq / "groundtruth_rotated.txt", delimiter=",").reshape(-1, 4, 2)
+    rot = np.loadtxt(seq / "rotated_groundtruth.txt", delimiter=",").reshape(-1, 4, 2)
     assert importer.corners_to_xywh(rot[ok] - importer.OFFSET_PX[fmt], fmt) == pytest.approx(gt[ok])
     assert (seq / "absence.label").read_text().split() == ["0", "0", "1", "0", "0"]
     assert (seq / "cover.label").read_text().split() == ["8", "8", "0", "8", "8"]
