@@ -319,7 +319,9 @@ def load_sequence(path, *, seq_id: str | None = None, truth: str = DEFAULT_TRUTH
             else np.full(n, seq.scenario.detector.gate_start_m))
     gate = np.where(np.isfinite(gate), gate, seq.scenario.detector.gate_start_m)
     StoreFrame = _lazy_frame_class()
-    boxes = truth_boxes(seq, arr, want=tuple(dict.fromkeys((truth, "deployed"))))
+    # every box the store holds (or gives cheaply); the body of an old store only when scored
+    stored = ("body",) if TRUTH_ARRAYS["body"] in seq._names else ()
+    boxes = truth_boxes(seq, arr, want=tuple(dict.fromkeys((truth, "deployed", "imaged") + stored)))
     present = arr["visible"].astype(bool)
     corners = np.where(present[:, None, None], boxes[truth], np.nan)
     center = box_centers(corners)
