@@ -19,36 +19,46 @@ normal here, and the toolkits must score the boxes we score). A line of ``NaN`` 
 finite ``x, y`` and ``w`` or ``h`` <= 0 reports a centre without a box (IoU 0). Fields may
 be separated by commas, tabs or spaces.
 
-The text format carries only an axis-aligned box: an imported result's centre is the box
-centre, its box is axis-aligned, and it has no size estimate. A built-in tracker exported
-this way (``results/<tracker>/<seq>.txt``) therefore reproduces its built-in scores
-exactly when its centre is its box centre and its box is axis-aligned; otherwise its
-centre metrics follow its box centre and its IoU the bounding rectangle.
+The text format carries only an axis-aligned box. Beside it the harness writes a state
+side file ``<seq>_state.txt`` (:data:`STATE_COLUMNS`: exact centre, rotated box and size
+in this project's coordinates); the importer reads it when present, so a built-in result
+exported and imported scores exactly as the built-in run. Without it an imported
+result's centre is its box centre, its box axis-aligned, and it has no size estimate: a
+rotated box then becomes its bounding rectangle (why the baseline's improved-meanshift on
+``elf4_turn_left`` read AUC 0.571 imported against 0.540 built in: the rectangle around its
+rotated box overlapped the rotated truth box more). Result files write ``0,0,0,0`` for
+"no target" (the toolkits score it as a miss; a NaN line would make GOT-10k's mean NaN).
 
-Layouts
--------
-Export (``export_sequence``), one sequence per directory:
+Export (:func:`export_dataset`)
+-------------------------------
+A store, or a folder of stores, becomes one dataset root the toolkits read unmodified
+(``got10k.datasets.GOT10k(root, subset="val")``, ``got10k.datasets.OTB(root)``):
 
-* ``otb``:    ``img/0001.png ...``, ``groundtruth_rect.txt`` (1-based), ``absence.label``,
-  ``meta.json``
-* ``got10k``: ``00000001.png ...``, ``groundtruth.txt`` (0-based), ``absence.label``,
-  ``meta.json``
+* ``got10k``: ``ROOT/val/list.txt``, ``ROOT/val/<seq>/00000001.jpg ...`` (+ ``.png``),
+  ``groundtruth.txt`` (0-based), ``absence.label``, ``cover.label``, ``cut_by_image.label``,
+  ``meta_info.ini`` (with ``resolution``);
+* ``otb``: ``ROOT/<seq>/img/0001.jpg ...`` (+ ``.png``), ``groundtruth_rect.txt`` (1-based),
+  the same labels, ``ROOT/list.txt``. The OTB toolkit loads only its 100 sequence names:
+  ``otb_names`` (``gmapd export --otb-names``) names the folders by OTB-2015 sequences and
+  ``ROOT/sequence_names.tsv`` maps them back to the sequence ids.
 
-Frames are 8-bit grey PNGs of the intensity (detections per pixel) scaled linearly by
-one factor per sequence, ``255 / (brightest pixel of the sequence)``, recorded in
-``meta.json`` (``intensity_scale``), so brightness is comparable across frames. Truth
-lines of absent frames are ``NaN,NaN,NaN,NaN`` and ``absence.label`` holds 1 there (GOT-10k).
-``meta.json`` also names the initialisation frame of the harness protocol (first
-present frame, 0-based ``init_frame``); an outside tracker should start there from the
-truth box and write one line per frame of the sequence (lines before it: ``NaN``).
+Each sequence starts at its first present frame (the harness's initialisation frame: the
+toolkits give the tracker frame 1's box), so no first box is NaN; ``meta.json`` records
+that ``first_frame``. The truth written is the leaderboard's truth box (``truth``, default
+``body``) as its axis-aligned rectangle, the rotated box in ``rotated_groundtruth.txt``.
+Frames are 8-bit JPEG (and lossless PNG) of the intensity scaled by one factor per
+sequence, ``255 / (brightest pixel of the exported frames)`` (``intensity_scale``).
 
 Import (``import_results``): ``DIR`` holds one folder per tracker (or is one):
 
-* OTB layout:     ``DIR/<tracker>/<seq>.txt`` [+ ``<seq>_time.txt``], 1-based boxes;
+* OTB layout:     ``DIR/<tracker>/<seq>.txt`` [+ ``<seq>_time.txt`` or the OTB toolkit's
+  ``times/<seq>_time.txt``] [+ ``<seq>_state.txt``], 1-based boxes;
 * GOT-10k layout: ``DIR/<tracker>/<seq>/<seq>_001.txt`` [+ ``<seq>_time.txt``], 0-based.
 
-``<seq>`` is the sequence id (the store's directory name). Time files hold seconds per
-frame, one per line; without one, FPS is not reported.
+``<seq>`` is the sequence id (the store's directory name) or a folder name of the
+export's ``sequence_names.tsv`` (found in ``DIR`` or a folder above it). A file of one
+line per frame of the store, or per exported frame (from the first present frame), is
+read. Time files hold seconds per frame, one per line; without one, FPS is not reported.
 """
 from __future__ import annotations
 

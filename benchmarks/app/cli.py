@@ -189,7 +189,7 @@ def track(directory: Path = typer.Argument(..., help="sequence store"),
           out: Optional[Path] = typer.Option(None, "--out", help="result JSON (default ./<store>-<tracker>.json); an OTB .txt is written beside it")):
     """Run one tracker over a sequence store (one pass) and write its result file."""
     from benchmarks import harness
-    from benchmarks.importer import format_boxes, result_boxes_xywh
+    from benchmarks.importer import format_boxes, format_states, result_boxes_xywh
 
     spec = harness.resolve_trackers([tracker_name])[0]
     data = harness.load_sequence(directory)
@@ -197,6 +197,7 @@ def track(directory: Path = typer.Argument(..., help="sequence store"),
     rec = harness.track_sequence(spec, data)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.with_suffix(".txt").write_text(format_boxes(result_boxes_xywh(rec, convention="otb"), none="0,0,0,0"))
+    out.with_name(f"{out.stem}_state.txt").write_text(format_states(rec))
     out.write_text(json.dumps(harness.jsonable(rec), indent=1, allow_nan=False))
     if rec["status"] != "ok":
         e = rec["error"]
