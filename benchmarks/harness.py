@@ -242,17 +242,17 @@ def truth_boxes(seq, arr: dict, want=TRUTH_BOXES) -> dict[str, np.ndarray]:
     ValueError
         A box that the store neither holds nor lets be recomputed, naming the store.
     """
-    g, names = seq._g, seq._names
+    names = seq._names
     out = {}
     for name in want:
         check_truth(name)
         key = TRUTH_ARRAYS[name]
         if key in names:
-            out[name] = np.asarray(g[key][:], float)
+            out[name] = np.asarray(seq.array(key), float)
         elif name == "imaged":
             out[name] = imaged_boxes(arr["coverage"])
         elif name == "body":
-            look = np.asarray(g["servo_look_at_m"][:], float) if "servo_look_at_m" in names else None
+            look = np.asarray(seq.array("servo_look_at_m"), float) if "servo_look_at_m" in names else None
             try:
                 out[name] = body_boxes_from_scenario(seq.scenario, seq.seed, arr["time_s"], look)
             except (ValueError, OSError) as exc:
@@ -270,27 +270,6 @@ def truth_boxes(seq, arr: dict, want=TRUTH_BOXES) -> dict[str, np.ndarray]:
     return out
 
 
-def _lazy_frame_class():
-    from sim.frame import Frame
-
-    class StoreFrame(Frame):
-        """A :class:`sim.frame.Frame` whose histogram is read from the store on access."""
-
-        def __init__(self, group, **kw):
-            object.__setattr__(self, "_group", group)
-            super().__init__(histogram=None, **kw)
-
-        @property
-        def histogram(self):
-            return np.asarray(self._group["histogram"][self.index])
-
-        @histogram.setter
-        def histogram(self, value):  # the dataclass __init__ assigns None; ignore it
-            pass
-
-    return StoreFrame
-
-
 def load_sequence(path, *, seq_id: str | None = None, truth: str = DEFAULT_TRUTH) -> SequenceData:
     """Open a store and read what the harness needs (everything but the histograms).
 
@@ -302,43 +281,27 @@ def load_sequence(path, *, seq_id: str | None = None, truth: str = DEFAULT_TRUTH
     sim.store.StoreError
         ``path`` is not a complete sequence store.
     """
-    from sim.frame import Truth
     from sim.sequence import open_sequence
 
     seq = open_sequence(path)
     check_truth(truth)
-    g = seq._g
     n = len(seq)
     if n < 2:
         raise ValueError(f"{path}: a sequence needs at least 2 frames to be scored, has {n}")
-    arr = {k: np.asarray(g[k][:]) for k in (
-        "intensity", "range_m", "signal_photons", "background_pe", "coverage", "range_map_m",
-        "center_px", "corners_px", "true_range_m", "size_body_m", "size_deployed_m",
-        "visible", "time_s")}
-    gate = (np.asarray(g["gate_start_m"][:]) if "gate_start_m" in seq._names
-            else np.full(n, seq.scenario.detector.gate_start_m))
-    gate = np.where(np.isfinite(gate), gate, seq.scenario.detector.gate_start_m)
-    StoreFrame = _lazy_frame_class()
+    frames = seq.frames()
+    arr = {k: seq.array(k) for k in (
+        "intensity", "signal_photons", "background_pe", "coverage", "center_px", "corners_px",
+        "true_range_m", "size_body_m", "size_deployed_m", "visible", "time_s")}
     # every box the store holds (or gives cheaply); the body of an old store only when scored
     stored = ("body",) if TRUTH_ARRAYS["body"] in seq._names else ()
     boxes = truth_boxes(seq, arr, want=tuple(dict.fromkeys((truth, "deployed", "imaged") + stored)))
+    for name, k in boxes.items():  # recomputed boxes reach the frames' truth too
+        if name != "deployed":
+            for i, f in enumerate(frames):
+                setattr(f.truth, TRUTH_ARRAYS[name], k[i])
     present = arr["visible"].astype(bool)
     corners = np.where(present[:, None, None], boxes[truth], np.nan)
     center = box_centers(corners)
-    frames = []
-    for i in range(n):
-        frame_truth = Truth(center_px=arr["center_px"][i], corners_px=arr["corners_px"][i],
-                      range_m=float(arr["true_range_m"][i]), size_body_m=arr["size_body_m"][i],
-                      size_deployed_m=arr["size_deployed_m"][i], visible=bool(arr["visible"][i]),
-                      mask=arr["coverage"][i] > 0, coverage=arr["coverage"][i],
-                      range_map_m=arr["range_map_m"][i],
-                      **{TRUTH_ARRAYS[k]: v[i] for k, v in boxes.items() if k != "deployed"})
-        frames.append(StoreFrame(
-            g, index=i, time_s=float(arr["time_s"][i]), intensity=arr["intensity"][i],
-            range_m=arr["range_m"][i], signal_photons=arr["signal_photons"][i],
-            background_pe=arr["background_pe"][i], truth=frame_truth, ifov_deg=seq.ifov_deg,
-            pulses=seq.scenario.detector.pulses_per_frame, gate_start_m=float(gate[i]),
-            bin_width_m=seq.bin_width_m))
     from .leaderboard import frame_attributes
 
     attrs = frame_attributes(
@@ -353,7 +316,7 @@ def load_sequence(path, *, seq_id: str | None = None, truth: str = DEFAULT_TRUTH
         size_body_m=arr["size_body_m"].astype(float),
         size_deployed_m=arr["size_deployed_m"].astype(float),
         present=present, shape=tuple(arr["intensity"].shape[1:3]), attributes=attrs,
-        designated="objects_center_px" in seq._names, truth=truth, boxes=boxes,
+        designated="objects_center_px" in frames[0].extras, truth=truth, boxes=boxes,
         ref_center_px=arr["center_px"].astype(float))
 
 

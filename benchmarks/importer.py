@@ -516,7 +516,7 @@ def export_dataset(source, out, *, fmt: str = "got10k", truth: str = "body",
         img_dir = d / "img" if fmt == "otb" else d
         img_dir.mkdir(parents=True, exist_ok=True)
         seq = open_sequence(store)
-        inten = np.asarray(seq._g["intensity"][f0:], dtype=float)
+        inten = np.asarray(seq.array("intensity")[f0:], dtype=float)
         peak = float(np.nanmax(inten)) if inten.size else 0.0
         scale = 255.0 / max(peak, 1.0)
         for i, im in enumerate(inten):
