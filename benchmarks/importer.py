@@ -492,8 +492,9 @@ def export_dataset(source, out, *, fmt: str = "got10k", truth: str = "body",
 
     from .harness import load_sequence
 
-    _check_convention(fmt)
-    conv = fmt
+    if fmt not in ("otb", "got10k", "vot"):
+        raise ValueError(f"format: must be 'otb', 'got10k' or 'vot', got {fmt!r}")
+    conv = "got10k" if fmt == "vot" else fmt  # VOT: 0-based, image corner at 0 (as GOT-10k)
     check_truth(truth)
     out = Path(out)
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
@@ -513,7 +514,7 @@ def export_dataset(source, out, *, fmt: str = "got10k", truth: str = "body",
             continue
         folder = _OTB_USABLE[len(listed)] if (otb_names and fmt == "otb") else sid
         d = base / folder
-        img_dir = d / "img" if fmt == "otb" else d
+        img_dir = {"otb": d / "img", "vot": d / "color"}.get(fmt, d)
         img_dir.mkdir(parents=True, exist_ok=True)
         seq = open_sequence(store)
         inten = np.asarray(seq.array("intensity")[f0:], dtype=float)
@@ -531,12 +532,16 @@ def export_dataset(source, out, *, fmt: str = "got10k", truth: str = "body",
         corners = data.corners_px[f0:]
         xywh = corners_to_xywh(corners, conv)
         xywh[~present] = np.nan
-        gt = "groundtruth_rect.txt" if fmt == "otb" else "groundtruth.txt"
-        (d / gt).write_text(format_boxes(xywh))
         rot = corners.reshape(-1, 8) + OFFSET_PX[conv]  # corner points, in the box file's frame
-        (d / "rotated_groundtruth.txt").write_text(
-            "".join(("NaN," * 8)[:-1] + "\n" if not np.isfinite(r).all() else ",".join(f"{v:.12f}" for v in r) + "\n"
-                    for r in rot))
+        if fmt == "vot":  # VOT reads the rotated box itself: a polygon; "0" = no region
+            (d / "groundtruth.txt").write_text("".join(
+                ",".join(f"{v:.12f}" for v in r) + "\n" if p else "0\n" for r, p in zip(rot, present)))
+        else:
+            gt = "groundtruth_rect.txt" if fmt == "otb" else "groundtruth.txt"
+            (d / gt).write_text(format_boxes(xywh))
+            (d / "rotated_groundtruth.txt").write_text(
+                "".join(("NaN," * 8)[:-1] + "\n" if not np.isfinite(r).all() else ",".join(f"{v:.12f}" for v in r) + "\n"
+                        for r in rot))
         h, w = data.shape
         lo, hi = corners.min(axis=1), corners.max(axis=1)
         inside = np.clip(np.minimum(hi, [w - 0.5, h - 0.5]) - np.maximum(lo, [-0.5, -0.5]), 0, None).prod(axis=1)
@@ -544,14 +549,23 @@ def export_dataset(source, out, *, fmt: str = "got10k", truth: str = "body",
             frac = np.where(present, inside / np.prod(hi - lo, axis=1), 0.0)
         cover = np.where(present, np.clip(np.ceil(8 * np.nan_to_num(frac) - 1e-9), 1, 8), 0).astype(int)
         cut = (present & (np.nan_to_num(frac) < 1 - 1e-9)).astype(int)
-        (d / "absence.label").write_text("".join(f"{int(not p)}\n" for p in present))
-        (d / "cover.label").write_text("".join(f"{c}\n" for c in cover))
-        (d / "cut_by_image.label").write_text("".join(f"{c}\n" for c in cut))
-        (d / "meta_info.ini").write_text(
-            "[METAINFO]\n" f"url: gmapd-bench simulated sequence {sid}\n"
-            f"object_class: {seq.scenario.target.model or 'mesh'}\nmotion_class: flight\n"
-            f"major_class: unmanned aerial vehicle\nroot_class: object\n"
-            f"motion_adverb: {seq.scenario.name}\nresolution: ({w}, {h})\n")
+        if fmt == "vot":  # VOT's per-frame tags and its sequence properties
+            (d / "absence.tag").write_text("".join(f"{int(not p)}\n" for p in present))
+            (d / "cut_by_image.tag").write_text("".join(f"{c}\n" for c in cut))
+            (d / "sequence").write_text(
+                f"channels.color=color/%08d.jpg\nchannel.default=color\nfps={max(1, round(1.0 / seq.scenario.frame_time_s))}\n"
+                f"format=default\nwidth={w}\nheight={h}\nlength={len(inten)}\nname={folder}\n")
+        else:
+            (d / "absence.label").write_text("".join(f"{int(not p)}\n" for p in present))
+            (d / "cover.label").write_text("".join(f"{c}\n" for c in cover))
+            (d / "cut_by_image.label").write_text("".join(f"{c}\n" for c in cut))
+        if fmt != "vot":
+            (d / "meta_info.ini").write_text(
+                "[METAINFO]\n" f"url: gmapd-bench simulated sequence {sid}\n"
+                f"object_class: {seq.scenario.target.model or 'mesh'}\nmotion_class: flight\n"
+                f"major_class: unmanned aerial vehicle\nroot_class: object\n"
+                f"motion_adverb: {seq.scenario.name}\nresolution: ({w}, {h})\n"
+                f"anno_fps: {max(1, round(1.0 / seq.scenario.frame_time_s))} Hz\n")  # vot-toolkit reads [:-3]
         meta = {"sequence": sid, "folder": folder, "scenario": seq.name, "seed": seq.seed,
                 "n_frames": len(inten), "store_frames": data.n_frames, "first_frame": f0,
                 "first_frame_rule": ("the sequence starts at the store's first present frame "
@@ -569,7 +583,8 @@ def export_dataset(source, out, *, fmt: str = "got10k", truth: str = "body",
                 "intensity_scale": scale, "intensity_unit": "grey = round(detections * intensity_scale)",
                 "pulses_per_frame": seq.scenario.detector.pulses_per_frame, "ifov_deg": seq.ifov_deg,
                 "result_file": (f"<tracker>/{folder}.txt" if fmt == "otb"
-                                else f"<tracker>/{folder}/{folder}_001.txt")}
+                                else f"<tracker>/{folder}/{folder}_001.txt" if fmt == "got10k"
+                                else "run with the VOT toolkit (its own result layout; not imported)")}
         (d / "meta.json").write_text(json.dumps(meta, indent=1))
         listed.append(folder)
         names.append(f"{folder}\t{sid}\n")

@@ -245,7 +245,7 @@ def view(directory: Path = typer.Argument(..., help="sequence store"),
 
 @app.command()
 def export(directory: Path = typer.Argument(..., help="sequence store, or a folder of stores (a dataset)"),
-           fmt: str = typer.Option("otb", "--format", help="otb, got10k or exr"),
+           fmt: str = typer.Option("otb", "--format", help="otb, got10k, vot or exr"),
            out: Path = typer.Option(..., "--out", help="output directory (new or empty)"),
            truth: str = typer.Option("body", "--truth", help="truth box written: body, deployed or imaged"),
            otb_names: bool = typer.Option(False, "--otb-names", help="name the folders by OTB-2015 sequences (the OTB toolkit loads no others); sequence_names.tsv maps them back")):
@@ -253,8 +253,8 @@ def export(directory: Path = typer.Argument(..., help="sequence store, or a fold
     list.txt, labels, meta_info.ini) that the toolkits read unmodified, for outside
     trackers (rank their results with `gmapd bench --import`); or a store as OpenEXR
     frames (intensity, range, truth, transient)."""
-    if fmt not in ("otb", "got10k", "exr"):
-        raise InputError(f"--format: must be otb, got10k or exr, got {fmt!r}")
+    if fmt not in ("otb", "got10k", "vot", "exr"):
+        raise InputError(f"--format: must be otb, got10k, vot or exr, got {fmt!r}")
     if fmt == "exr":
         from sim.export_exr import export_exr
 

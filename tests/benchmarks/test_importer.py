@@ -169,7 +169,7 @@ def test_export_dataset_layout(drawn, tmp_path, fmt, cli):
     assert "resolution: (64, 64)" in (seq / "meta_info.ini").read_text()
     r = cli("export", store, "--format", fmt, "--out", out)
     assert r.returncode == 2 and "not an empty folder" in r.stderr
-    r = cli("export", store, "--format", "vot", "--out", tmp_path / "v")
+    r = cli("export", store, "--format", "mot", "--out", tmp_path / "v")
     assert r.returncode == 2 and r.stderr.startswith("error: --format")
     r = cli("export", store, "--format", fmt, "--truth", "hull", "--out", tmp_path / "h")
     assert r.returncode == 2 and r.stderr.startswith("error: --truth")

@@ -117,3 +117,22 @@ def test_otb_toolkit_reads_export_and_agrees(scored, tmp_path, monkeypatch):
         assert ours["success_rate_50"] == pytest.approx(tk_seq["success_rate"], abs=1e-9)
         assert ours["precision_2px"] == pytest.approx(tk_seq["precision_curve"][2], abs=1e-9)
         assert tk_seq["speed_fps"] == pytest.approx(100.0)
+
+
+def test_vot_toolkit_reads_export(scored, tmp_path):
+    """vot-toolkit 0.9 imports only with ``attributee==0.1.9`` pinned (0.1.10 breaks its
+    dataclasses); it is not in the test extra (it brings its own numba, OpenCV and
+    matplotlib), so this runs where it is installed: ``pip install vot-toolkit==0.9.0
+    attributee==0.1.9``. The VOT layout carries the rotated truth box as a polygon."""
+    store, data, _ = scored
+    root = importer.export_dataset(store, tmp_path / "vot", fmt="vot")
+    seq_dir = root / "drawn-s0"
+    gt = np.loadtxt(seq_dir / "groundtruth.txt", delimiter=",")
+    f0 = data.init_frame
+    np.testing.assert_allclose(gt.reshape(-1, 4, 2) - importer.OFFSET_PX["got10k"], data.corners_px[f0:], atol=1e-9)
+    vot_dataset = pytest.importorskip("vot.dataset")
+    ds = vot_dataset.load_dataset(str(root))
+    (seq,) = list(ds)
+    assert seq.name == "drawn-s0" and len(seq) == data.n_frames - f0 and (seq.width, seq.height) == (64, 64)
+    poly = np.asarray(seq.groundtruth(1).points())
+    np.testing.assert_allclose(poly - 0.5, data.corners_px[f0 + 1], atol=1e-5)
