@@ -9,7 +9,7 @@ import numpy as np
 
 from . import flight, targets
 from .pipeline import _rig_rotation
-from .truth import Camera
+from .camera import Camera
 from .truth_boxes import min_area_box
 
 
