@@ -187,3 +187,13 @@ def test_built_in_trackers_round_trip_through_otb(drawn, tmp_path):
     imported = {r["tracker"]: r for r in importer.import_results(tmp_path / "results", [data])}
     for rec in log.results:
         _same_scores(rec["summary"], imported[rec["tracker"]]["summary"])
+
+
+def test_bench_checks_the_import_folder_before_running(drawn, tmp_path):
+    store = drawn("drawn-s0", n_frames=6)
+    (tmp_path / "empty" / "tracker-x").mkdir(parents=True)
+    (tmp_path / "empty" / "tracker-x" / "other-seq.txt").write_text("1,1,2,2\n")
+    with pytest.raises(ValueError, match="no result file for any of the sequences"):
+        benchmarks.run(sequences=[store], trackers=["oracle"], out=tmp_path / "out",
+                       import_dir=tmp_path / "empty", plots=False, report=False, progress=False)
+    assert not (tmp_path / "out" / "results").exists()  # no built-in tracker ran
