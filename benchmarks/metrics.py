@@ -40,6 +40,10 @@ ABSENT_FRAME_RULE = (
 )
 
 RULES = f"""Metric rules (benchmarks.metrics)
+- Truth: one truth box per frame (sim.truth_boxes: body by default, the paper's reference;
+  deployed with the propeller discs; imaged, the pixels returning >= half a full pixel's
+  signal); the true centre is its centre (the mean of its corners). Size error against
+  the body W x H.
 - A frame has a prediction when the tracker did not flag it lost and its centre is finite;
   a lost frame counts as "no target reported" for every metric.
 {textwrap.fill(ABSENT_FRAME_RULE, 88, initial_indent='- ', subsequent_indent='  ')}
