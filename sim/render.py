@@ -103,11 +103,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from . import radiometry
+from . import radiometry, targets
 from .atmosphere import extinction_per_m
 from .backend import set_variant
 from .constants import C_M_PER_S
-from . import targets
 from .frame import Truth
 from .targets import Part, Target
 from .camera import Camera

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import benchmarks
-from benchmarks import harness, importer
+from benchmarks import boxes, harness
 
 
 def _summary(log, name, seq):
@@ -108,7 +108,7 @@ def test_result_files_layout(drawn, tmp_path):
     assert len(rec["frames"]["center_px"]) == 6 and rec["frames"]["center_px"][3] is None
     lines = (d / "drawn-s0.txt").read_text().splitlines()
     assert len(lines) == 6 and lines[3] == "0,0,0,0"  # no target: a miss for the toolkits
-    states = importer.read_states(d / "drawn-s0_state.txt")
+    states = boxes.read_states(d / "drawn-s0_state.txt")
     assert states.shape == (6, 12) and np.isnan(states[3]).all() and np.isfinite(states[4, :10]).all()
     assert len((d / "drawn-s0_time.txt").read_text().splitlines()) == 6
     assert not list(d.glob(".*tmp"))
@@ -228,20 +228,18 @@ def test_suite_sequences_are_simulated_once(tk, tmp_path, monkeypatch):
     """A suite's (scene, seed) pairs become stores <scene>-s<seed> under --data, simulated
     only when missing; a store holding another sequence is refused. (The simulation is
     stood in for by drawn stores carrying the real scenario's record.)"""
-    import importlib
-
+    from benchmarks import bench
+    from sim.simulate import store_record
     from sim.store import StoreError
-
-    sim_simulate = importlib.import_module("sim.simulate")  # the module (sim.simulate is the function)
 
     calls = []
 
     def fake_simulate(scn, out, *, resume=False, progress=True, **kw):
         calls.append((scn.name, scn.run.seed, scn.run.frames, resume))
         tk.make_store(out, n_frames=scn.run.frames, seed=scn.run.seed, name=scn.name, scn=scn,
-                      record=sim_simulate.store_record(scn))
+                      record=store_record(scn))
 
-    monkeypatch.setattr(sim_simulate, "simulate", fake_simulate)
+    monkeypatch.setattr(bench, "simulate_scenario", fake_simulate)
     kw = dict(suite="default", trackers=["oracle"], out=tmp_path / "out", frames=3, seeds=[0],
               plots=False, report=False, progress=False)
     first = benchmarks.run(**kw)

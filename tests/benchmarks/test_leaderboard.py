@@ -8,7 +8,7 @@ import math
 import numpy as np
 import pytest
 
-from benchmarks import harness, leaderboard, metrics
+from benchmarks import attributes, harness, leaderboard, metrics
 from benchmarks.stats import bootstrap_mean_ci
 
 
@@ -34,7 +34,7 @@ def test_frame_attributes_by_hand():
     bg = np.full((5, 64, 64), 0.05)   # 16 * 0.05 = 0.8 -> SBR 10 (high)
     bg[1] = 1.0                       # 16 -> SBR 0.5 (low)
     bg[2] = 0.25                      # 4 -> SBR 2 (medium)
-    a = leaderboard.frame_attributes(center_px=centers, corners_px=corners, true_range_m=rng,
+    a = attributes.frame_attributes(center_px=centers, corners_px=corners, true_range_m=rng,
                                      coverage=cov, signal_photons=sig, background_pe=bg,
                                      present=present, time_s=np.arange(5) * 0.1)
     assert list(a["range"]) == ["<150 m", "<150 m", "150-700 m", "", "700-1200 m"]
@@ -46,10 +46,10 @@ def test_frame_attributes_by_hand():
     # = 10 deg/s; constant aspect; frame 4 has no neighbour to compare with
     assert a["rotation_deg_s"][:3] == pytest.approx([5.0, 5.0, 10.0])
     assert a["aspect_rate_per_s"][:3] == pytest.approx([0.0, 0.0, 0.0], abs=1e-9)
-    turning = leaderboard.ATTITUDE_LABELS[1]
+    turning = attributes.ATTITUDE_LABELS[1]
     assert list(a["attitude"]) == ["steady", "steady", turning, "", ""]
     # a yaw seen from the side: same angle, aspect 2 -> 8/4.4 in 0.1 s = ln(1.1)/0.1 = 0.95 /s
-    b = leaderboard.frame_attributes(
+    b = attributes.frame_attributes(
         center_px=centers[:2], corners_px=np.stack([_box(10, 32, 8, 4, 0), _box(10, 32, 8, 4.4, 0)]),
         true_range_m=rng[:2], coverage=cov[:2], signal_photons=sig[:2], background_pe=bg[:2],
         present=present[:2], time_s=[0.0, 0.1])
@@ -140,6 +140,36 @@ def test_written_files_and_printed_rules(drawn, tk, tmp_path):
     text = buf.getvalue()
     assert "Leaderboard" in text and "oracle" in text and "crashed" in text
     assert "Metric rules" in text and "Absent frames" in text and "One-pass evaluation" in text
+
+
+def test_terminal_table_fits_100_columns_and_wide_prints_every_column(drawn, tk, tmp_path):
+    from rich.console import Console
+
+    stores = [drawn("elf4_recede_100m_1500m_10kw-s0", n_frames=8, name="elf4_recede_100m_1500m_10kw"),
+              drawn("elf4_crossing_drones-s1", n_frames=8, name="elf4_crossing_drones", seed=1)]
+    data = [harness.load_sequence(s) for s in stores]
+    log = harness.evaluate(data, ["oracle", ("improved-meanshift-like-name", lambda: tk.ShiftedOracle(1.0)),
+                                  ("crash", tk.Crashes)], tmp_path / "res")
+    board = leaderboard.build(log.results, data, suite="t")
+
+    def printed(**kw):
+        buf = io.StringIO()
+        leaderboard.print_table(board, console=Console(file=buf, width=220), **kw)
+        return buf.getvalue()
+
+    text = printed()
+    assert max(len(line) for line in text.splitlines()) <= leaderboard.TERMINAL_COLUMNS
+    tables = text.split("One-pass evaluation")[0]
+    for label in ("rank", "tracker", "P@2px", "AUC", "AO", "CLE px", "size mm", "FPS"):
+        assert label in tables, label
+    for label in ("lock m", "in view", "on tgt", "size<25mm"):
+        assert label not in tables, label
+    assert "elf4_recede_100m_1500m_10kw (mean over seeds)" in tables and " crash " in tables and "Absent frames" in text
+    assert "leaderboard.md/.csv/.json" in tables
+    wide = printed(wide=True)
+    assert max(len(line) for line in wide.splitlines()) > leaderboard.TERMINAL_COLUMNS
+    for label in ("lock m", "in view", "on tgt", "size<25mm", "init"):
+        assert label in wide.split("One-pass evaluation")[0], label
 
 
 def test_fmt_ci():

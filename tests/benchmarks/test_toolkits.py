@@ -21,7 +21,7 @@ from got10k.datasets import GOT10k, OTB
 from got10k.experiments import ExperimentGOT10k, ExperimentOTB
 import got10k.experiments.otb as otb_experiment
 
-from benchmarks import harness, importer, leaderboard, metrics
+from benchmarks import boxes, harness, importer, leaderboard, metrics
 
 
 def _turning(i):
@@ -38,9 +38,9 @@ def scored(drawn, tk, tmp_path):
 
 
 def _write_result(rec, path, f0, convention):
-    xywh = importer.result_boxes_xywh(rec, convention=convention)[f0:]
+    xywh = boxes.result_boxes_xywh(rec, convention=convention)[f0:]
     path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(importer.format_boxes(xywh, none="0,0,0,0"))
+    path.write_text(boxes.format_boxes(xywh, none="0,0,0,0"))
 
 
 def test_got10k_toolkit_reads_export_and_agrees(scored, tmp_path):
@@ -129,7 +129,7 @@ def test_vot_toolkit_reads_export(scored, tmp_path):
     seq_dir = root / "drawn-s0"
     gt = np.loadtxt(seq_dir / "groundtruth.txt", delimiter=",")
     f0 = data.init_frame
-    np.testing.assert_allclose(gt.reshape(-1, 4, 2) - importer.OFFSET_PX["got10k"], data.corners_px[f0:], atol=1e-9)
+    np.testing.assert_allclose(gt.reshape(-1, 4, 2) - boxes.OFFSET_PX["got10k"], data.corners_px[f0:], atol=1e-9)
     vot_dataset = pytest.importorskip("vot.dataset")
     ds = vot_dataset.load_dataset(str(root))
     (seq,) = list(ds)
