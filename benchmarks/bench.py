@@ -5,6 +5,7 @@ the HTML report.
 """
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Sequence as SequenceT
@@ -17,7 +18,7 @@ from sim.truth_boxes import DEFAULT_TRUTH, check_truth
 
 from . import leaderboard, metrics
 from . import plots as plots_mod
-from .harness import RunLog, SequenceData, evaluate, load_sequence, resolve_trackers
+from .harness import RunLog, SequenceData, evaluate, load_sequence, outside_spec, resolve_trackers
 from .importer import check_import_dir, import_results
 from .report import write_report
 from .simulation import simulate as simulate_scenario
@@ -93,9 +94,10 @@ class BenchResult:
 def run(suite: str | None = "default", trackers=None, out="gmapd-out", *,
         seeds: SequenceT[int] | None = None, frames: int | None = None,
         sequences: SequenceT | None = None, data=None, import_dir=None,
-        force: bool = False, plots: bool = True, report: bool = True,
-        progress: bool = True, console=None, wide: bool = False, truth: str = DEFAULT_TRUTH,
-        rank_by: str | None = None, boxes: str = "rotated") -> BenchResult:
+        tracker_modules: SequenceT[str] | None = None, force: bool = False,
+        plots: bool = True, report: bool = True, progress: bool = True, console=None,
+        wide: bool = False, truth: str = DEFAULT_TRUTH, rank_by: str | None = None,
+        boxes: str = "rotated") -> BenchResult:
     """Benchmark trackers on a suite and write the leaderboard, plots and report.
 
     Parameters
@@ -113,6 +115,9 @@ def run(suite: str | None = "default", trackers=None, out="gmapd-out", *,
     data : where suite stores live / are simulated (default ``out/sequences``).
     import_dir : results of outside trackers in OTB or GOT-10k layout, ranked with the
         built-in ones (see :mod:`benchmarks.importer`).
+    tracker_modules : outside GOT-10k trackers ``"package.module:Class"`` to run as well
+        (:func:`benchmarks.harness.outside_spec`); a suite's ``tracker_module`` list is
+        added to them.
     force : rerun (tracker, sequence) pairs already finished.
     plots, report : write the PNG figures and the HTML report.
     progress : progress lines on stderr and the leaderboard printed on stdout.
@@ -132,6 +137,14 @@ def run(suite: str | None = "default", trackers=None, out="gmapd-out", *,
     out = Path(out)
     results_dir = out / "results"
     specs = resolve_trackers(trackers)  # fail on a bad name before simulating anything
+    modules = list(tracker_modules or [])
+    if sequences is None and suite is not None:
+        modules = list(dict.fromkeys(catalog.load_suite(suite)["tracker_modules"] + modules))
+    for m in modules:
+        spec = outside_spec(m)
+        if any(s.name == spec.name for s in specs):
+            raise ValueError(f"--tracker-module {m!r}: a tracker named {spec.name!r} is already in the run")
+        specs.append(spec)
     if import_dir is not None:
         check_import_dir(import_dir)  # before simulating anything
     if sequences is not None:
@@ -153,10 +166,19 @@ def run(suite: str | None = "default", trackers=None, out="gmapd-out", *,
     log = RunLog()
     loaded: list[SequenceData] = []
     for sid, path in stores:
-        d = load_sequence(path, seq_id=sid, truth=truth)
-        evaluate([d], specs, results_dir, force=force, progress=progress, log=log)
+        try:
+            d = load_sequence(path, seq_id=sid, truth=truth)
+            evaluate([d], specs, results_dir, force=force, progress=progress, log=log)
+        except StoreError as exc:  # a corrupt store: isolate the sequence, rank the others
+            log.unreadable.append((sid, str(exc)))
+            log.results = [r for r in log.results if r["sequence"]["id"] != sid]
+            if progress:
+                print(f"bench: {sid}: left out, the store fails verification: {exc}", file=sys.stderr)
+            continue
         d.release_images()  # the leaderboard needs truth and attributes only
         loaded.append(d)
+    if not loaded and log.unreadable:
+        raise StoreError(log.unreadable[0][1])
     if import_dir is not None:
         log.results.extend(import_results(import_dir, loaded,
                                           taken={s.name for s in specs}))

@@ -19,8 +19,12 @@ Each sequence starts at its first present frame (the harness's initialisation fr
 toolkits give the tracker frame 1's box), so no first box is NaN; ``meta.json`` records
 that ``first_frame``. The truth written is the leaderboard's truth box (``truth``, default
 ``body``) as its axis-aligned rectangle, the rotated box in ``rotated_groundtruth.txt``.
-Frames are 8-bit JPEG (and lossless PNG) of the intensity scaled by one factor per
-sequence, ``255 / (brightest pixel of the exported frames)`` (``intensity_scale``).
+Frames are 8-bit grey JPEG (and lossless PNG) of the intensity:
+``grey = rint(255 * detections / pulses)`` (:mod:`tracker.grey8`, the image OpenCV's
+trackers and ``--tracker-module`` trackers see in the harness), one factor per sequence
+recorded in ``meta.json`` (``intensity_scale``), so brightness is comparable across
+frames and sequences. The root is written beside ``--out`` and put in place when
+complete (:func:`sim.safe_output.replacing`).
 
 Import (``import_results``): ``DIR`` holds one folder per tracker (or is one):
 
@@ -40,9 +44,11 @@ from pathlib import Path
 
 import numpy as np
 
+from sim.safe_output import replacing
 from sim.sequence import open_sequence
 from sim.store import StoreError, read_meta
 from sim.truth_boxes import STORE_ARRAYS, check_truth
+from tracker.grey8 import full_scale, to_grey8
 
 from .boxes import (OFFSET_PX, check_convention, corners_to_xywh, format_boxes, read_boxes, read_states,
                     read_times, xywh_to_centers, xywh_to_corners)
@@ -101,6 +107,7 @@ def record_from_boxes(xywh, data, *, tracker_name: str, convention: str, times=N
     rec = {"format": FORMAT, "format_version": FORMAT_VERSION, "tracker": tracker_name,
            "params": {"source": source, "convention": convention}, "params_hash": "",
            "init": "imported", "truth": data.truth,
+           "sees": ["intensity-8bit"],  # the exported 8-bit frames
            "sequence": {"id": data.id, "path": str(data.path), "scenario": data.scenario,
                         "seed": data.seed, "n_frames": n, "fingerprint": data.fingerprint},
            "status": "ok", "error": None, "init_frame": f0, "scored_from": f0 + 1,
@@ -270,7 +277,7 @@ def _store_dirs(path: Path) -> list[Path]:
 
 
 def export_dataset(source, out, *, fmt: str = "got10k", truth: str = "body",
-                   otb_names: bool = False, png: bool = True) -> Path:
+                   otb_names: bool = False, png: bool = True, force: bool = False) -> Path:
     """Write a store, or a folder of stores, as one dataset root the toolkits read unmodified.
 
     Layout (docs/metrics.md#exports):
@@ -289,113 +296,125 @@ def export_dataset(source, out, *, fmt: str = "got10k", truth: str = "body",
     rectangle; ``rotated_groundtruth.txt`` (a name the OTB loader's ``groundtruth*.txt`` glob
     does not take) holds the rotated box (8 corner coordinates in
     the file's convention), ``meta.json`` the rest. Frames are 8-bit JPEG (quality
-    :data:`JPEG_QUALITY`), with a lossless PNG alongside (``png``), of the intensity scaled
-    by one factor per sequence (``intensity_scale`` in ``meta.json``).
+    :data:`JPEG_QUALITY`), with a lossless PNG alongside (``png``), of
+    ``grey = rint(255 * detections / pulses_per_frame)`` (:mod:`tracker.grey8`: the image
+    OpenCV's and ``--tracker-module`` trackers see; ``intensity_scale`` in ``meta.json``).
 
-    Returns the root. Raises ValueError (bad format, truth, non-empty ``out``, too many
-    sequences for the OTB names) or StoreError (a bad store).
+    The root is written beside ``out`` and put in place when complete
+    (:func:`sim.safe_output.replacing`, with a ``.gmapd`` marker): ``out`` is at every
+    moment nothing, the old export or the whole new one; ``force`` replaces an export
+    gmapd wrote, nothing else.
+
+    Returns the root. Raises ValueError (bad format, truth, too many sequences for the
+    OTB names, no sequence with the target present), StoreError (a bad or corrupt store)
+    or OutputError (an ``out`` it may not replace).
     """
-    import cv2  # third-party, slow to import: only where frames are written
     if fmt not in ("otb", "got10k", "vot"):
         raise ValueError(f"format: must be 'otb', 'got10k' or 'vot', got {fmt!r}")
-    conv = "got10k" if fmt == "vot" else fmt  # VOT: 0-based, image corner at 0 (as GOT-10k)
     check_truth(truth)
     out = Path(out)
-    if out.exists() and (not out.is_dir() or any(out.iterdir())):
-        raise ValueError(f"--out: {out} exists and is not an empty folder")
     stores = _store_dirs(Path(source))
     if otb_names and fmt == "otb" and len(stores) > len(_OTB_USABLE):
         raise ValueError(f"--otb-names: {len(stores)} sequences, the OTB names cover {len(_OTB_USABLE)}")
-    base = out / "val" if fmt == "got10k" else out
-    base.mkdir(parents=True, exist_ok=True)
-    listed, skipped, names = [], [], []
-    for k, store in enumerate(stores):
-        sid = store.resolve().name
-        data = load_sequence(store, truth=truth)
-        f0 = data.init_frame
-        if not data.present.any():
-            skipped.append(f"{sid}\ttarget never present")
-            continue
-        folder = _OTB_USABLE[len(listed)] if (otb_names and fmt == "otb") else sid
-        d = base / folder
-        img_dir = {"otb": d / "img", "vot": d / "color"}.get(fmt, d)
-        img_dir.mkdir(parents=True, exist_ok=True)
-        seq = open_sequence(store)
-        inten = np.asarray(seq.array("intensity")[f0:], dtype=float)
-        peak = float(np.nanmax(inten)) if inten.size else 0.0
-        scale = 255.0 / max(peak, 1.0)
-        for i, im in enumerate(inten):
-            g8 = np.clip(np.rint(np.nan_to_num(im) * scale), 0, 255).astype(np.uint8)
-            stem = f"{i + 1:04d}" if fmt == "otb" else f"{i + 1:08d}"
-            ok = cv2.imwrite(str(img_dir / f"{stem}.jpg"), g8, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
-            if png:
-                ok = ok and cv2.imwrite(str(img_dir / f"{stem}.png"), g8)
-            if not ok:
-                raise ValueError(f"--out: cannot write {img_dir / stem}")
-        present = data.present[f0:]
-        corners = data.corners_px[f0:]
-        xywh = corners_to_xywh(corners, conv)
-        xywh[~present] = np.nan
-        rot = corners.reshape(-1, 8) + OFFSET_PX[conv]  # corner points, in the box file's frame
-        if fmt == "vot":  # VOT reads the rotated box itself: a polygon; "0" = no region
-            (d / "groundtruth.txt").write_text("".join(
-                ",".join(f"{v:.12f}" for v in r) + "\n" if p else "0\n" for r, p in zip(rot, present)))
-        else:
-            gt = "groundtruth_rect.txt" if fmt == "otb" else "groundtruth.txt"
-            (d / gt).write_text(format_boxes(xywh))
-            (d / "rotated_groundtruth.txt").write_text(
-                "".join(("NaN," * 8)[:-1] + "\n" if not np.isfinite(r).all() else ",".join(f"{v:.12f}" for v in r) + "\n"
-                        for r in rot))
-        h, w = data.shape
-        lo, hi = corners.min(axis=1), corners.max(axis=1)
-        inside = np.clip(np.minimum(hi, [w - 0.5, h - 0.5]) - np.maximum(lo, [-0.5, -0.5]), 0, None).prod(axis=1)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            frac = np.where(present, inside / np.prod(hi - lo, axis=1), 0.0)
-        cover = np.where(present, np.clip(np.ceil(8 * np.nan_to_num(frac) - 1e-9), 1, 8), 0).astype(int)
-        cut = (present & (np.nan_to_num(frac) < 1 - 1e-9)).astype(int)
-        if fmt == "vot":  # VOT's per-frame tags and its sequence properties
-            (d / "absence.tag").write_text("".join(f"{int(not p)}\n" for p in present))
-            (d / "cut_by_image.tag").write_text("".join(f"{c}\n" for c in cut))
-            (d / "sequence").write_text(
-                f"channels.color=color/%08d.jpg\nchannel.default=color\nfps={max(1, round(1.0 / seq.scenario.frame_time_s))}\n"
-                f"format=default\nwidth={w}\nheight={h}\nlength={len(inten)}\nname={folder}\n")
-        else:
-            (d / "absence.label").write_text("".join(f"{int(not p)}\n" for p in present))
-            (d / "cover.label").write_text("".join(f"{c}\n" for c in cover))
-            (d / "cut_by_image.label").write_text("".join(f"{c}\n" for c in cut))
-        if fmt != "vot":
-            (d / "meta_info.ini").write_text(
-                "[METAINFO]\n" f"url: gmapd-bench simulated sequence {sid}\n"
-                f"object_class: {seq.scenario.target.model or 'mesh'}\nmotion_class: flight\n"
-                f"major_class: unmanned aerial vehicle\nroot_class: object\n"
-                f"motion_adverb: {seq.scenario.name}\nresolution: ({w}, {h})\n"
-                f"anno_fps: {max(1, round(1.0 / seq.scenario.frame_time_s))} Hz\n")  # vot-toolkit reads [:-3]
-        meta = {"sequence": sid, "folder": folder, "scenario": seq.name, "seed": seq.seed,
-                "n_frames": len(inten), "store_frames": data.n_frames, "first_frame": f0,
-                "first_frame_rule": ("the sequence starts at the store's first present frame "
-                                     "(frame 1 here = store frame first_frame); a result of "
-                                     "n_frames lines is imported as frames first_frame.."),
-                "format": fmt, "truth": truth, "truth_array": STORE_ARRAYS[truth],
-                "box_convention": (
-                    "x,y = top-left pixel index, 1-based (OTB); centre = (x + w/2 - 1.5, y + h/2 - 1.5) "
-                    "in 0-based pixel-centre coordinates" if fmt == "otb" else
-                    "x,y = top-left pixel index, 0-based (GOT-10k); centre = (x + w/2 - 0.5, y + h/2 - 0.5) "
-                    "in 0-based pixel-centre coordinates"),
-                "rotated_groundtruth": "x0,y0,...,x3,y3 corners of the rotated truth box in the frame "
-                                       "of groundtruth's x,y (its axis-aligned bounding rectangle is "
-                                       f"the groundtruth line): 0-based pixel-centre coordinate + {OFFSET_PX[conv]:g}",
-                "intensity_scale": scale, "intensity_unit": "grey = round(detections * intensity_scale)",
-                "pulses_per_frame": seq.scenario.detector.pulses_per_frame, "ifov_deg": seq.ifov_deg,
-                "result_file": (f"<tracker>/{folder}.txt" if fmt == "otb"
-                                else f"<tracker>/{folder}/{folder}_001.txt" if fmt == "got10k"
-                                else "run with the VOT toolkit (its own result layout; not imported)")}
-        (d / "meta.json").write_text(json.dumps(meta, indent=1))
-        listed.append(folder)
-        names.append(f"{folder}\t{sid}\n")
-    (base / "list.txt").write_text("".join(f"{n}\n" for n in listed))
-    (out / NAMES_FILE).write_text("".join(names))
-    if skipped:
-        (out / "skipped.txt").write_text("".join(f"{s}\n" for s in skipped))
-    if not listed:
-        raise ValueError(f"{source}: no sequence with the target present to export")
+    with replacing(out, "export", force=force) as tmp:  # written beside out, put in place when complete
+        base = tmp / "val" if fmt == "got10k" else tmp
+        base.mkdir(parents=True, exist_ok=True)
+        listed, skipped, names = [], [], []
+        for store in stores:
+            sid = store.resolve().name
+            data = load_sequence(store, truth=truth)
+            if not data.present.any():
+                skipped.append(f"{sid}\ttarget never present")
+                continue
+            folder = _OTB_USABLE[len(listed)] if (otb_names and fmt == "otb") else sid
+            _export_sequence(store, data, base / folder, fmt=fmt, truth=truth, png=png)
+            listed.append(folder)
+            names.append(f"{folder}\t{sid}\n")
+        if not listed:
+            raise ValueError(f"{source}: no sequence with the target present to export")
+        (base / "list.txt").write_text("".join(f"{n}\n" for n in listed))
+        (tmp / NAMES_FILE).write_text("".join(names))
+        if skipped:
+            (tmp / "skipped.txt").write_text("".join(f"{s}\n" for s in skipped))
     return out
+
+
+def _export_sequence(store: Path, data, d: Path, *, fmt: str, truth: str, png: bool) -> None:
+    """Write one sequence (``data``, loaded from ``store``) into folder ``d`` of an
+    :func:`export_dataset` root, from its first present frame."""
+    import cv2  # third-party, slow to import: only where frames are written
+
+    conv = "got10k" if fmt == "vot" else fmt  # VOT: 0-based, image corner at 0 (as GOT-10k)
+    sid, folder, f0 = store.resolve().name, d.name, data.init_frame
+    img_dir = {"otb": d / "img", "vot": d / "color"}.get(fmt, d)
+    img_dir.mkdir(parents=True, exist_ok=True)
+    seq = open_sequence(store)
+    inten = np.asarray(seq.array("intensity")[f0:], dtype=float)
+    full = full_scale(seq.scenario.detector.pulses_per_frame)
+    scale = 255.0 / full
+    for i, im in enumerate(inten):
+        g8 = to_grey8(im, full)
+        stem = f"{i + 1:04d}" if fmt == "otb" else f"{i + 1:08d}"
+        ok = cv2.imwrite(str(img_dir / f"{stem}.jpg"), g8, [cv2.IMWRITE_JPEG_QUALITY, JPEG_QUALITY])
+        if png:
+            ok = ok and cv2.imwrite(str(img_dir / f"{stem}.png"), g8)
+        if not ok:
+            raise ValueError(f"--out: cannot write {img_dir.relative_to(d.parent) / stem}")
+    present = data.present[f0:]
+    corners = data.corners_px[f0:]
+    xywh = corners_to_xywh(corners, conv)
+    xywh[~present] = np.nan
+    rot = corners.reshape(-1, 8) + OFFSET_PX[conv]  # corner points, in the box file's frame
+    if fmt == "vot":  # VOT reads the rotated box itself: a polygon; "0" = no region
+        (d / "groundtruth.txt").write_text("".join(
+            ",".join(f"{v:.12f}" for v in r) + "\n" if p else "0\n" for r, p in zip(rot, present)))
+    else:
+        gt = "groundtruth_rect.txt" if fmt == "otb" else "groundtruth.txt"
+        (d / gt).write_text(format_boxes(xywh))
+        (d / "rotated_groundtruth.txt").write_text(
+            "".join(("NaN," * 8)[:-1] + "\n" if not np.isfinite(r).all() else ",".join(f"{v:.12f}" for v in r) + "\n"
+                    for r in rot))
+    h, w = data.shape
+    lo, hi = corners.min(axis=1), corners.max(axis=1)
+    inside = np.clip(np.minimum(hi, [w - 0.5, h - 0.5]) - np.maximum(lo, [-0.5, -0.5]), 0, None).prod(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        frac = np.where(present, inside / np.prod(hi - lo, axis=1), 0.0)
+    cover = np.where(present, np.clip(np.ceil(8 * np.nan_to_num(frac) - 1e-9), 1, 8), 0).astype(int)
+    cut = (present & (np.nan_to_num(frac) < 1 - 1e-9)).astype(int)
+    if fmt == "vot":  # VOT's per-frame tags and its sequence properties
+        (d / "absence.tag").write_text("".join(f"{int(not p)}\n" for p in present))
+        (d / "cut_by_image.tag").write_text("".join(f"{c}\n" for c in cut))
+        (d / "sequence").write_text(
+            f"channels.color=color/%08d.jpg\nchannel.default=color\nfps={max(1, round(1.0 / seq.scenario.frame_time_s))}\n"
+            f"format=default\nwidth={w}\nheight={h}\nlength={len(inten)}\nname={folder}\n")
+    else:
+        (d / "absence.label").write_text("".join(f"{int(not p)}\n" for p in present))
+        (d / "cover.label").write_text("".join(f"{c}\n" for c in cover))
+        (d / "cut_by_image.label").write_text("".join(f"{c}\n" for c in cut))
+    if fmt != "vot":
+        (d / "meta_info.ini").write_text(
+            "[METAINFO]\n" f"url: gmapd-bench simulated sequence {sid}\n"
+            f"object_class: {seq.scenario.target.model or 'mesh'}\nmotion_class: flight\n"
+            f"major_class: unmanned aerial vehicle\nroot_class: object\n"
+            f"motion_adverb: {seq.scenario.name}\nresolution: ({w}, {h})\n"
+            f"anno_fps: {max(1, round(1.0 / seq.scenario.frame_time_s))} Hz\n")  # vot-toolkit reads [:-3]
+    meta = {"sequence": sid, "folder": folder, "scenario": seq.name, "seed": seq.seed,
+            "n_frames": len(inten), "store_frames": data.n_frames, "first_frame": f0,
+            "first_frame_rule": ("the sequence starts at the store's first present frame "
+                                 "(frame 1 here = store frame first_frame); a result of "
+                                 "n_frames lines is imported as frames first_frame.."),
+            "format": fmt, "truth": truth, "truth_array": STORE_ARRAYS[truth],
+            "box_convention": (
+                "x,y = top-left pixel index, 1-based (OTB); centre = (x + w/2 - 1.5, y + h/2 - 1.5) "
+                "in 0-based pixel-centre coordinates" if fmt == "otb" else
+                "x,y = top-left pixel index, 0-based (GOT-10k); centre = (x + w/2 - 0.5, y + h/2 - 0.5) "
+                "in 0-based pixel-centre coordinates"),
+            "rotated_groundtruth": "x0,y0,...,x3,y3 corners of the rotated truth box in the frame "
+                                   "of groundtruth's x,y (its axis-aligned bounding rectangle is "
+                                   f"the groundtruth line): 0-based pixel-centre coordinate + {OFFSET_PX[conv]:g}",
+            "intensity_scale": scale, "intensity_unit": "grey = rint(255 * detections / pulses_per_frame)",
+            "pulses_per_frame": seq.scenario.detector.pulses_per_frame, "ifov_deg": seq.ifov_deg,
+            "result_file": (f"<tracker>/{folder}.txt" if fmt == "otb"
+                            else f"<tracker>/{folder}/{folder}_001.txt" if fmt == "got10k"
+                            else "run with the VOT toolkit (its own result layout; not imported)")}
+    (d / "meta.json").write_text(json.dumps(meta, indent=1))

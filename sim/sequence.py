@@ -16,7 +16,7 @@ import numpy as np
 
 from .frame import Frame, Truth
 from .scenario import Scenario, scenario_from_dict
-from .store import StoreError, open_group
+from .store import StoreError, StoreReader, array_names, open_group
 
 
 EXTRAS = ("objects_center_px", "objects_range_m")  # per-frame arrays that go to Frame.extras
@@ -74,7 +74,16 @@ class _StoreFrameArrays:
 
 
 class Sequence:
-    """A read-only view of a sequence store (see :mod:`sim.store`)."""
+    """A read-only view of a sequence store (see :mod:`sim.store`).
+
+    Every array is read through :class:`sim.store.StoreReader`: each frame's chunk is
+    checked against its SHA-256 in the manifest before it is decoded, and a corrupt or
+    missing one raises :class:`sim.store.StoreError` naming the store, frame and array.
+    """
+
+    written_frames: int | None = None
+    """Frames the :func:`sim.simulate.simulate` call that returned this view wrote (0: the
+    store was complete and intact, nothing to do); None when opened otherwise."""
 
     def __init__(self, path, *, allow_partial: bool = False):
         self.path = Path(path)
@@ -89,7 +98,8 @@ class Sequence:
         self._n = int(self.meta["n_frames"])
         self.ifov_deg = self.scenario.sensor.ifov_deg
         self.bin_width_m = self.scenario.detector.bin_width_m
-        self._names = set(self._g.array_keys())
+        self._names = set(array_names(self._g))
+        self._reader = StoreReader(self.path, self._g)
         self._whole: dict[str, np.ndarray] = {}  # arrays read whole, by name (see array())
 
     @property
@@ -109,8 +119,12 @@ class Sequence:
         if name not in self._names:
             raise KeyError(f"{name!r}: not in store (has {sorted(self._names)})")
         if name not in self._whole:
-            self._whole[name] = np.asarray(self._g[name][:])
+            self._whole[name] = self._reader.read_all(name)  # every chunk verified against the manifest
         return self._whole[name]
+
+    def read(self, name: str, index: int) -> np.ndarray:
+        """Array ``name`` of frame ``index`` (verified), e.g. ``seq.read("histogram", 3)``."""
+        return self._reader.read(name, int(index))
 
     def frames(self) -> list[Frame]:
         """Every frame, built from one whole read of each array (:data:`FRAME_ARRAYS`,
@@ -121,10 +135,10 @@ class Sequence:
         return [self[i] for i in range(self._n)]
 
     def _frame_array(self, name: str, i: int) -> np.ndarray:
-        """Frame ``i`` of array ``name``: from the whole array when read, else its chunk."""
+        """Frame ``i`` of array ``name``: from the whole array when read, else its (verified) chunk."""
         if name in self._whole:
             return self._whole[name][i]
-        return np.asarray(self._g[name][i])
+        return self._reader.read(name, i)
 
     def events(self, index: int) -> dict[str, np.ndarray] | None:
         """Raw per-pulse events of frame ``index`` (events mode), else None."""

@@ -146,7 +146,10 @@ def simulate(
     workload.check([with_overrides(scn, **over) if over else scn], workers=workers, yes=yes)
     seq = run_sim(scn, out, frames=frames, seed=seed, workers=workers, scheduler=scheduler,
                   resume=resume, force=force, progress=not quiet)
-    print(f"wrote {len(seq)} frames to {out}")
+    if seq.written_frames == 0:
+        print(f"store complete: {len(seq)} frames verified, nothing to do")
+    else:
+        print(f"wrote {seq.written_frames if seq.written_frames is not None else len(seq)} frames to {out}")
 
 
 @app.command()
@@ -220,6 +223,7 @@ def bench(
     frames: Optional[int] = typer.Option(None, "--frames", help="override the suite's frame counts"),
     data: Optional[Path] = typer.Option(None, "--data", help="where suite sequences are stored/simulated (default OUT/sequences)"),
     sequence: Optional[list[Path]] = typer.Option(None, "--sequence", help="benchmark this store instead of a suite (repeatable)"),
+    tracker_module: Optional[list[str]] = typer.Option(None, "--tracker-module", help="an outside tracker with the GOT-10k interface, package.module:Class, run unmodified (repeatable)"),
     force: bool = typer.Option(False, "--force", help="rerun (tracker, sequence) pairs already finished"),
     quiet: bool = typer.Option(False, "--quiet", help="no progress lines"),
     truth: str = typer.Option("body", "--truth", help="truth box scored against and given as the first box: body (the paper's reference), deployed (with the propeller discs) or imaged (pixels returning >= half a full pixel's signal)"),
@@ -245,7 +249,8 @@ def bench(
     _out_path(data, "--data", directory=True)
     res = benchmarks.run(suite=suite, trackers=trackers, out=out, seeds=_int_list(seeds, "--seeds"),
                          frames=frames, sequences=sequence or None, data=data, import_dir=import_dir,
-                         force=force, progress=not quiet, truth=truth, rank_by=rank_by,
+                         tracker_modules=tracker_module or None, force=force, progress=not quiet,
+                         truth=truth, rank_by=rank_by,
                          wide=wide)
     if quiet:
         from benchmarks.leaderboard import print_table
@@ -253,6 +258,10 @@ def bench(
         print_table(res.board, wide=wide)
     print(f"wrote {res.files['md']}, {res.files['csv']}, {res.files['json']}"
           + (f", {res.files['report']}" if "report" in res.files else ""))
+    if res.log.unreadable:  # isolated: the others are ranked, the run still fails
+        print(f"error: {len(res.log.unreadable)} sequence(s) left out of the leaderboard, their stores fail "
+              f"verification: " + "; ".join(why for _, why in res.log.unreadable), file=sys.stderr)
+        raise typer.Exit(2)
 
 
 @app.command()
@@ -322,7 +331,8 @@ def export(directory: Path = typer.Argument(..., help="sequence store, or a fold
            fmt: str = typer.Option("otb", "--format", help="otb, got10k, vot or exr"),
            out: Path = typer.Option(..., "--out", help="output directory (new or empty)"),
            truth: str = typer.Option("body", "--truth", help="truth box written: body, deployed or imaged"),
-           otb_names: bool = typer.Option(False, "--otb-names", help="name the folders by OTB-2015 sequences (the OTB toolkit loads no others); sequence_names.tsv maps them back")):
+           otb_names: bool = typer.Option(False, "--otb-names", help="name the folders by OTB-2015 sequences (the OTB toolkit loads no others); sequence_names.tsv maps them back"),
+           force: bool = typer.Option(False, "--force", help="replace an export gmapd wrote there (nothing else)")):
     """Write stores as one OTB / GOT-10k dataset root (JPEG + PNG frames, ground truth,
     list.txt, labels, meta_info.ini) that the toolkits read unmodified, for outside
     trackers (rank their results with `gmapd bench --import`); or a store as OpenEXR
@@ -333,7 +343,7 @@ def export(directory: Path = typer.Argument(..., help="sequence store, or a fold
     if fmt == "exr":
         from sim.export_exr import export_exr
 
-        files = export_exr(directory, out)
+        files = export_exr(directory, out, force=force)
         print(f"wrote {len(files)} EXR files to {out}")
         return
     from benchmarks.importer import export_dataset
@@ -344,7 +354,7 @@ def export(directory: Path = typer.Argument(..., help="sequence store, or a fold
     if not directory.exists():
         raise InputError(f"{directory}: no such store or folder")
     try:
-        path = export_dataset(directory, out, fmt=fmt, truth=truth, otb_names=otb_names)
+        path = export_dataset(directory, out, fmt=fmt, truth=truth, otb_names=otb_names, force=force)
     except ValueError as exc:
         raise InputError(str(exc)) from None
     print(f"wrote {path}")

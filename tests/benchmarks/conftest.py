@@ -50,8 +50,11 @@ def default_path(i: int):
 
 def make_store(path, *, n_frames: int = 16, seed: int = 0, name: str = "drawn", absent=(),
                path_fn=default_path, range_m: float = 100.0, amplitude: float = 60.0,
-               background: float = 0.5, scn=None, record=None):
+               background: float = 0.5, scn=None, record=None, edit=None):
     """Write a drawn store and return its path. ``absent`` frames have no target.
+
+    ``edit(i, arrays)``, if given, changes frame ``i``'s arrays (a dict by array name)
+    before they are written (a store edited afterwards fails verification).
 
     ``scn`` and ``record`` (both or neither) give the scenario whose arrays are written and
     the store record (e.g. ``sim.simulate.store_record(scn)`` to stand in for a simulation).
@@ -93,6 +96,8 @@ def make_store(path, *, n_frames: int = 16, seed: int = 0, name: str = "drawn", 
             size_body_m=np.array(AXES_PX) * pix_m, size_deployed_m=np.array(AXES_PX) * pix_m * 1.4,
             visible=np.uint8(present), time_s=np.float64((i + 0.5) * scn.frame_time_s),
             gate_start_m=np.float64(range_m - 5.0))
+        if edit is not None:
+            edit(i, data)
         w.write_frame(i, data)
     w.finish()
     return path

@@ -8,6 +8,7 @@ import pytest
 
 import benchmarks
 from benchmarks import boxes, harness, importer
+from tracker.grey8 import to_grey8
 
 
 @pytest.mark.parametrize("conv, x, centre", [
@@ -55,6 +56,8 @@ def _same_scores(a, b):
             assert np.isnan(b[k]), k
         elif k == "fps":
             assert b[k] == pytest.approx(v, rel=1e-5)  # times exported with 1 ns resolution
+        elif k == "io_ms":
+            assert np.isnan(b[k])  # the time files hold the tracker's time only
         else:
             assert b[k] == pytest.approx(v, abs=1e-6), k
 
@@ -154,7 +157,8 @@ def test_export_dataset_layout(drawn, tmp_path, fmt, cli):
     assert len(jpgs) == len(pngs) == 5  # from the first present frame
     im = cv2.imread(str(pngs[2]), cv2.IMREAD_UNCHANGED)  # store frame 3
     assert im.dtype == np.uint8 and im.shape == (64, 64)
-    want = np.rint(data.frames[3].intensity * meta["intensity_scale"]).astype(np.uint8)
+    want = to_grey8(data.frames[3].intensity, meta["pulses_per_frame"])  # the harness's 8-bit image
+    assert meta["intensity_scale"] == pytest.approx(255.0 / meta["pulses_per_frame"])
     np.testing.assert_array_equal(im, want)
     gt = boxes.read_boxes(seq / ("groundtruth_rect.txt" if fmt == "otb" else "groundtruth.txt"))
     assert np.isfinite(gt[0]).all() and np.isnan(gt[2]).all()  # first box given; frame 3 absent
@@ -168,7 +172,7 @@ def test_export_dataset_layout(drawn, tmp_path, fmt, cli):
     assert (seq / "cover.label").read_text().split() == ["8", "8", "0", "8", "8"]
     assert "resolution: (64, 64)" in (seq / "meta_info.ini").read_text()
     r = cli("export", store, "--format", fmt, "--out", out)
-    assert r.returncode == 2 and "not an empty folder" in r.stderr
+    assert r.returncode == 2 and "exists and is not empty" in r.stderr
     r = cli("export", store, "--format", "mot", "--out", tmp_path / "v")
     assert r.returncode == 2 and r.stderr.startswith("error: --format")
     r = cli("export", store, "--format", fmt, "--truth", "hull", "--out", tmp_path / "h")

@@ -246,13 +246,12 @@ def test_ranking_follows_centre_error_then_size(drawn, tmp_path):
 def test_truth_choice_scores_and_initialises_with_that_box(drawn, tmp_path, cli):
     """A store whose deployed box is wider than its body (propeller discs): the scored box
     and the first box handed to a tracker follow --truth."""
-    import zarr
+    def wider(i, arrays):  # deployed: 1.6 x wider along x
+        k = arrays["corners_px"]
+        c = k.mean(axis=0, keepdims=True)
+        arrays["corners_px"] = c + (k - c) * [1.6, 1.0]
 
-    store = drawn("drawn-s0", n_frames=8, path_fn=lambda i: ((20.0 + i, 30.0), 0.0))
-    g = zarr.open_group(str(store), mode="r+")
-    k = np.asarray(g["corners_px"][:])
-    c = k.mean(axis=1, keepdims=True)
-    g["corners_px"][:] = c + (k - c) * [1.6, 1.0]  # deployed: 1.6 x wider along x
+    store = drawn("drawn-s0", n_frames=8, path_fn=lambda i: ((20.0 + i, 30.0), 0.0), edit=wider)
     res = {}
     for truth in ("body", "deployed"):
         data = harness.load_sequence(store, truth=truth)
