@@ -238,10 +238,12 @@ def test_servo_absent_leaves_the_dump_and_fingerprint_unchanged():
     steered = scenario_from_dict({**BASE, "servo": {"tracker": "improved-meanshift"}})
     assert steered.model_dump(mode="json")["servo"]["tracker"] == "improved-meanshift"
     assert store_record(plain)["fingerprint"] != store_record(steered)["fingerprint"]
-    # an existing scene's store fingerprint, pinned: the schema changes left it unchanged
+    # an existing scene's store fingerprint, pinned. It changed once, on purpose, when
+    # `detector.gate_tracking = true` became `detector.gate_mode = "oracle-truth"` (the
+    # frames are bit-identical; stores made before must be simulated again): was 021df88a20b09831
     from sim import catalog
 
-    assert store_record(catalog.load("elf4_hover_100m"))["fingerprint"] == "021df88a20b09831"
+    assert store_record(catalog.load("elf4_hover_100m"))["fingerprint"] == "9687766a1b6b0282"
 
 
 def test_dataset_with_workers_refuses_a_servo_scene_before_writing(tmp_path, cli):
