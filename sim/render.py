@@ -188,6 +188,40 @@ def gaussian_kernel(sigma_bins: float, support_sigma: float = PULSE_SUPPORT_SIGM
     return k / k.sum()
 
 
+def pulse_matrix(kernel: np.ndarray, fine_bins: int, oversample: int, margin_bins: int,
+                 n_bins: int) -> tuple[np.ndarray, tuple[np.ndarray, np.ndarray]]:
+    """The linear map from photons on the fine time grid to photons in the gate's TDC bins.
+
+    Fine bin ``j`` spreads over the fine bins ``i`` with weights ``kernel[i - j + M]``
+    (the pulse, ``len(kernel) = 2 M + 1``; what falls off the fine grid is lost), which
+    are summed in groups of ``oversample`` into TDC bins and cut to the gate's ``n_bins``
+    (the grid starts ``margin_bins`` TDC bins before the gate). A row-vector of fine
+    photons ``x`` gives ``x @ matrix``: exactly the pulse convolution, the binning and the
+    cut, with no FFT round-off.
+
+    Returns
+    -------
+    matrix : (fine_bins, n_bins) float64
+    span : ((fine_bins,) int64, (fine_bins,) int64)
+        First and one-past-last TDC bin that fine bin ``j`` reaches (``first >= last``
+        when it reaches none): a block of consecutive fine bins maps onto
+        ``[first[j0], last[j1 - 1])``.
+    """
+    m = len(kernel) // 2
+    j = np.arange(fine_bins)
+    i = j[:, None] + np.arange(-m, m + 1)[None, :]  # (fine, taps) fine bin reached
+    k = i // oversample - margin_bins  # its TDC bin in the gate
+    ok = (i >= 0) & (i < fine_bins) & (k >= 0) & (k < n_bins)
+    matrix = np.zeros((fine_bins, n_bins), np.float64)
+    np.add.at(matrix, (np.broadcast_to(j[:, None], i.shape)[ok], k[ok]),
+              np.broadcast_to(kernel[None, :], i.shape)[ok])
+    reach = matrix != 0
+    first = np.where(reach.any(axis=1), reach.argmax(axis=1), n_bins)
+    last = np.where(reach.any(axis=1), n_bins - reach[:, ::-1].argmax(axis=1), 0)
+    # monotone envelopes, so that any block [j0, j1) maps into [first[j0], last[j1 - 1])
+    return matrix, (np.minimum.accumulate(first[::-1])[::-1], np.maximum.accumulate(last))
+
+
 def signal_sampler(spp: int) -> dict:
     """Mitsuba sampler of the signal pass: ``stratified`` when ``spp`` is a power of 4
     (1, 4, 16, 64, 256, ...), ``independent`` otherwise."""
@@ -298,6 +332,8 @@ class Renderer:
         half = len(self._kernel) // 2
         self._margin_bins = int(math.ceil(half / ovs))
         self._fine_bins = (self.n_bins + 2 * self._margin_bins) * ovs
+        self._pulse_matrix, self._pulse_span = pulse_matrix(self._kernel, self._fine_bins, ovs,
+                                                            self._margin_bins, self.n_bins)
         bin_opl = C_M_PER_S * det.tdc_bin_s
         self._fine_opl = bin_opl / ovs
         self._bin_opl = bin_opl
@@ -321,14 +357,16 @@ class Renderer:
 
     def _fine_to_bins(self, y: np.ndarray) -> np.ndarray:
         """(n, fine bins) photons on the fine grid -> (n, K): convolved with the pulse,
-        summed into TDC bins and cut to the gate."""
-        if len(self._kernel) > 1:
-            from scipy.signal import fftconvolve
-
-            y = fftconvolve(y, self._kernel[None, :], mode="same", axes=-1)
-            y[y < 1e-12 * y.max(axis=1, keepdims=True)] = 0.0  # FFT round-off
-        y = y.reshape(len(y), -1, self.time_oversample).sum(axis=-1)
-        return y[:, self._margin_bins:self._margin_bins + self.n_bins]
+        summed into TDC bins and cut to the gate (:attr:`_pulse_matrix`), over the span of
+        fine bins that hold photons only."""
+        y = np.asarray(y, np.float64)
+        out = np.zeros((len(y), self.n_bins), np.float64)
+        cols = np.flatnonzero(y.any(axis=0))
+        if len(cols):
+            j0, j1 = cols[0], cols[-1] + 1
+            k0, k1 = self._pulse_span[0][j0], self._pulse_span[1][j1 - 1]
+            out[:, k0:k1] = y[:, j0:j1] @ self._pulse_matrix[j0:j1, k0:k1]
+        return out
 
     def _subpixel_directions(self, n: int = 4) -> np.ndarray:
         """(H, W, n*n, 3) unit ray directions at n x n stratified points of every pixel."""
@@ -734,8 +772,11 @@ class Renderer:
                 if not np.array_equal(self._endpoint_motion[key], motion):
                     self._move_endpoint(key, motion)
             self.params.update()
-            sig_w = self._transient(sid, seed)
-            cov_w, rng_w, rad_w, *any_w = self._truth_pass(sid, w, seed)
+            film = self._transient(sid, w, seed)
+            per_ray = self._truth_pass(sid, w, seed)
+            self._dr.eval(film, *per_ray)  # the signal and the truth rays in one launch
+            sig_w = self._window_photons(film, w)
+            cov_w, rng_w, rad_w, *any_w = self._truth_maps(per_ray, w)
             # paste the part of the window inside the frame
             ys, xs = slice(oy, oy + w), slice(ox, ox + w)
             signal[ys, xs] = sig_w
@@ -796,33 +837,88 @@ class Renderer:
         oy = min(max((y0 + y1 - w) // 2, 0), W - w)
         return (ox, oy, w)
 
-    def _transient(self, sid: str, seed: int) -> np.ndarray:
-        """(w, w, K) float32 signal photons per pulse of the window sensor ``sid``."""
-        dr = self._dr
+    def _transient(self, sid: str, w: int, seed: int):
+        """The fine-grid transient of the ``w`` x ``w`` window sensor ``sid``: a Dr.Jit
+        Float ``(w * w * fine bins,)`` (pixel-major; not evaluated) holding, per pixel and
+        fine OPL bin, the radiance of the paths whose OPL falls in it, summed over the bin
+        and averaged over the pixel's samples (what mitransient's ``transient_hdr_film``
+        holds, without its weight channel, steady image and develop pass).
+
+        The paths are mitransient's ``transient_path`` (``render.max_depth``); its
+        single-bounce case (``max_depth = 2``, the default) runs as
+        :meth:`_single_bounce`, the same arithmetic on the same samples without the
+        second intersection that the generic loop traces and discards."""
+        mi, dr = self.mi, self._dr
         sensor = self._sensors[sid]
+        spp = self.spp_for_window(w)
+        kf = self._fine_bins
         with dr.suspend_grad():
-            spp = self.spp_for_window(sensor.film().size()[0])
-            _, transient = self.integrator.render(self.scene, sensor, seed=int(seed), spp=spp)
-        x = np.asarray(transient, dtype=np.float64)[..., 0]  # (rows, cols, fine bins)
-        h, w, kf = x.shape
-        x = x.reshape(-1, kf)
-        out = np.zeros((h * w, self.n_bins), np.float64)
+            sampler = sensor.sampler().clone()
+            sampler.set_sample_count(spp)
+            sampler.set_samples_per_wavefront(spp)
+            sampler.seed(seed, w * w * spp)
+            ray, weight, pos = self.integrator.sample_rays(self.scene, sensor, sampler)
+            film = dr.zeros(mi.Float, w * w * kf)
+            pixel = mi.UInt32(dr.floor(pos.y)) * w + mi.UInt32(dr.floor(pos.x))
+            start_opl = sensor.film().start_opl
+            ray_weight = weight[0]
+
+            def add_transient(spec, distance, wavelengths, active, laser_x=None, laser_y=None):
+                value = spec[0] * (1.0 / spp) * ray_weight
+                t = (distance - start_opl) / self._fine_opl
+                on = active & (t >= 0) & (t < kf) & (value != 0)
+                dr.scatter_reduce(dr.ReduceOp.Add, film, value, pixel * kf + mi.UInt32(dr.floor(t)), on)
+
+            if self.scenario.render.max_depth == 2:
+                self._single_bounce(sampler, ray, add_transient)
+            else:
+                from mitransient.utils import β_init
+
+                self.integrator.sample(mode=dr.ADMode.Primal, scene=self.scene, sampler=sampler, ray=ray,
+                                       depth=mi.UInt32(0), β=β_init(sensor, ray), δL=None, δaovs=None,
+                                       state_in=None, active=mi.Bool(True), add_transient=add_transient, pos=pos)
+        return film
+
+    def _single_bounce(self, sampler, ray, add_transient) -> None:
+        """mitransient's ``transient_path`` at ``max_depth = 2`` for this scene: the camera
+        ray's first hit, lit by the laser through a shadow ray (next-event estimation;
+        the laser is a delta spot, so MIS weights are 1 and no BSDF-sampled ray can reach
+        it; no surface emits). Same sampler dimensions in the same order as
+        mitransient, hence the same contributions (tests/sim/test_render.py)."""
+        mi, dr = self.mi, self._dr
+        si = self.scene.ray_intersect(ray, ray_flags=mi.RayFlags.All, coherent=True)
+        active = si.is_valid()
+        bsdf = si.bsdf(ray)
+        active &= mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)
+        ds, em_weight = self.scene.sample_emitter_direction(si, sampler.next_2d(), True, active)
+        active &= ds.pdf != 0.0
+        value = bsdf.eval(mi.BSDFContext(), si, si.to_local(ds.d), active) * em_weight
+        add_transient(value, si.t + ds.dist, ray.wavelengths, active)
+
+    def _window_photons(self, film, w: int) -> np.ndarray:
+        """(w, w, K) float32 signal photons per pulse from the evaluated fine-grid
+        transient ``film`` of :meth:`_transient`: two-way transmission per fine bin
+        (``exp(-sigma OPL)``, exact for any path), the pulse, the TDC bins, the gate."""
+        x = np.asarray(film).reshape(w * w, self._fine_bins)
+        out = np.zeros((w * w, self.n_bins), np.float64)
         rows = np.flatnonzero(x.any(axis=1))
         if len(rows):
-            # two-way transmission per fine bin: exp(-sigma OPL), exact for any path
-            out[rows] = self._fine_to_bins(x[rows] * self._t2_fine[None, :])
+            out[rows] = self._fine_to_bins(x[rows].astype(np.float64) * self._t2_fine[None, :])
         out *= self.photons_per_exposure
-        return out.reshape(h, w, self.n_bins).astype(np.float32)
+        return out.reshape(w, w, self.n_bins).astype(np.float32)
 
-    def _truth_pass(self, sid: str, w: int, seed: int):
-        """Coverage (w, w), coverage-weighted range (w, w) [m] and seen ambient radiance
-        (w, w) [W m^-2 sr^-1 nm^-1] from g x g jittered rays per pixel (:meth:`grid_for_window`).
+    def _truth_pass(self, sid: str, w: int, seed: int) -> list:
+        """Per-pixel sums of the truth pass through the window sensor ``sid`` (Dr.Jit
+        arrays of ``w * w``, not evaluated; :meth:`_truth_maps` turns them into maps):
+        g x g jittered rays per pixel (:meth:`grid_for_window`); the hit coverage, the
+        coverage-weighted distance [m], the seen ambient radiance, and with objects and
+        backscatter every surface's opacity and opacity-weighted distance.
 
-        Runs as one Dr.Jit kernel (per window size); the per-renderer constants enter as
-        opaque values, so new poses, seeds or renderers compile nothing new."""
+        The rays are evaluated once (each block_sum would otherwise trace every ray
+        again); the per-renderer constants enter as opaque values, so new poses, seeds or
+        renderers compile nothing new."""
         mi, dr = self.mi, self._dr
         g = self.grid_for_window(w)
-        n_s = g * g
         with dr.suspend_grad():
             ray = self._truth_rays(sid, w, g, seed)
             si = self.scene.ray_intersect(ray)
@@ -830,28 +926,29 @@ class Renderer:
             rho = mi.Float(si.bsdf().eval_diffuse_reflectance(si, hit)[0])  # reflectance * opacity
             opacity, cover = self._hit_opacity(si, hit)
             dist, seen = self._seen_radiance(sid, ray, si, hit, rho, opacity)
-            weighted = cover * dist
-            extra = ()
+            per_ray = [cover, cover * dist, seen]
             if self.objects and self.backscatter_on:  # every surface hides the haze behind it
-                extra = (opacity, opacity * dist)
-            # one ray-casting kernel for the three sums (each block_sum evaluates its
-            # input on its own, which would trace every ray three times)
-            dr.eval(cover, weighted, seen, *extra)
-            n_hit = dr.block_sum(cover, n_s)
-            sum_dist = dr.block_sum(weighted, n_s)
-            sum_seen = dr.block_sum(seen, n_s)
-            sums_extra = [dr.block_sum(e, n_s) for e in extra]
-            dr.eval(n_hit, sum_dist, sum_seen, *sums_extra)
-        nh = np.asarray(n_hit, np.float64).reshape(w, w)
+                per_ray += [opacity, opacity * dist]
+        return per_ray
+
+    def _truth_maps(self, per_ray: list, w: int):
+        """Coverage (w, w), coverage-weighted range (w, w) [m] and seen ambient radiance
+        (w, w) [W m^-2 sr^-1 nm^-1] (and with objects and backscatter, every surface's
+        coverage and range) from the evaluated per-ray values of :meth:`_truth_pass`."""
+        dr = self._dr
+        n_s = self.grid_for_window(w) ** 2
+        sums = [dr.block_sum(v, n_s) for v in per_ray]
+        dr.eval(*sums)
+        nh, sum_dist, sum_seen, *extra = (np.asarray(v, np.float64).reshape(w, w) for v in sums)
         with np.errstate(invalid="ignore", divide="ignore"):
-            rng_map = np.where(nh > 0, np.asarray(sum_dist, np.float64).reshape(w, w) / nh, np.nan)
+            rng_map = np.where(nh > 0, sum_dist / nh, np.nan)
         coverage = (nh / n_s).astype(np.float32)
-        radiance = np.asarray(sum_seen, np.float64).reshape(w, w) / n_s
+        radiance = sum_seen / n_s
         if not extra:
             return coverage, rng_map.astype(np.float32), radiance
-        na = np.asarray(sums_extra[0], np.float64).reshape(w, w)
+        na, sum_any = extra
         with np.errstate(invalid="ignore", divide="ignore"):
-            rng_any = np.where(na > 0, np.asarray(sums_extra[1], np.float64).reshape(w, w) / na, np.nan)
+            rng_any = np.where(na > 0, sum_any / na, np.nan)
         return coverage, rng_map.astype(np.float32), radiance, (na / n_s).astype(np.float32), rng_any.astype(np.float32)
 
     def _truth_rays(self, sid: str, w: int, g: int, seed: int):
