@@ -320,6 +320,10 @@ class Renderer:
         self.spp = spp
 
         self._windows = [w for w in WINDOW_SIZES_PX if w < self.pixels] + [self.pixels]
+        self._kernels = {}  # window size -> frozen window kernels (_window_kernels)
+        self._freeze = True  # False: trace the window kernels every frame (tests compare the two)
+        self._geometry_version = 0  # vertex writes so far (an acceleration-structure rebuild each)
+        self._kernels_version = -1  # the geometry the frozen kernels were recorded on
         self._build_scene()
 
     def _init_time_grid(self) -> None:
@@ -548,6 +552,7 @@ class Renderer:
             for pid, v in zip(self._obj_part_ids[k], verts):
                 self.params[f"{pid}.vertex_positions"] = self.mi.Float(v.astype(np.float32).ravel())
             self._obj_transforms[k] = transforms
+            self._geometry_version += 1
         return np.concatenate(verts)
 
     def _move_endpoint(self, key: str, motion: np.ndarray) -> None:
@@ -741,6 +746,7 @@ class Renderer:
             for pid, v in zip(self._part_ids, verts):
                 self.params[f"{pid}.vertex_positions"] = mi.Float(v.astype(np.float32).ravel())
             self._bvh_transforms = transforms
+            self._geometry_version += 1
             motion = np.eye(4)
         return motion, obj_verts
 
@@ -772,11 +778,9 @@ class Renderer:
                 if not np.array_equal(self._endpoint_motion[key], motion):
                     self._move_endpoint(key, motion)
             self.params.update()
-            film = self._transient(sid, w, seed)
-            per_ray = self._truth_pass(sid, w, seed)
-            self._dr.eval(film, *per_ray)  # the signal and the truth rays in one launch
+            film, sums = self._window_kernels(w)(self.scene, self._frame_inputs(sid, seed))
             sig_w = self._window_photons(film, w)
-            cov_w, rng_w, rad_w, *any_w = self._truth_maps(per_ray, w)
+            cov_w, rng_w, rad_w, *any_w = self._truth_maps(sums, w)
             # paste the part of the window inside the frame
             ys, xs = slice(oy, oy + w), slice(ox, ox + w)
             signal[ys, xs] = sig_w
@@ -837,8 +841,62 @@ class Renderer:
         oy = min(max((y0 + y1 - w) // 2, 0), W - w)
         return (ox, oy, w)
 
-    def _transient(self, sid: str, w: int, seed: int):
-        """The fine-grid transient of the ``w`` x ``w`` window sensor ``sid``: a Dr.Jit
+    def _frame_inputs(self, sid: str, seed: int) -> dict:
+        """What changes from frame to frame in the window kernels, as opaque Dr.Jit values
+        (:meth:`_window_kernels`): the seeds, the fine grid's start OPL (the gate) and,
+        in the frame the sensor was moved into (the inverse of the target's rigid motion,
+        :meth:`render`), the camera position, the zenith and the sun direction."""
+        mi, dr = self.mi, self._dr
+        inv = np.linalg.inv(self._endpoint_motion[f"{sid}.to_world"])
+
+        def vec(cls, v):
+            return cls(*(dr.opaque(mi.Float, float(c)) for c in v))
+
+        return {
+            "seed": dr.opaque(mi.UInt32, int(seed) % 2**32),
+            "truth_seed": dr.opaque(mi.UInt64, (int(seed) * 0x9E3779B97F4A7C15 + 0x7275) % 2**64),
+            "start_opl": dr.opaque(mi.Float, self._start_opl),
+            "camera_m": vec(mi.Point3f, inv[:3, :3] @ np.asarray(self.camera.position_m, float) + inv[:3, 3]),
+            "up": vec(mi.Vector3f, inv[:3, :3] @ np.array([0.0, 0.0, 1.0])),
+            "sun": vec(mi.Vector3f, inv[:3, :3] @ np.asarray(self.sky.sun_direction, float)),
+        }
+
+    def _window_kernels(self, w: int):
+        """The Dr.Jit work of one ``w`` x ``w`` window: ``f(scene, inputs) -> (film, sums)``
+        with the fine-grid transient (:meth:`_transient`) and the truth pass's per-pixel
+        sums (:meth:`_truth_pass`), evaluated together.
+
+        On the JIT variants it is a ``dr.freeze`` function, one per window size: traced
+        on its first calls and replayed after, with the scene (sensor and laser poses,
+        principal point offsets) and :meth:`_frame_inputs` (seeds, gate, camera, sun) as
+        its inputs; everything else is fixed per renderer. A vertex write (parts moving
+        relative to each other, a moving object) rebuilds the acceleration structure,
+        which a recording does not follow (measured: replays re-record or go wrong): such
+        a frame is traced, and the recordings are dropped and made again on the next
+        frame that writes no vertices."""
+        sid = self._sensor_ids[w]
+
+        def window(scene, inputs):
+            film = self._transient(sid, w, inputs)
+            per_ray = self._truth_pass(sid, w, inputs)
+            self._dr.eval(film, *per_ray)  # the signal and the truth rays in one launch
+            n_s = self.grid_for_window(w) ** 2
+            return film, [self._dr.block_sum(v, n_s) for v in per_ray]
+
+        if not (self._freeze and self._dr.is_jit_v(self.mi.Float)):
+            return window
+        if self._kernels_version != self._geometry_version:  # new vertices: trace this frame
+            self._kernels.clear()
+            self._kernels_version = self._geometry_version
+            return window
+        fn = self._kernels.get(w)
+        if fn is None:
+            fn = self._kernels[w] = self._dr.freeze(window, warn_after=4)
+        return fn
+
+    def _transient(self, sid: str, w: int, inputs: dict):
+        """The fine-grid transient of the ``w`` x ``w`` window sensor ``sid`` for the
+        frame's ``inputs`` (:meth:`_frame_inputs`: seed, start OPL): a Dr.Jit
         Float ``(w * w * fine bins,)`` (pixel-major; not evaluated) holding, per pixel and
         fine OPL bin, the radiance of the paths whose OPL falls in it, summed over the bin
         and averaged over the pixel's samples (what mitransient's ``transient_hdr_film``
@@ -856,11 +914,11 @@ class Renderer:
             sampler = sensor.sampler().clone()
             sampler.set_sample_count(spp)
             sampler.set_samples_per_wavefront(spp)
-            sampler.seed(seed, w * w * spp)
+            sampler.seed(inputs["seed"], w * w * spp)
             ray, weight, pos = self.integrator.sample_rays(self.scene, sensor, sampler)
             film = dr.zeros(mi.Float, w * w * kf)
             pixel = mi.UInt32(dr.floor(pos.y)) * w + mi.UInt32(dr.floor(pos.x))
-            start_opl = sensor.film().start_opl
+            start_opl = inputs["start_opl"]
             ray_weight = weight[0]
 
             def add_transient(spec, distance, wavelengths, active, laser_x=None, laser_y=None):
@@ -907,9 +965,10 @@ class Renderer:
         out *= self.photons_per_exposure
         return out.reshape(w, w, self.n_bins).astype(np.float32)
 
-    def _truth_pass(self, sid: str, w: int, seed: int) -> list:
-        """Per-pixel sums of the truth pass through the window sensor ``sid`` (Dr.Jit
-        arrays of ``w * w``, not evaluated; :meth:`_truth_maps` turns them into maps):
+    def _truth_pass(self, sid: str, w: int, inputs: dict) -> list:
+        """Per-ray values of the truth pass through the window sensor ``sid`` for the
+        frame's ``inputs`` (:meth:`_frame_inputs`; Dr.Jit arrays, not evaluated; summed
+        per pixel by :meth:`_window_kernels`, made maps by :meth:`_truth_maps`):
         g x g jittered rays per pixel (:meth:`grid_for_window`); the hit coverage, the
         coverage-weighted distance [m], the seen ambient radiance, and with objects and
         backscatter every surface's opacity and opacity-weighted distance.
@@ -920,25 +979,22 @@ class Renderer:
         mi, dr = self.mi, self._dr
         g = self.grid_for_window(w)
         with dr.suspend_grad():
-            ray = self._truth_rays(sid, w, g, seed)
+            ray = self._truth_rays(sid, w, g, inputs["truth_seed"])
             si = self.scene.ray_intersect(ray)
             hit = si.is_valid()
             rho = mi.Float(si.bsdf().eval_diffuse_reflectance(si, hit)[0])  # reflectance * opacity
             opacity, cover = self._hit_opacity(si, hit)
-            dist, seen = self._seen_radiance(sid, ray, si, hit, rho, opacity)
+            dist, seen = self._seen_radiance(inputs, ray, si, hit, rho, opacity)
             per_ray = [cover, cover * dist, seen]
             if self.objects and self.backscatter_on:  # every surface hides the haze behind it
                 per_ray += [opacity, opacity * dist]
         return per_ray
 
-    def _truth_maps(self, per_ray: list, w: int):
+    def _truth_maps(self, sums: list, w: int):
         """Coverage (w, w), coverage-weighted range (w, w) [m] and seen ambient radiance
         (w, w) [W m^-2 sr^-1 nm^-1] (and with objects and backscatter, every surface's
-        coverage and range) from the evaluated per-ray values of :meth:`_truth_pass`."""
-        dr = self._dr
+        coverage and range) from the per-pixel sums of :meth:`_truth_pass`'s values."""
         n_s = self.grid_for_window(w) ** 2
-        sums = [dr.block_sum(v, n_s) for v in per_ray]
-        dr.eval(*sums)
         nh, sum_dist, sum_seen, *extra = (np.asarray(v, np.float64).reshape(w, w) for v in sums)
         with np.errstate(invalid="ignore", divide="ignore"):
             rng_map = np.where(nh > 0, sum_dist / nh, np.nan)
@@ -951,10 +1007,10 @@ class Renderer:
             rng_any = np.where(na > 0, sum_any / na, np.nan)
         return coverage, rng_map.astype(np.float32), radiance, (na / n_s).astype(np.float32), rng_any.astype(np.float32)
 
-    def _truth_rays(self, sid: str, w: int, g: int, seed: int):
+    def _truth_rays(self, sid: str, w: int, g: int, seed):
         """Dr.Jit rays of the truth pass through the ``w`` x ``w`` window sensor ``sid``:
         ``g x g`` jittered-stratified rays per pixel, pixel-major (row, col, sub-row,
-        sub-col), the jitter seeded by ``seed``."""
+        sub-col), the jitter seeded by ``seed`` (opaque UInt64, :meth:`_frame_inputs`)."""
         mi, dr = self.mi, self._dr
         n_s = g * g
         sensor = self._sensors[sid]
@@ -965,8 +1021,7 @@ class Renderer:
         ix = pix - iy * w
         sy = sub // g
         sx = sub - sy * g
-        pcg = mi.PCG32(size=w * w * n_s, initstate=dr.opaque(mi.UInt64, (int(seed) * 0x9E3779B97F4A7C15 + 0x7275) % 2**64),
-                       initseq=mi.UInt64(idx))
+        pcg = mi.PCG32(size=w * w * n_s, initstate=seed, initseq=mi.UInt64(idx))
         jx, jy = pcg.next_float32(), pcg.next_float32()
         inv_g, inv_w = dr.opaque(mi.Float, 1.0 / g), dr.opaque(mi.Float, 1.0 / w)
         u = (mi.Float(ix) + (mi.Float(sx) + jx) * inv_g) * inv_w
@@ -992,17 +1047,15 @@ class Renderer:
             cover = dr.select(mine, opacity, 0.0)
         return opacity, cover
 
-    def _seen_radiance(self, sid: str, ray, si, hit, rho, opacity):
+    def _seen_radiance(self, inputs: dict, ray, si, hit, rho, opacity):
         """Distance from the sensor to each truth ray's hit [m] (0 for a miss) and the
         ambient radiance the ray sees [W m^-2 sr^-1 nm^-1]: the sky, or the target lit by
-        the sky dome (and the sun) through the atmosphere with Koschmieder's airlight."""
+        the sky dome (and the sun) through the atmosphere with Koschmieder's airlight.
+        The camera position, zenith and sun direction come in ``inputs``
+        (:meth:`_frame_inputs`), in the frame the sensor was moved into."""
         mi, dr = self.mi, self._dr
         sun = self.sky.sun_irradiance > 0
-        # the sensor carries the inverse of the target's rigid motion (render): so do the
-        # camera position and the sun direction here
-        inv = np.linalg.inv(self._endpoint_motion[f"{sid}.to_world"])
-        cam_m = inv[:3, :3] @ np.asarray(self.camera.position_m, float) + inv[:3, 3]
-        cam = mi.Point3f(*(dr.opaque(mi.Float, float(c)) for c in cam_m))
+        cam = inputs["camera_m"]
         dist = dr.select(hit, dr.norm(si.p - cam), 0.0)
         t = dr.exp(-dr.opaque(mi.Float, self.sigma_ext_per_m) * dist)  # Koschmieder airlight
         n = None
@@ -1013,8 +1066,7 @@ class Renderer:
             ops = sky.drjit_ops()
             n = dr.select(dr.dot(si.n, ray.d) > 0, -si.n, si.n)  # normal towards the viewer
             dist_sky = self.sky_distribution.opaque(lambda v: dr.opaque(mi.Float, v))
-            up = mi.Vector3f(*(dr.opaque(mi.Float, float(c)) for c in inv[:3, :3] @ np.array([0.0, 0.0, 1.0])))
-            sun_v = mi.Vector3f(*(dr.opaque(mi.Float, float(c)) for c in inv[:3, :3] @ np.asarray(self.sky.sun_direction, float)))
+            up, sun_v = inputs["up"], inputs["sun"]
             d_up = dr.dot(ray.d, up)
             hz = ray.d - d_up * up
             hz_n = dr.norm(hz)
@@ -1024,7 +1076,7 @@ class Renderer:
         if sun:
             if n is None:
                 n = dr.select(dr.dot(si.n, ray.d) > 0, -si.n, si.n)  # normal towards the viewer
-            s = mi.Vector3f(*(dr.opaque(mi.Float, float(c)) for c in inv[:3, :3] @ np.asarray(self.sky.sun_direction, float)))
+            s = inputs["sun"]
             cos_s = dr.maximum(dr.dot(n, s), 0.0)
             lit = hit & (cos_s > 0)
             shadowed = self.scene.ray_test(si.spawn_ray(s), lit)

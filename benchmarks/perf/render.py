@@ -7,7 +7,18 @@ are in Dr.Jit's on-disk cache, ``~/.drjit``), then the steady state: the same re
 with only the target moving (new pose and, for articulated targets, new part time)
 every frame, which must compile nothing.
 
-Run ``python -m benchmarks.perf.render [--frames N] [--targets sphere,elf4] [--cold]``;
+Then the steady state of a scene's frames (default ``scenes/elf4_hover_100m.toml``, the
+frames of :class:`sim.pipeline.FrameSimulator`) with the renderer of before issue 16
+(:class:`LegacyRenderer`: mitransient's ``integrator.render`` into its two-channel
+``transient_hdr_film`` with the steady image and the develop pass, a float64 copy, a
+SciPy ``fftconvolve`` of the pulse, the truth pass traced every frame) side by side with
+today's (own fine-grid film, the single-bounce kernel, the pulse as a banded matrix over
+the fine bins that hold photons, the transient and truth rays in one launch, replayed by
+``dr.freeze``): the same frames, alternated, wall and CPU time (``time.process_time``,
+all threads) per frame, their ratios, and the largest difference of the expected
+histograms (float rounding only: the film holds the same samples).
+
+Run ``python -m benchmarks.perf.render [--frames N] [--targets sphere,elf4] [--scene PATH] [--cold]``;
 ``--cold`` runs in a subprocess with an empty Dr.Jit cache (a fresh ``HOME``), so the
 first frame shows the true compile time.
 """
@@ -24,10 +35,103 @@ import time
 import numpy as np
 
 from sim import targets as target_registry
+from sim.pipeline import FrameSimulator
 from sim.render import Renderer, target_pose
-from sim.scenario import scenario_from_dict
+from sim.scenario import load_scenario, scenario_from_dict
 
 DEFAULT_TARGETS = ("sphere", "elf4")
+DEFAULT_SCENE = "scenes/elf4_hover_100m.toml"
+
+
+class LegacyRenderer(Renderer):
+    """The render path of before issue 16, kept here only to be timed against today's.
+
+    mitransient's ``integrator.render`` into its ``transient_hdr_film`` (light and weight
+    channels, the steady image, the develop gather), the transient copied to float64,
+    the pulse by ``scipy.signal.fftconvolve`` over every fine bin with its round-off
+    cut, and the truth pass traced every frame (no ``dr.freeze``)."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._freeze = False
+
+    def _frame_inputs(self, sid, seed):
+        return {**super()._frame_inputs(sid, seed), "seed_int": int(seed)}
+
+    def _window_kernels(self, w):
+        sid, dr = self._sensor_ids[w], self._dr
+
+        def window(scene, inputs):
+            with dr.suspend_grad():
+                _, transient = self.integrator.render(scene, self._sensors[sid], seed=inputs["seed_int"],
+                                                      spp=self.spp_for_window(w))
+            per_ray = self._truth_pass(sid, w, inputs)
+            dr.eval(*per_ray)
+            n_s = self.grid_for_window(w) ** 2
+            sums = [dr.block_sum(v, n_s) for v in per_ray]
+            dr.eval(*sums)
+            return transient, sums
+
+        return window
+
+    def _window_photons(self, film, w):
+        from scipy.signal import fftconvolve
+
+        x = np.asarray(film, dtype=np.float64)[..., 0].reshape(w * w, self._fine_bins)
+        out = np.zeros((w * w, self.n_bins), np.float64)
+        rows = np.flatnonzero(x.any(axis=1))
+        if len(rows):
+            y = fftconvolve(x[rows] * self._t2_fine[None, :], self._kernel[None, :], mode="same", axes=-1)
+            y[y < 1e-12 * y.max(axis=1, keepdims=True)] = 0.0  # FFT round-off
+            y = y.reshape(len(y), -1, self.time_oversample).sum(axis=-1)
+            out[rows] = y[:, self._margin_bins:self._margin_bins + self.n_bins]
+        out *= self.photons_per_exposure
+        return out.reshape(w, w, self.n_bins).astype(np.float32)
+
+
+def scene_rows(scene: str = DEFAULT_SCENE, *, frames: int = 20, warmup: int = 3) -> list[dict]:
+    """Steady-state render of a scene's frames, before issue 16 against today, side by side.
+
+    Both renderers render the frames ``warmup .. warmup + frames - 1`` of
+    :class:`sim.pipeline.FrameSimulator` (pose, gate, seed) alternately, after ``warmup``
+    frames each (kernel compilation, the frozen kernels' recordings).
+
+    Returns
+    -------
+    list of dict
+        One row: ``mode`` "scene", ``scene``, ``window_px`` (last window), ``frames``,
+        ``old_wall_ms`` / ``new_wall_ms`` and ``old_cpu_ms`` / ``new_cpu_ms`` (median
+        wall and mean process CPU time per frame [ms]), ``speedup_wall`` /
+        ``speedup_cpu`` (old / new), ``max_rel_diff`` (largest |new - old| of the
+        expected signal photons over the frames, relative to their largest value) and
+        ``recordings`` (of the frozen window kernels, per window size).
+    """
+    scn = load_scenario(scene)
+    new = FrameSimulator(scn)
+    old = FrameSimulator(scn)
+    old.renderer = LegacyRenderer(scn, old.target)
+    for i in range(warmup):
+        new.render(i)
+        old.render(i)
+    wall = {"old": [], "new": []}
+    cpu = {"old": 0.0, "new": 0.0}
+    diff = peak = 0.0
+    for i in range(warmup, warmup + frames):
+        res = {}
+        for name, fs in (("old", old), ("new", new)) if i % 2 else (("new", new), ("old", old)):
+            w0, c0 = time.perf_counter(), time.process_time()
+            res[name] = fs.render(i).result
+            wall[name].append(time.perf_counter() - w0)
+            cpu[name] += time.process_time() - c0
+        a, b = res["old"].signal_photons, res["new"].signal_photons
+        diff = max(diff, float(np.abs(a.astype(np.float64) - b).max()))
+        peak = max(peak, float(np.abs(a).max()))
+    ow, nw = 1e3 * statistics.median(wall["old"]), 1e3 * statistics.median(wall["new"])
+    oc, nc = 1e3 * cpu["old"] / frames, 1e3 * cpu["new"] / frames
+    return [{"target": scn.target.model, "mode": "scene", "scene": scene, "window_px": res["new"].window_px[2],
+             "frames": frames, "old_wall_ms": ow, "new_wall_ms": nw, "old_cpu_ms": oc, "new_cpu_ms": nc,
+             "speedup_wall": ow / nw, "speedup_cpu": oc / nc, "max_rel_diff": diff / peak if peak else 0.0,
+             "recordings": {w: f.n_recordings for w, f in new.renderer._kernels.items()}}]
 
 
 def _scenario(target: str, spp: int | None):
@@ -42,8 +146,10 @@ def _scenario(target: str, spp: int | None):
     return scenario_from_dict(data, source=f"perf:{target}")
 
 
-def run(*, frames: int = 10, targets=DEFAULT_TARGETS, spp: int | None = None) -> list[dict]:
-    """Time the renderer; one row per (target, mode).
+def run(*, frames: int = 10, targets=DEFAULT_TARGETS, spp: int | None = None,
+        scene: str | None = DEFAULT_SCENE) -> list[dict]:
+    """Time the renderer; one row per (target, mode), then :func:`scene_rows` of ``scene``
+    (over ``2 * frames`` frames; None: none).
 
     Returns
     -------
@@ -51,7 +157,7 @@ def run(*, frames: int = 10, targets=DEFAULT_TARGETS, spp: int | None = None) ->
         ``target``, ``mode`` ("full" / "crop"), ``window_px`` (side of the rendered
         window), ``spp`` (signal samples per pixel used), ``build_s``, ``first_frame_s``,
         ``steady_frame_s`` (median over ``frames`` moved frames), ``steady_min_s``,
-        ``frames``.
+        ``frames``; then the rows of :func:`scene_rows` (``mode`` "scene").
     """
     rows = []
     for name in targets:
@@ -79,6 +185,8 @@ def run(*, frames: int = 10, targets=DEFAULT_TARGETS, spp: int | None = None) ->
                          "build_s": build, "first_frame_s": first,
                          "steady_frame_s": statistics.median(times), "steady_min_s": min(times),
                          "frames": frames})
+    if scene:
+        rows += scene_rows(scene, frames=2 * frames)
     return rows
 
 
@@ -86,8 +194,18 @@ def format_table(rows: list[dict]) -> str:
     head = f"{'target':<8} {'mode':<5} {'window':>6} {'spp':>5} {'build s':>8} {'first s':>8} {'steady s':>9} {'min s':>7}"
     lines = [head, "-" * len(head)]
     for r in rows:
+        if r["mode"] == "scene":
+            continue
         lines.append(f"{r['target']:<8} {r['mode']:<5} {r['window_px']:>6} {r['spp']:>5} {r['build_s']:>8.3f} "
                      f"{r['first_frame_s']:>8.3f} {r['steady_frame_s']:>9.4f} {r['steady_min_s']:>7.4f}")
+    for r in rows:
+        if r["mode"] == "scene":
+            lines.append(f"\n{r['scene']}, {r['frames']} frames ({r['window_px']} px window), per frame: "
+                         f"before issue 16 {r['old_wall_ms']:.1f} ms wall / {r['old_cpu_ms']:.1f} ms CPU, "
+                         f"now {r['new_wall_ms']:.1f} ms wall / {r['new_cpu_ms']:.1f} ms CPU: "
+                         f"{r['speedup_wall']:.2f} x wall, {r['speedup_cpu']:.2f} x CPU; "
+                         f"expected histograms within {r['max_rel_diff']:.1e} of the largest bin; "
+                         f"frozen kernel recordings {r['recordings']}")
     return "\n".join(lines)
 
 
@@ -96,14 +214,16 @@ def main(argv=None) -> int:
     ap.add_argument("--frames", type=int, default=10)
     ap.add_argument("--targets", default=",".join(DEFAULT_TARGETS))
     ap.add_argument("--spp", type=int, default=None)
+    ap.add_argument("--scene", default=DEFAULT_SCENE, help="scene of the before/after steady-state rows ('' for none)")
     ap.add_argument("--cold", action="store_true", help="empty Dr.Jit kernel cache (subprocess, fresh HOME)")
     args = ap.parse_args(argv)
     if args.cold:
         with tempfile.TemporaryDirectory() as home:
             cmd = [sys.executable, "-m", "benchmarks.perf.render", "--frames", str(args.frames),
-                   "--targets", args.targets] + (["--spp", str(args.spp)] if args.spp else [])
+                   "--targets", args.targets, "--scene", args.scene] + (["--spp", str(args.spp)] if args.spp else [])
             return subprocess.call(cmd, env={**os.environ, "HOME": home})
-    rows = run(frames=args.frames, targets=[t for t in args.targets.split(",") if t], spp=args.spp)
+    rows = run(frames=args.frames, targets=[t for t in args.targets.split(",") if t], spp=args.spp,
+               scene=args.scene or None)
     print(f"renderer, 64 x 64 px, 400 TDC bins, target at 51 m ({os.cpu_count()} CPU cores, Dr.Jit LLVM)")
     print(format_table(rows))
     return 0
