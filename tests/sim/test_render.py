@@ -391,3 +391,97 @@ def test_translucent_part_and_target_motion():
     np.testing.assert_array_equal(again.truth.coverage, later.truth.coverage)
     with pytest.raises(ValueError, match="placed"):
         r.render(pose, placed=r.target.placed(0.2, pose)[:1])
+
+
+def _window_sensor(r: Renderer, res):
+    w = res.window_px[2]
+    return r._sensor_ids[w], w
+
+
+def test_single_bounce_film_equals_mitransient():
+    """The own fine-grid film of the single-bounce kernel holds, bit for bit, what
+    mitransient's transient_path (integrator.render into transient_hdr_film) holds."""
+    import drjit as dr
+
+    r = renderer("sphere_100m", **{"render.spp": 16})
+    assert r.scenario.render.max_depth == 2
+    res = r.render(seed=4)
+    sid, w = _window_sensor(r, res)
+    with dr.suspend_grad():
+        _, ref = r.integrator.render(r.scene, r._sensors[sid], seed=4, spp=r.spp_for_window(w))
+    ref = np.asarray(ref)[..., 0].reshape(-1)  # (rows, cols, fine bins, L) -> the light channel
+    film = r._transient(sid, w, r._frame_inputs(sid, 4))
+    dr.eval(film)
+    film = np.asarray(film)
+    assert ref.any() and np.array_equal(film, ref)
+    # a deeper path (max_depth 3) goes through mitransient's own loop into the same film
+    r3 = renderer("sphere_100m", **{"render.spp": 16, "render.max_depth": 3})
+    res3 = r3.render(seed=4)
+    sid3, w3 = _window_sensor(r3, res3)
+    with dr.suspend_grad():
+        _, ref3 = r3.integrator.render(r3.scene, r3._sensors[sid3], seed=4, spp=r3.spp_for_window(w3))
+    film3 = r3._transient(sid3, w3, r3._frame_inputs(sid3, 4))
+    dr.eval(film3)
+    assert np.array_equal(np.asarray(film3), np.asarray(ref3)[..., 0].reshape(-1))
+
+
+def test_pulse_matrix_equals_fft_convolution(np_rng):
+    """The pulse as a banded matrix over the occupied fine bins = the FFT convolution
+    ("same"), summed into TDC bins and cut to the gate, to float64 round-off."""
+    from scipy.signal import fftconvolve
+
+    r = renderer("plate_100m", **{"render.spp": 4})
+    kf, ovs, m = r._fine_bins, r.time_oversample, r._margin_bins
+    y = np.zeros((6, kf))
+    y[0, kf // 2] = 1.0  # one fine bin
+    y[1, :5] = 1.0  # at the low edge: the pulse runs off the grid
+    y[2, -3:] = 2.0  # at the high edge
+    y[3] = np_rng.random(kf)  # everywhere
+    y[4, 700:760] = np_rng.random(60)  # a block
+    ref = fftconvolve(y, r._kernel[None, :], mode="same", axes=-1).reshape(len(y), -1, ovs).sum(-1)[:, m:m + r.n_bins]
+    got = r._fine_to_bins(y)
+    np.testing.assert_allclose(got, ref, rtol=0, atol=1e-12 * np.abs(ref).max())
+    assert not got[5].any()
+    assert got[0].sum() == pytest.approx(1.0, rel=1e-12)  # a fine bin well inside the gate loses nothing
+
+
+def test_frozen_window_kernels_replay_what_tracing_gives():
+    """dr.freeze replays the window kernels: the same bytes as tracing every frame, over
+    moving poses (rigid: the endpoints move), seeds, gates and windows, a clear sky
+    (sun shadow rays), and blades that move relative to the body (vertex writes:
+    those frames are traced); one recording per window size while nothing is written."""
+    from sim.targets import from_config
+
+    scn = sim.load_scenario(SCENES.parent / "elf4_hover_100m.toml",
+                            **{"render.spp": 4, "atmosphere.sky": "clear", "detector.gate_mode": "fixed"})
+    runs = {}
+    for freeze in (True, False):
+        r = Renderer(scn)
+        r._freeze = freeze
+        out = []
+        for i in range(7):
+            pose = pose_matrix((0.02 * i, 51.0 + 0.3 * i, 50.0 - 0.015 * i), (-90.0 + 3.0 * i, 1.0, -2.0 * i))
+            res = r.render(pose, seed=i, gate_start_m=45.0 + 0.37 * i)
+            out.append(res)
+        again = r.render(pose, seed=6, gate_start_m=45.0 + 0.37 * 6)
+        assert np.array_equal(again.signal_photons, out[-1].signal_photons)  # same seed, same bytes
+        runs[freeze] = (r, out)
+    r, frozen = runs[True]
+    _, traced = runs[False]
+    assert {res.window_px[2] for res in frozen} == {res.window_px[2] for res in traced}
+    for a, b in zip(frozen, traced):
+        assert a.window_px == b.window_px
+        for x, y in [(a.signal_photons, b.signal_photons), (a.background_rate_hz, b.background_rate_hz),
+                     (a.truth.coverage, b.truth.coverage), (a.truth.range_map_m, b.truth.range_map_m)]:
+            np.testing.assert_array_equal(x, y)
+    assert r._kernels and all(f.n_recordings <= 2 for f in r._kernels.values())
+    # blades: every frame writes vertices; traced, same bytes
+    blades = from_config(scn.target.model_copy(update={"propeller_blur": "blades"}))
+    outs = []
+    for freeze in (True, False):
+        rb = Renderer(scn, blades)
+        rb._freeze = freeze
+        outs.append([rb.render(pose_matrix((0.0, 51.0, 50.0), (-90.0, 0.0, 0.0)), t_s=1e-3 * i, seed=i) for i in range(3)])
+    for a, b in zip(*outs):
+        np.testing.assert_array_equal(a.signal_photons, b.signal_photons)
+        np.testing.assert_array_equal(a.truth.coverage, b.truth.coverage)
