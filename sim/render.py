@@ -64,7 +64,23 @@ Time axis
     integrated over each sub-bin and normalised to 1, so photons are conserved), summed
     into TDC bins and cut to the gate. Photons pushed outside the gate by the pulse are
     lost, as in the instrument; photons from just outside the gate that the pulse spreads
-    into it are kept.
+    into it are kept. The convolution, binning and cut are one banded matrix
+    (:func:`pulse_matrix`), applied to the pixels and the span of fine bins that hold
+    photons only: exact, no FFT round-off.
+
+Film and kernels
+    The paths are mitransient's ``transient_path``; their contributions are scatter-added
+    into one single-channel Dr.Jit array of ``w * w * fine bins`` per window (what
+    mitransient's ``transient_hdr_film`` holds in its light channel, without its weight
+    channel, steady image and develop pass). At ``render.max_depth = 2`` (single bounce,
+    the default) the path is :meth:`Renderer._single_bounce`, the same arithmetic on the
+    same sampler dimensions without the second intersection that the generic loop traces
+    and discards: the film is bit for bit mitransient's (tests/sim/test_render.py). The
+    signal and truth rays of a window launch together, and on the JIT variants that work
+    is a ``dr.freeze`` function per window size (:meth:`Renderer._window_kernels`): traced
+    once, replayed with the scene and the frame's seeds, gate, camera and sun as inputs.
+    A frame that writes vertices (an acceleration-structure rebuild, which a recording
+    does not follow) is traced instead.
 
 Crop
     Only a square window around the projected target (bounding box of the projected

@@ -92,9 +92,10 @@ class LegacyRenderer(Renderer):
 def scene_rows(scene: str = DEFAULT_SCENE, *, frames: int = 20, warmup: int = 3) -> list[dict]:
     """Steady-state render of a scene's frames, before issue 16 against today, side by side.
 
-    Both renderers render the frames ``warmup .. warmup + frames - 1`` of
-    :class:`sim.pipeline.FrameSimulator` (pose, gate, seed) alternately, after ``warmup``
-    frames each (kernel compilation, the frozen kernels' recordings).
+    Three renderers render the frames ``warmup .. warmup + frames - 1`` of
+    :class:`sim.pipeline.FrameSimulator` (pose, gate, seed) in turn, after ``warmup``
+    frames each (kernel compilation, the frozen kernels' recordings): before issue 16
+    (:class:`LegacyRenderer`), today's traced every frame (no ``dr.freeze``), today's.
 
     Returns
     -------
@@ -102,48 +103,41 @@ def scene_rows(scene: str = DEFAULT_SCENE, *, frames: int = 20, warmup: int = 3)
         One row: ``mode`` "scene", ``scene``, ``window_px`` (last window), ``frames``,
         ``old_wall_ms`` / ``new_wall_ms`` and ``old_cpu_ms`` / ``new_cpu_ms`` (median
         wall and mean process CPU time per frame [ms]), ``speedup_wall`` /
-        ``speedup_cpu`` (old / new), ``max_rel_diff`` (largest |new - old| of the
+        ``speedup_cpu`` (old / new), ``traced_wall_ms`` / ``traced_cpu_ms`` and
+        ``freeze_gain_cpu`` (today's path without ``dr.freeze``: traced / new), ``max_rel_diff`` (largest |new - old| of the
         expected signal photons over the frames, relative to their largest value) and
         ``recordings`` (of the frozen window kernels, per window size).
     """
     scn = load_scenario(scene)
-    new = FrameSimulator(scn)
-    old = FrameSimulator(scn)
-    old.renderer = LegacyRenderer(scn, old.target)
+    sims = {"old": FrameSimulator(scn), "traced": FrameSimulator(scn), "new": FrameSimulator(scn)}
+    sims["old"].renderer = LegacyRenderer(scn, sims["old"].target)
+    sims["traced"].renderer._freeze = False
     for i in range(warmup):
-        new.render(i)
-        old.render(i)
-    wall = {"old": [], "new": []}
-    cpu = {"old": 0.0, "new": 0.0}
+        for fs in sims.values():
+            fs.render(i)
+    wall = {k: [] for k in sims}
+    cpu = dict.fromkeys(sims, 0.0)
     diff = peak = 0.0
+    order = list(sims)
     for i in range(warmup, warmup + frames):
         res = {}
-        for name, fs in (("old", old), ("new", new)) if i % 2 else (("new", new), ("old", old)):
+        for name in order[i % 3:] + order[:i % 3]:  # rotate who goes first
             w0, c0 = time.perf_counter(), time.process_time()
-            res[name] = fs.render(i).result
+            res[name] = sims[name].render(i).result
             wall[name].append(time.perf_counter() - w0)
             cpu[name] += time.process_time() - c0
         a, b = res["old"].signal_photons, res["new"].signal_photons
         diff = max(diff, float(np.abs(a.astype(np.float64) - b).max()))
         peak = max(peak, float(np.abs(a).max()))
-    ow, nw = 1e3 * statistics.median(wall["old"]), 1e3 * statistics.median(wall["new"])
-    oc, nc = 1e3 * cpu["old"] / frames, 1e3 * cpu["new"] / frames
+    ms_wall = {k: 1e3 * statistics.median(v) for k, v in wall.items()}
+    ms_cpu = {k: 1e3 * v / frames for k, v in cpu.items()}
     return [{"target": scn.target.model, "mode": "scene", "scene": scene, "window_px": res["new"].window_px[2],
-             "frames": frames, "old_wall_ms": ow, "new_wall_ms": nw, "old_cpu_ms": oc, "new_cpu_ms": nc,
-             "speedup_wall": ow / nw, "speedup_cpu": oc / nc, "max_rel_diff": diff / peak if peak else 0.0,
-             "recordings": {w: f.n_recordings for w, f in new.renderer._kernels.items()}}]
-
-
-def _scenario(target: str, spp: int | None):
-    tgt = {"model": target, "position_m": [0.0, 51.0, 50.0]}
-    if target in ("sphere", "plate"):
-        tgt["size_m"] = 0.3
-    if target == "elf4":
-        tgt["orientation_deg"] = [-90.0, 0.0, 0.0]  # side view, nose east
-    data = {"sensor": {}, "laser": {}, "detector": {}, "atmosphere": {}, "target": tgt}
-    if spp is not None:
-        data["render"] = {"spp": spp}
-    return scenario_from_dict(data, source=f"perf:{target}")
+             "frames": frames, "old_wall_ms": ms_wall["old"], "new_wall_ms": ms_wall["new"],
+             "old_cpu_ms": ms_cpu["old"], "new_cpu_ms": ms_cpu["new"],
+             "traced_wall_ms": ms_wall["traced"], "traced_cpu_ms": ms_cpu["traced"],
+             "speedup_wall": ms_wall["old"] / ms_wall["new"], "speedup_cpu": ms_cpu["old"] / ms_cpu["new"],
+             "freeze_gain_cpu": ms_cpu["traced"] / ms_cpu["new"], "max_rel_diff": diff / peak if peak else 0.0,
+             "recordings": {w: f.n_recordings for w, f in sims["new"].renderer._kernels.items()}}]
 
 
 def run(*, frames: int = 10, targets=DEFAULT_TARGETS, spp: int | None = None,
@@ -203,7 +197,9 @@ def format_table(rows: list[dict]) -> str:
             lines.append(f"\n{r['scene']}, {r['frames']} frames ({r['window_px']} px window), per frame: "
                          f"before issue 16 {r['old_wall_ms']:.1f} ms wall / {r['old_cpu_ms']:.1f} ms CPU, "
                          f"now {r['new_wall_ms']:.1f} ms wall / {r['new_cpu_ms']:.1f} ms CPU: "
-                         f"{r['speedup_wall']:.2f} x wall, {r['speedup_cpu']:.2f} x CPU; "
+                         f"{r['speedup_wall']:.2f} x wall, {r['speedup_cpu']:.2f} x CPU; without dr.freeze "
+                         f"{r['traced_wall_ms']:.1f} ms wall / {r['traced_cpu_ms']:.1f} ms CPU "
+                         f"(freeze gives {r['freeze_gain_cpu']:.2f} x CPU); "
                          f"expected histograms within {r['max_rel_diff']:.1e} of the largest bin; "
                          f"frozen kernel recordings {r['recordings']}")
     return "\n".join(lines)
