@@ -960,7 +960,9 @@ class Renderer:
         it; no surface emits). Same sampler dimensions in the same order as
         mitransient, hence the same contributions (tests/sim/test_render.py)."""
         mi, dr = self.mi, self._dr
-        si = self.scene.ray_intersect(ray, ray_flags=mi.RayFlags.All, coherent=True)
+        # what the diffuse BSDF and the laser need (the parts' reflectances are uniform,
+        # so no UVs or their derivatives): the same bits as RayFlags.All, less work
+        si = self.scene.ray_intersect(ray, ray_flags=mi.RayFlags.Minimal | mi.RayFlags.ShadingFrame, coherent=True)
         active = si.is_valid()
         bsdf = si.bsdf(ray)
         active &= mi.has_flag(bsdf.flags(), mi.BSDFFlags.Smooth)
@@ -996,7 +998,7 @@ class Renderer:
         g = self.grid_for_window(w)
         with dr.suspend_grad():
             ray = self._truth_rays(sid, w, g, inputs["truth_seed"])
-            si = self.scene.ray_intersect(ray)
+            si = self.scene.ray_intersect(ray, ray_flags=mi.RayFlags.Minimal, coherent=False)  # position, normal, shape
             hit = si.is_valid()
             rho = mi.Float(si.bsdf().eval_diffuse_reflectance(si, hit)[0])  # reflectance * opacity
             opacity, cover = self._hit_opacity(si, hit)
