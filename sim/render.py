@@ -688,7 +688,8 @@ class Renderer:
         if self.backscatter_on:  # every surface hides the haze behind it
             bs = self._backscatter(*(surfaces if surfaces is not None else (coverage, range_map)))
         background = radiometry.scenario_background_rate_hz(self.scenario, radiance).astype(np.float32)
-        truth = self._frame_truth(pose, t_s, all_verts, signal, coverage, range_map)
+        truth = self._frame_truth(pose, t_s, all_verts, signal, coverage, range_map,
+                                  window=None if self.blur_on else win)
         obj_xy = obj_rng = None
         if self.objects:
             origins = np.array([p[:3, 3] for p in self._object_poses], float)
@@ -811,11 +812,19 @@ class Renderer:
         return signal, coverage, range_map, radiance, win, surfaces
 
     def _frame_truth(self, pose: np.ndarray, t_s: float, all_verts: np.ndarray, signal: np.ndarray,
-                     coverage: np.ndarray, range_map: np.ndarray) -> Truth:
+                     coverage: np.ndarray, range_map: np.ndarray, window=None) -> Truth:
         """The primary target's :class:`Truth` of a rendered frame (``visible``: it
-        covers a pixel and returns >= 1 expected signal photoelectron per frame)."""
+        covers a pixel and returns >= 1 expected signal photoelectron per frame);
+        ``window`` (x0, y0, w, h): the only pixels that hold signal (no blur), summed
+        alone."""
         det = self.scenario.detector
-        total = self._primary_signal(signal, range_map) if self.objects else float(signal.sum(dtype=np.float64))
+        if self.objects:
+            total = self._primary_signal(signal, range_map)
+        else:
+            if window is not None:
+                x0, y0, w, h = window
+                signal = signal[y0:y0 + h, x0:x0 + w]
+            total = float(signal.sum(dtype=np.float64))
         pe_per_frame = total * det.pde * det.fill_factor * det.pulses_per_frame
         visible = bool(coverage.max() > 0 and pe_per_frame >= 1.0)
         sen = self.scenario.sensor
