@@ -20,7 +20,7 @@ _EXPORTS = {
     "load_sequence": "harness", "read_result": "harness", "resolve_trackers": "harness",
     "TrackerSpec": "harness", "OracleTracker": "harness", "ORACLE": "harness",
     "SequenceData": "harness", "RunLog": "harness",
-    "export_sequence": "importer", "import_results": "importer",
+    "export_dataset": "importer", "import_results": "importer",
     "RULES": "metrics", "summarise": "metrics",
     "simulate": "simulation",
 }

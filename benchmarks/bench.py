@@ -14,11 +14,12 @@ from sim import catalog
 from sim.scenario import with_overrides
 from sim.simulate import store_record
 from sim.store import StoreError, read_meta
+from sim.truth_boxes import DEFAULT_TRUTH, check_truth
 
-from . import leaderboard
+from . import leaderboard, metrics
 from . import plots as plots_mod
 from .harness import RunLog, SequenceData, evaluate, load_sequence, outside_spec, resolve_trackers
-from .importer import import_results
+from .importer import check_import_dir, import_results
 from .report import write_report
 from .simulation import simulate as simulate_scenario
 
@@ -93,8 +94,10 @@ class BenchResult:
 def run(suite: str | None = "default", trackers=None, out="gmapd-out", *,
         seeds: SequenceT[int] | None = None, frames: int | None = None,
         sequences: SequenceT | None = None, data=None, import_dir=None,
-        tracker_modules: SequenceT[str] | None = None, force: bool = False, plots: bool = True, report: bool = True,
-        progress: bool = True, console=None, wide: bool = False) -> BenchResult:
+        tracker_modules: SequenceT[str] | None = None, force: bool = False,
+        plots: bool = True, report: bool = True, progress: bool = True, console=None,
+        wide: bool = False, truth: str = DEFAULT_TRUTH, rank_by: str | None = None,
+        boxes: str = "rotated") -> BenchResult:
     """Benchmark trackers on a suite and write the leaderboard, plots and report.
 
     Parameters
@@ -119,11 +122,18 @@ def run(suite: str | None = "default", trackers=None, out="gmapd-out", *,
     plots, report : write the PNG figures and the HTML report.
     progress : progress lines on stderr and the leaderboard printed on stdout.
     wide : print every leaderboard column (default: the ones that fit 100 columns).
+    truth : the truth box scored against and handed as the first box (``body``,
+        ``deployed``, ``imaged``; :mod:`sim.truth_boxes`).
+    rank_by : rank by this leaderboard column first (:func:`benchmarks.leaderboard.rank_columns`).
+    boxes : box convention, ``rotated`` or ``axis-aligned`` (:data:`benchmarks.metrics.BOX_CONVENTIONS`).
 
     Returns
     -------
     BenchResult
     """
+    check_truth(truth)
+    metrics.check_box_convention(boxes)
+    leaderboard.rank_columns(rank_by)  # a bad column fails before anything runs
     out = Path(out)
     results_dir = out / "results"
     specs = resolve_trackers(trackers)  # fail on a bad name before simulating anything
@@ -135,8 +145,8 @@ def run(suite: str | None = "default", trackers=None, out="gmapd-out", *,
         if any(s.name == spec.name for s in specs):
             raise ValueError(f"--tracker-module {m!r}: a tracker named {spec.name!r} is already in the run")
         specs.append(spec)
-    if import_dir is not None and not Path(import_dir).is_dir():
-        raise FileNotFoundError(f"--import: {import_dir}: no such directory")
+    if import_dir is not None:
+        check_import_dir(import_dir)  # before simulating anything
     if sequences is not None:
         stores = [(Path(p).resolve().name, Path(p)) for p in sequences]
         if not stores:
@@ -151,11 +161,13 @@ def run(suite: str | None = "default", trackers=None, out="gmapd-out", *,
         stores = suite_stores(suite, Path(data) if data else out / "sequences", seeds=seeds,
                               frames=frames, progress=progress)
         label = suite
+    if import_dir is not None:  # before running any built-in tracker
+        check_import_dir(import_dir, [sid for sid, _ in stores])
     log = RunLog()
     loaded: list[SequenceData] = []
     for sid, path in stores:
         try:
-            d = load_sequence(path, seq_id=sid)
+            d = load_sequence(path, seq_id=sid, truth=truth)
             evaluate([d], specs, results_dir, force=force, progress=progress, log=log)
         except StoreError as exc:  # a corrupt store: isolate the sequence, rank the others
             log.unreadable.append((sid, str(exc)))
@@ -170,7 +182,7 @@ def run(suite: str | None = "default", trackers=None, out="gmapd-out", *,
     if import_dir is not None:
         log.results.extend(import_results(import_dir, loaded,
                                           taken={s.name for s in specs}))
-    board = leaderboard.build(log.results, loaded, suite=label)
+    board = leaderboard.build(log.results, loaded, suite=label, rank_by=rank_by, boxes=boxes)
     files = leaderboard.write(board, out)
     figures: dict[str, Path] = {}
     if plots:

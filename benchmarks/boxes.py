@@ -13,16 +13,20 @@ with x = column, y = row and *pixel centres at integers*: pixel (row i, col j) c
 
 Both directions use these offsets (``OFFSET_PX``), so a box survives export and import
 unchanged, and an outside tracker that reports boxes in the convention its first box
-came in is scored exactly. Values are written with 6 decimals (sub-pixel boxes are
-normal here). A line of ``NaN`` (any field) or ``0,0,0,0`` means "no target"; a line with
+came in is scored exactly. Values are written with 12 decimals (sub-pixel boxes are
+normal here, and the toolkits must score the boxes we score). A line of ``NaN`` (any field) or ``0,0,0,0`` means "no target"; a line with
 finite ``x, y`` and ``w`` or ``h`` <= 0 reports a centre without a box (IoU 0). Fields may
 be separated by commas, tabs or spaces.
 
-The text format carries only an axis-aligned box: an imported result's centre is the box
-centre, its box is axis-aligned, and it has no size estimate. A built-in tracker exported
-this way (``results/<tracker>/<seq>.txt``) therefore reproduces its built-in scores
-exactly when its centre is its box centre and its box is axis-aligned; otherwise its
-centre metrics follow its box centre and its IoU the bounding rectangle.
+The text format carries only an axis-aligned box. Beside it the harness writes a state
+side file ``<seq>_state.txt`` (:data:`STATE_COLUMNS`: exact centre, rotated box and size
+in this project's coordinates); the importer reads it when present, so a built-in result
+exported and imported scores exactly as the built-in run. Without it an imported
+result's centre is its box centre, its box axis-aligned, and it has no size estimate: a
+rotated box then becomes its bounding rectangle (why the baseline's improved-meanshift on
+``elf4_turn_left`` read AUC 0.571 imported against 0.540 built in: the rectangle around its
+rotated box overlapped the rotated truth box more). Result files write ``0,0,0,0`` for
+"no target" (the toolkits score it as a miss; a NaN line would make GOT-10k's mean NaN).
 """
 from __future__ import annotations
 
@@ -101,14 +105,16 @@ def result_boxes_xywh(rec: dict, *, convention: str = "otb") -> np.ndarray:
     return out
 
 
-def format_boxes(xywh) -> str:
-    """Text lines ``x,y,w,h`` (6 decimals; ``NaN,NaN,NaN,NaN`` for no target)."""
+def format_boxes(xywh, *, none: str = "NaN,NaN,NaN,NaN") -> str:
+    """Text lines ``x,y,w,h`` (12 decimals: the toolkits then score the numbers we do; ``none`` for no target: ``NaN,NaN,NaN,NaN``
+    by default, ``0,0,0,0`` for result files, which the toolkits score as a miss where
+    NaN would make GOT-10k's mean IoU NaN)."""
     lines = []
     for b in np.asarray(xywh, dtype=float).reshape(-1, 4):
         if not np.isfinite(b).all():
-            lines.append("NaN,NaN,NaN,NaN")
+            lines.append(none)
         else:
-            lines.append(",".join(f"{v:.6f}" for v in b))
+            lines.append(",".join(f"{v:.12f}" for v in b))
     return "\n".join(lines) + "\n"
 
 
@@ -152,3 +158,45 @@ def read_times(path) -> np.ndarray:
     if np.any(t[np.isfinite(t)] < 0):
         raise ValueError(f"{path}: negative frame time")
     return t
+
+
+STATE_COLUMNS = ("cx", "cy", "x0", "y0", "x1", "y1", "x2", "y2", "x3", "y3", "w_m", "h_m")
+"""Columns of a result's state side file ``<seq>_state.txt``: centre (2), the four corners
+of the rotated box (8), both in this project's pixel coordinates (pixel centres at
+integers, 0-based, *not* a toolkit convention), and the size estimate (W, H) [m]; NaN
+where there is none."""
+
+
+def format_states(rec: dict) -> str:
+    """The state side file of a harness result (:data:`STATE_COLUMNS`, one line a frame)."""
+    fr = rec["frames"]
+    lines = ["# " + ",".join(STATE_COLUMNS)]
+    for i in range(len(fr["lost"])):
+        v = np.full(12, np.nan)
+        if not (fr["lost"][i] is None or fr["lost"][i] or fr["center_px"][i] is None):
+            v[:2] = fr["center_px"][i]
+            if fr["corners_px"][i] is not None:
+                v[2:10] = np.asarray(fr["corners_px"][i], float).ravel()
+            if fr["size_m"][i] is not None:
+                v[10:] = fr["size_m"][i]
+        lines.append(",".join("NaN" if not np.isfinite(x) else repr(float(x)) for x in v))
+    return "\n".join(lines) + "\n"
+
+
+def read_states(path) -> np.ndarray:
+    """(N, 12) array of a state side file (:data:`STATE_COLUMNS`); ValueError naming the line."""
+    path = Path(path)
+    rows = []
+    for k, line in enumerate(path.read_text().splitlines(), 1):
+        t = line.strip()
+        if not t or t.startswith("#"):
+            continue
+        parts = [q for q in _SPLIT.split(t) if q]
+        if len(parts) != len(STATE_COLUMNS):
+            raise ValueError(f"{path}:{k}: expected {len(STATE_COLUMNS)} values "
+                             f"{','.join(STATE_COLUMNS)}, got {len(parts)}")
+        try:
+            rows.append([float(q) for q in parts])
+        except ValueError:
+            raise ValueError(f"{path}:{k}: not a number in {t!r}") from None
+    return np.asarray(rows, float).reshape(-1, len(STATE_COLUMNS))

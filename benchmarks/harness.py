@@ -32,6 +32,7 @@ Result files (``results_dir`` = ``OUT/results``)::
 
     results/<tracker>/<sequence>.json      per-frame record + summary (format below)
     results/<tracker>/<sequence>.txt       OTB text export: x,y,w,h per frame (importer.py)
+    results/<tracker>/<sequence>_state.txt exact centre, rotated box, size per frame (importer.py)
     results/<tracker>/<sequence>_time.txt  seconds per frame (OTB/GOT-10k time file)
 
 A JSON result holds ``format = "gmapd-track-result"``, ``format_version``, ``tracker``,
@@ -69,12 +70,14 @@ import tracker
 from sim.frame import Frame
 from sim.sequence import open_sequence
 from sim.store import StoreError
+from sim.truth_boxes import DEFAULT_TRUTH, STORE_ARRAYS as TRUTH_ARRAYS, TRUTH_BOXES, box_centers, check_truth, imaged_boxes
+from sim.truth_rescore import body_boxes_from_scenario
 from tracker.base import TrackState
 from tracker.got10k_adapter import GOT10kAdapter, load_tracker_class, source_digest
 
 from . import metrics
 from .attributes import frame_attributes
-from .boxes import format_boxes, result_boxes_xywh
+from .boxes import format_boxes, format_states, result_boxes_xywh
 
 FORMAT = "gmapd-track-result"
 FORMAT_VERSION = 2
@@ -106,6 +109,7 @@ class OracleTracker:
 
     name = ORACLE
     needs_box = True
+    truth = DEFAULT_TRUTH  # the truth box it replays; the harness sets the sequence's
     sees = ("truth",)
 
     def init(self, frame, box=None):
@@ -115,8 +119,8 @@ class OracleTracker:
         t = frame.truth
         if not t.visible:
             return TrackState.lost_state()
-        return TrackState(np.array(t.center_px, float), np.array(t.corners_px, float),
-                          np.array(t.size_body_m, float), False, 1.0)
+        corners = np.array(t.box(self.truth), float)
+        return TrackState(box_centers(corners), corners, np.array(t.size_body_m, float), False, 1.0)
 
 
 @dataclass
@@ -214,6 +218,12 @@ class SequenceData:
 
     ``frames`` are :class:`sim.frame.Frame` objects built from whole-array reads (the
     histogram is read lazily, per frame, only if a tracker touches it).
+
+    ``truth`` names the truth box the sequence is scored against (``body``, ``deployed``
+    or ``imaged``, :mod:`sim.truth_boxes`); ``corners_px`` is that box and
+    ``center_px`` its centre (the mean of its corners, the toolkits' centre), NaN on
+    absent frames. ``boxes`` holds every truth box the store could give,
+    ``ref_center_px`` the projection of the target's reference centre.
     """
 
     id: str
@@ -222,14 +232,17 @@ class SequenceData:
     seed: int
     fingerprint: str
     frames: list
-    center_px: np.ndarray          # (N, 2)
-    corners_px: np.ndarray         # (N, 4, 2)
+    center_px: np.ndarray          # (N, 2) centre of the scored truth box
+    corners_px: np.ndarray         # (N, 4, 2) the scored truth box
     size_body_m: np.ndarray        # (N, 2)
     size_deployed_m: np.ndarray    # (N, 2)
     present: np.ndarray            # (N,) bool
     shape: tuple[int, int]
     attributes: dict = field(default_factory=dict)  # name -> (N,) labels, see leaderboard
     designated: bool = False       # other objects in the scene: every tracker gets the first box
+    truth: str = "body"
+    boxes: dict = field(default_factory=dict)  # truth box name -> (N, 4, 2)
+    ref_center_px: np.ndarray | None = None    # (N, 2) projected reference centre
 
     @property
     def n_frames(self) -> int:
@@ -246,8 +259,51 @@ class SequenceData:
         return int(idx[0]) if idx.size else 0
 
 
-def load_sequence(path, *, seq_id: str | None = None) -> SequenceData:
+def truth_boxes(seq, arr: dict, want=TRUTH_BOXES) -> dict[str, np.ndarray]:
+    """The truth boxes ``want`` (names) of an open store, (N, 4, 2) [px] each.
+
+    Stores written before the ``body`` and ``imaged`` boxes were stored are rescored:
+    ``imaged`` from the stored coverage, ``body`` from the stored scenario's geometry
+    (:mod:`sim.truth_rescore`; a closed-loop store from its ``servo_look_at_m``).
+
+    Raises
+    ------
+    ValueError
+        A box that the store neither holds nor lets be recomputed, naming the store.
+    """
+    names = seq._names
+    out = {}
+    for name in want:
+        check_truth(name)
+        key = TRUTH_ARRAYS[name]
+        if key in names:
+            out[name] = np.asarray(seq.array(key), float)
+        elif name == "imaged":
+            out[name] = imaged_boxes(arr["coverage"])
+        elif name == "body":
+            look = np.asarray(seq.array("servo_look_at_m"), float) if "servo_look_at_m" in names else None
+            try:
+                out[name] = body_boxes_from_scenario(seq.scenario, seq.seed, arr["time_s"], look)
+            except (ValueError, OSError) as exc:
+                raise ValueError(
+                    f"{seq.path}: the store has no body truth box ({key}, stores written before "
+                    f"it) and its geometry cannot be recomputed ({exc}); re-simulate it, or score "
+                    f"with --truth deployed or --truth imaged") from None
+        else:  # pragma: no cover - corners_px is in every store
+            raise ValueError(f"{seq.path}: the store has no {key} array")
+        present = arr["visible"].astype(bool)
+        bad = np.flatnonzero(present & ~np.isfinite(out[name]).all(axis=(1, 2)))
+        if bad.size:
+            raise ValueError(f"{seq.path}: the {name} truth box is not finite on present frames "
+                             f"{bad[:10].tolist()}")
+    return out
+
+
+def load_sequence(path, *, seq_id: str | None = None, truth: str = DEFAULT_TRUTH) -> SequenceData:
     """Open a store and read what the harness needs (everything but the histograms).
+
+    ``truth`` picks the truth box scored against and handed as the first box
+    (:mod:`sim.truth_boxes`; see :func:`truth_boxes` for stores without it).
 
     Raises
     ------
@@ -255,6 +311,7 @@ def load_sequence(path, *, seq_id: str | None = None) -> SequenceData:
         ``path`` is not a complete sequence store.
     """
     seq = open_sequence(path)
+    check_truth(truth)
     n = len(seq)
     if n < 2:
         raise ValueError(f"{path}: a sequence needs at least 2 frames to be scored, has {n}")
@@ -262,20 +319,30 @@ def load_sequence(path, *, seq_id: str | None = None) -> SequenceData:
     arr = {k: seq.array(k) for k in (
         "intensity", "signal_photons", "background_pe", "coverage", "center_px", "corners_px",
         "true_range_m", "size_body_m", "size_deployed_m", "visible", "time_s")}
+    # every box the store holds (or gives cheaply); the body of an old store only when scored
+    stored = ("body",) if TRUTH_ARRAYS["body"] in seq._names else ()
+    boxes = truth_boxes(seq, arr, want=tuple(dict.fromkeys((truth, "deployed", "imaged") + stored)))
+    for name, k in boxes.items():  # recomputed boxes reach the frames' truth too
+        if name != "deployed":
+            for i, f in enumerate(frames):
+                setattr(f.truth, TRUTH_ARRAYS[name], k[i])
     present = arr["visible"].astype(bool)
+    corners = np.where(present[:, None, None], boxes[truth], np.nan)
+    center = box_centers(corners)
     attrs = frame_attributes(
-        center_px=arr["center_px"], corners_px=arr["corners_px"],
+        center_px=center, corners_px=corners,
         true_range_m=arr["true_range_m"], coverage=arr["coverage"],
         signal_photons=arr["signal_photons"], background_pe=arr["background_pe"],
         present=present, time_s=arr["time_s"])
     return SequenceData(
         id=seq_id or Path(path).resolve().name, path=Path(path), scenario=seq.name,
         seed=seq.seed, fingerprint=str(seq.meta.get("fingerprint", "")), frames=frames,
-        center_px=arr["center_px"].astype(float), corners_px=arr["corners_px"].astype(float),
+        center_px=center, corners_px=corners,
         size_body_m=arr["size_body_m"].astype(float),
         size_deployed_m=arr["size_deployed_m"].astype(float),
         present=present, shape=tuple(arr["intensity"].shape[1:3]), attributes=attrs,
-        designated="objects_center_px" in frames[0].extras)
+        designated="objects_center_px" in frames[0].extras, truth=truth, boxes=boxes,
+        ref_center_px=arr["center_px"].astype(float))
 
 
 # ---------------------------------------------------------------------- running
@@ -359,6 +426,7 @@ def track_sequence(spec: TrackerSpec, data: SequenceData) -> dict:
         prepare = getattr(trk, "prepare", None)
         needs_box = bool(getattr(trk, "needs_box", False))
         if isinstance(trk, OracleTracker):
+            trk.truth = data.truth
             init_kind = "truth"
         elif needs_box:
             init_kind = "true-box"
@@ -395,7 +463,7 @@ def track_sequence(spec: TrackerSpec, data: SequenceData) -> dict:
         "sees": sees,
         "sequence": {"id": data.id, "path": str(data.path), "scenario": data.scenario,
                      "seed": data.seed, "n_frames": n, "fingerprint": data.fingerprint},
-        "status": "crashed" if error else "ok", "error": error,
+        "status": "crashed" if error else "ok", "error": error, "truth": data.truth,
         "init_frame": f0, "scored_from": f0 + 1, "frames": fr, "init_time_s": init_time,
         "software": _software(), "created_unix": time.time(),
     }
@@ -453,25 +521,48 @@ def prediction_arrays(rec: dict) -> dict[str, np.ndarray]:
             "io_s": np.array([np.nan if v is None else float(v) for v in fr.get("io_s", [None] * n)])}
 
 
-def score(rec: dict, data: SequenceData) -> dict:
+def comparable(rec: dict, data: SequenceData, boxes: str = "rotated") -> dict[str, np.ndarray]:
+    """Prediction and truth arrays of a result as they are compared under the box
+    convention ``boxes`` (:data:`benchmarks.metrics.BOX_CONVENTIONS`).
+
+    Returns :func:`prediction_arrays` plus ``true_center_px`` (N, 2) and
+    ``true_corners_px`` (N, 4, 2): the sequence's truth box and its centre. Under
+    ``axis-aligned`` both boxes become their bounding rectangles and the centres those
+    rectangles' centres (a prediction without a box keeps its centre).
+    """
+    metrics.check_box_convention(boxes)
+    p = prediction_arrays(rec)
+    if len(p["lost"]) != data.n_frames:
+        raise ValueError(f"result for {data.id!r} has {len(p['lost'])} frames, "
+                         f"the sequence {data.n_frames}")
+    p["true_center_px"], p["true_corners_px"] = data.center_px, data.corners_px
+    if boxes == "axis-aligned":
+        p["corners_px"] = metrics.axis_aligned(p["corners_px"])
+        has = np.isfinite(p["corners_px"]).all(axis=(1, 2))
+        p["center_px"] = np.where(has[:, None], box_centers(p["corners_px"]), p["center_px"])
+        p["true_corners_px"] = metrics.axis_aligned(data.corners_px)
+        p["true_center_px"] = box_centers(p["true_corners_px"])
+    return p
+
+
+def score(rec: dict, data: SequenceData, *, boxes: str = "rotated") -> dict:
     """:func:`benchmarks.metrics.summarise` of a result over its scored frames.
 
     Scored frames are ``rec["scored_from"] .. N - 1``; ``track_loss_frame`` is returned
     as an index into the whole sequence. When no frame was timed (an imported result
-    without a time file) ``fps`` is NaN. Added: ``io_ms`` (mean I/O and decoding time per
-    scored frame [ms], outside FPS; NaN when not recorded) and ``lock_range_m``.
+    without a time file) ``fps`` is NaN. The truth is the sequence's truth box
+    (``data.truth``), compared under the box convention ``boxes`` (:func:`comparable`).
+    Added: ``io_ms`` (mean I/O and decoding time per scored frame [ms], outside FPS; NaN
+    when not recorded) and ``lock_range_m``.
     """
-    p = prediction_arrays(rec)
+    p = comparable(rec, data, boxes)
     s = slice(int(rec["scored_from"]), data.n_frames)
-    if len(p["lost"]) != data.n_frames:
-        raise ValueError(f"result for {data.id!r} has {len(p['lost'])} frames, "
-                         f"the sequence {data.n_frames}")
     times = p["time_s"][s]
     timed = np.isfinite(times).any() and np.nansum(times) > 0
     out = metrics.summarise(
         pred_center_px=p["center_px"][s], pred_corners_px=p["corners_px"][s],
-        pred_size_m=p["size_m"][s], lost=p["lost"][s], true_center_px=data.center_px[s],
-        true_corners_px=data.corners_px[s], size_body_m=data.size_body_m[s],
+        pred_size_m=p["size_m"][s], lost=p["lost"][s], true_center_px=p["true_center_px"][s],
+        true_corners_px=p["true_corners_px"][s], size_body_m=data.size_body_m[s],
         size_deployed_m=data.size_deployed_m[s], present=data.present[s],
         frame_time_s=times if timed else np.ones(len(times)))
     if not timed:
@@ -482,7 +573,7 @@ def score(rec: dict, data: SequenceData) -> dict:
     pred = np.where(p["lost"][s][:, None], np.nan, p["center_px"][s])
     rng = np.asarray(data.attributes.get("range_m", np.full(data.n_frames, np.nan)), float)[s]
     out["lock_range_m"] = metrics.lock_range_m(
-        metrics.center_location_error(pred[pres], data.center_px[s][pres]), rng[pres])
+        metrics.center_location_error(pred[pres], p["true_center_px"][s][pres]), rng[pres])
     if out["track_loss_frame"] is not None:
         out["track_loss_frame"] = int(out["track_loss_frame"]) + s.start
     return out
@@ -520,10 +611,13 @@ def _atomic_write(path: Path, text: str) -> None:
 
 
 def write_result(rec: dict, results_dir) -> Path:
-    """Write the JSON record and its OTB text and time exports; returns the JSON path."""
+    """Write the JSON record, its OTB text export (``0,0,0,0`` where nothing is reported),
+    its state side file (exact centre, rotated box and size, :data:`benchmarks.importer.STATE_COLUMNS`)
+    and its time file; returns the JSON path."""
     path = result_path(results_dir, rec["tracker"], rec["sequence"]["id"])
     xywh = result_boxes_xywh(rec, convention="otb")
-    _atomic_write(path.with_suffix(".txt"), format_boxes(xywh))
+    _atomic_write(path.with_suffix(".txt"), format_boxes(xywh, none="0,0,0,0"))
+    _atomic_write(path.with_name(f"{path.stem}_state.txt"), format_states(rec))
     times = [("nan" if t is None else f"{t:.9f}") for t in rec["frames"]["time_s"]]
     _atomic_write(path.with_name(f"{path.stem}_time.txt"), "\n".join(times) + "\n")
     _atomic_write(path, json.dumps(jsonable(rec), allow_nan=False) + "\n")  # last: marks done
@@ -556,7 +650,9 @@ def is_finished(path, spec: TrackerSpec, data: SequenceData) -> bool:
             and rec.get("params_hash") == _params_hash(spec.params)
             and rec["sequence"].get("fingerprint") == data.fingerprint
             and rec["sequence"].get("n_frames") == data.n_frames
-            and not (data.designated and rec.get("init") == "none"))  # from before designation
+            and not (data.designated and rec.get("init") == "none")  # from before designation
+            # a tracker given the first box was given the box of the truth scored then
+            and (rec.get("init") == "none" or rec.get("truth", "deployed") == data.truth))
 
 
 @dataclass

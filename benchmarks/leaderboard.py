@@ -9,10 +9,14 @@ Aggregation
   (:func:`benchmarks.stats.bootstrap_mean_ci`, 10 000 resamples, seed 0); NaN values (a
   metric undefined on a sequence, e.g. size error for a tracker without a size estimate)
   are omitted and ``n`` counts the rest. One seed gives the degenerate interval.
-* Overall: the same over every sequence of the suite. Trackers are ranked by overall
-  success AUC, then state accuracy, then precision at 2 px; a tracker that crashed on (or, when imported,
-  lacks) any sequence is ranked after those that completed them all, its means being
-  over fewer sequences.
+* Overall: the same over every sequence of the suite. Trackers are ranked as the
+  mission scores them: by precision at 2 px, ties broken by mean CLE, then by the mean
+  body size error (:data:`DEFAULT_RANKING`; ``rank_by`` picks another column first); a
+  tracker that crashed on (or, when imported, lacks) any sequence is ranked after those
+  that completed them all, its means being over fewer sequences.
+* The truth is one of the truth boxes (:mod:`sim.truth_boxes`, ``body`` by default), named
+  in the table's header. The figures' curves are the mean of the per-sequence curves,
+  the averaging of the table.
 
 Attributes: per frame, from the truth in the store (:mod:`benchmarks.attributes`).
 Per attribute value the frames are pooled over all sequences: precision at 2 px,
@@ -23,6 +27,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import math
 import time
 from pathlib import Path
 
@@ -32,7 +37,8 @@ from tracker.base import SEES
 
 from . import metrics
 from .attributes import ATTRIBUTES, attribute_values
-from .harness import INIT_LABELS, SequenceData, jsonable, prediction_arrays, score
+from .harness import INIT_LABELS, SequenceData, comparable, jsonable, score
+from .stats import bootstrap_mean_ci
 
 
 def sees_label(sees) -> str:
@@ -40,22 +46,59 @@ def sees_label(sees) -> str:
     if not sees:
         return "?"
     return " + ".join(SEES.get(k, k) for k in sees)
-from .stats import bootstrap_mean_ci
+
 
 HEADLINE = (
     ("precision_2px", "P@2px"), ("success_auc", "AUC"), ("average_overlap", "AO"),
-    ("cle_mean_px", "CLE px"), ("state_accuracy", "SA"),
+    ("cle_mean_px", "CLE px"), ("size_err_body_mm", "size mm"), ("state_accuracy", "SA"),
     ("size_under_25mm_body", "size<25mm"), ("lock_range_m", "lock m"),
     ("in_view_fraction", "in view"), ("on_target_fraction", "on tgt"), ("fps", "FPS"),
     ("io_ms", "I/O ms"),
 )
 AGGREGATED = (
     "cle_mean_px", "cle_median_px", "precision_2px", "norm_precision_auc", "success_auc",
-    "average_overlap", "success_rate_50", "size_err_w_body_mm", "size_err_h_body_mm",
-    "size_under_25mm_body", "size_err_w_deployed_mm", "size_err_h_deployed_mm",
-    "size_under_25mm_deployed", "state_accuracy", "lock_range_m", "in_view_fraction",
+    "average_overlap", "success_rate_50", "size_err_body_mm", "size_err_w_body_mm",
+    "size_err_h_body_mm", "size_under_25mm_body", "size_err_deployed_mm", "size_err_w_deployed_mm",
+    "size_err_h_deployed_mm", "size_under_25mm_deployed", "state_accuracy", "lock_range_m", "in_view_fraction",
     "on_target_fraction", "fps", "io_ms",
 )
+LOWER_IS_BETTER = frozenset({"cle_mean_px", "cle_median_px", "size_err_body_mm", "size_err_w_body_mm",
+                             "size_err_h_body_mm", "size_err_deployed_mm", "size_err_w_deployed_mm",
+                             "size_err_h_deployed_mm", "io_ms"})
+"""Columns where a smaller mean ranks higher (``--rank-by``); larger is better for the rest."""
+DEFAULT_RANKING = ("precision_2px", "cle_mean_px", "size_err_body_mm")
+"""The mission's ranking: centre error (precision at 2 px, ties broken by mean CLE), then size error."""
+TRUTH_LABELS = {
+    "body": "body (the paper's reference: the body without the propeller discs; centre = box centre)",
+    "deployed": "deployed (the body with the propellers' swept discs; centre = box centre)",
+    "imaged": "imaged (the pixels returning at least half a full pixel's signal; centre = box centre)",
+}
+
+
+def rank_columns(rank_by: str | None) -> tuple[str, ...]:
+    """The columns trackers are ranked by: :data:`DEFAULT_RANKING`, or ``rank_by`` (a
+    column of :data:`AGGREGATED` or a headline label such as ``AUC``) then the default."""
+    if rank_by is None:
+        return DEFAULT_RANKING
+    labels = {lab: m for m, lab in HEADLINE}
+    col = labels.get(rank_by, rank_by)
+    if col not in AGGREGATED:
+        raise ValueError(f"rank-by: unknown column {rank_by!r}; choose one of "
+                         f"{', '.join(AGGREGATED)} (or a label: {', '.join(labels)})")
+    return (col,) + tuple(c for c in DEFAULT_RANKING if c != col)
+
+
+def ranking_rule(rank_by: str | None = None) -> str:
+    """The ranking rule in words (printed under the table)."""
+    cols = rank_columns(rank_by)
+    words = [f"{c} ({'lower' if c in LOWER_IS_BETTER else 'higher'} first)" for c in cols]
+    head = ("Ranked by centre error, then size error, as the mission scores trackers: "
+            if rank_by is None else f"Ranked by {cols[0]} (--rank-by), then ")
+    return (head + " > ".join(words) + "; means over sequences; a tracker without a value "
+            "(no size estimate) ranks after those with one; a tracker that crashed on (or, "
+            "imported, lacks) a sequence ranks after those that completed every one.")
+
+
 PROTOCOL = (
     "One-pass evaluation (OPE). Each tracker is initialised on the first frame where the "
     "target is present: trackers that need a box get the true box of that frame; "
@@ -75,22 +118,23 @@ PROTOCOL = (
 
 # ---------------------------------------------------------------- per-frame scores
 
-def frame_scores(rec: dict, data: SequenceData) -> dict[str, np.ndarray]:
-    """Per-frame CLE, IoU and flags of one ok result.
+def frame_scores(rec: dict, data: SequenceData, *, boxes: str = "rotated") -> dict[str, np.ndarray]:
+    """Per-frame CLE, IoU and flags of one ok result, against the sequence's truth box
+    under the box convention ``boxes`` (:func:`benchmarks.harness.comparable`).
 
     Returns ``cle`` (N,) px (NaN: no prediction or absent), ``iou`` (N,) (0 without a
     box; NaN on absent frames), ``reported`` (N,) bool, ``scored`` (N,) bool (frames
     after the initialisation frame) and ``present`` (N,) bool.
     """
-    p = prediction_arrays(rec)
+    p = comparable(rec, data, boxes)
     n = data.n_frames
     reported = ~p["lost"] & np.isfinite(p["center_px"]).all(axis=1)
     cle = np.full(n, np.nan)
     iou = np.full(n, np.nan)
     pr = data.present
-    cle[pr] = metrics.center_location_error(p["center_px"][pr], data.center_px[pr])
+    cle[pr] = metrics.center_location_error(p["center_px"][pr], p["true_center_px"][pr])
     cle[~reported] = np.nan
-    iou[pr] = np.nan_to_num(metrics.rotated_iou(p["corners_px"][pr], data.corners_px[pr]), nan=0.0)
+    iou[pr] = np.nan_to_num(metrics.rotated_iou(p["corners_px"][pr], p["true_corners_px"][pr]), nan=0.0)
     iou[pr & ~reported] = 0.0
     scored = np.arange(n) >= int(rec["scored_from"])
     return {"cle": cle, "iou": iou, "reported": reported, "scored": scored, "present": pr}
@@ -121,13 +165,24 @@ def _ci(values) -> dict | None:
     return {"mean": m.mean, "low": m.low, "high": m.high, "n": m.n}
 
 
-def build(results: list[dict], sequences: list[SequenceData], *, suite: str = "custom") -> dict:
+def build(results: list[dict], sequences: list[SequenceData], *, suite: str = "custom",
+          rank_by: str | None = None, boxes: str = "rotated") -> dict:
     """The leaderboard of ``results`` (harness or imported records) on ``sequences``.
 
-    Results for sequences not in ``sequences`` are ignored. Returns a JSON-ready dict:
-    ``suite, created_unix, protocol, rules, trackers, sequences, per_sequence,
-    per_scenario, overall, attributes, curves, crashed``.
+    Results for sequences not in ``sequences`` are ignored. Every result is scored here,
+    against the sequences' truth box (``SequenceData.truth``, one for all) under the box
+    convention ``boxes`` (:data:`benchmarks.metrics.BOX_CONVENTIONS`), so built-in and
+    imported results are scored alike. Trackers are ranked by :func:`rank_columns`
+    (``rank_by``). Returns a JSON-ready dict: ``suite, created_unix, truth, truth_label,
+    boxes, ranking, protocol, rules, trackers, sequences, per_sequence, per_scenario,
+    overall, attributes, curves, crashed``.
     """
+    metrics.check_box_convention(boxes)
+    ranked_by = rank_columns(rank_by)
+    truths = sorted({d.truth for d in sequences})
+    if len(truths) > 1:
+        raise ValueError(f"sequences: scored against different truth boxes {truths}")
+    truth = truths[0] if truths else "body"
     by_id = {d.id: d for d in sequences}
     names: list[str] = []
     init_of: dict[str, str] = {}
@@ -167,9 +222,8 @@ def build(results: list[dict], sequences: list[SequenceData], *, suite: str = "c
                                 "error": row["error"], "traceback": err.get("traceback", "")})
             else:
                 row["status"] = "ok"
-                summ = r.get("summary") or score(r, d)
-                row.update(summ)
-                fs = frame_scores(r, d)
+                row.update(score(r, d, boxes=boxes))
+                fs = frame_scores(r, d, boxes=boxes)
                 frames_by_tracker[name].append((d, fs))
             per_seq.append(row)
 
@@ -207,10 +261,11 @@ def build(results: list[dict], sequences: list[SequenceData], *, suite: str = "c
         overall.append(entry)
 
     def key(e):
-        m = {k: (e[k]["mean"] if e[k] else -1.0)
-             for k in ("success_auc", "state_accuracy", "precision_2px")}
-        return (e["n_ok"] < e["n_sequences"], -m["success_auc"], -m["state_accuracy"],
-                -m["precision_2px"], e["tracker"])
+        vals = []
+        for c in ranked_by:
+            m = e[c]["mean"] if e.get(c) and e[c].get("mean") is not None else None
+            vals.append(math.inf if m is None else (m if c in LOWER_IS_BETTER else -m))
+        return (e["n_ok"] < e["n_sequences"], *vals, e["tracker"])
 
     overall.sort(key=key)
     for i, e in enumerate(overall, 1):
@@ -237,16 +292,23 @@ def build(results: list[dict], sequences: list[SequenceData], *, suite: str = "c
     for name in names:
         if not frames_by_tracker[name]:
             continue
-        sel = [(fs["cle"][fs["scored"] & fs["present"]], fs["iou"][fs["scored"] & fs["present"]])
-               for _, fs in frames_by_tracker[name]]
-        cle = np.concatenate([a for a, _ in sel])
-        iou = np.concatenate([b for _, b in sel])
+        prec, succ, n_fr = [], [], 0
+        for _, fs in frames_by_tracker[name]:  # per sequence, then the mean: as the table
+            sel = fs["scored"] & fs["present"]
+            if sel.any():
+                prec.append(metrics.precision_curve(fs["cle"][sel]))
+                succ.append(metrics.success_curve(fs["iou"][sel]))
+                n_fr += int(sel.sum())
+        if not prec:
+            continue
         curves["trackers"][name] = {
-            "precision": metrics.precision_curve(cle).tolist(),
-            "success": metrics.success_curve(iou).tolist(), "n_frames": int(cle.size)}
+            "precision": np.mean(prec, axis=0).tolist(), "success": np.mean(succ, axis=0).tolist(),
+            "n_sequences": len(prec), "n_frames": n_fr}
 
     return jsonable({
-        "suite": suite, "created_unix": time.time(), "protocol": PROTOCOL,
+        "suite": suite, "created_unix": time.time(), "truth": truth,
+        "truth_label": TRUTH_LABELS.get(truth, truth), "boxes": boxes,
+        "ranking": ranking_rule(rank_by), "ranked_by": list(ranked_by), "protocol": PROTOCOL,
         "rules": metrics.RULES, "absent_frame_rule": metrics.ABSENT_FRAME_RULE,
         "trackers": names, "sequences": seq_rows, "per_sequence": per_seq,
         "per_scenario": per_scn, "overall": overall, "attributes": attributes,
@@ -331,9 +393,11 @@ def _md_table(head, rows) -> str:
 
 
 def to_markdown(board: dict) -> str:
-    out = [f"# Leaderboard: suite `{board['suite']}`", "", board["protocol"], "",
+    out = [f"# Leaderboard: suite `{board['suite']}`", "", f"Truth box: **{board['truth_label']}**"
+           f" (`--truth body|deployed|imaged`); boxes compared {board['boxes']}; size error "
+           "against the body W x H.", "", board["protocol"], "",
            "## Overall (mean over sequences, 95 % bootstrap CI)", "", _md_table(*overall_rows(board)),
-           "", "## By scenario (mean over seeds, 95 % bootstrap CI)", "",
+           "", board["ranking"], "", "## By scenario (mean over seeds, 95 % bootstrap CI)", "",
            _md_table(*scenario_rows(board)), "",
            "## By attribute (present scored frames pooled over sequences)", ""]
     for attr, a in board["attributes"].items():
@@ -405,8 +469,9 @@ def write(board: dict, out) -> dict[str, Path]:
 
 TERMINAL_COLUMNS = 100
 """Width of the terminal leaderboard by default [characters]."""
-TERMINAL_METRICS = ("precision_2px", "success_auc", "average_overlap", "cle_mean_px", "state_accuracy", "fps")
-"""The metrics a tracking researcher reads first, printed by default (:func:`print_table`);
+TERMINAL_METRICS = ("precision_2px", "success_auc", "average_overlap", "cle_mean_px", "size_err_body_mm", "fps")
+"""The metrics a tracking researcher reads first and the ranked ones (centre error, size
+error), printed by default (:func:`print_table`);
 every column is in leaderboard.md, .csv and .json, and ``wide=True`` prints them all."""
 
 
@@ -433,9 +498,11 @@ def print_table(board: dict, console=None, *, wide: bool = False) -> None:
     labels = tuple(lab for m, lab in HEADLINE if m in TERMINAL_METRICS)
     more = "" if wide else "; every column in leaderboard.md/.csv/.json, gmapd bench --wide prints them"
     head, rows = overall_rows(board)
-    _print_rich_table(console, f"Leaderboard - suite {board['suite']} (mean over sequences; 95 % CIs in "
-                      f"leaderboard.md{more})", head, rows, 6, None if wide else ("rank", "tracker", "seqs") + labels,
-                      width)
+    _print_rich_table(console, f"Leaderboard - suite {board['suite']}, truth {board['truth']} (mean over "
+                      f"sequences; 95 % CIs in leaderboard.md{more})", head, rows, 6,
+                      None if wide else ("rank", "tracker", "seqs") + labels, width)
+    console.print(f"Truth box: {board['truth_label']}.", markup=False, highlight=False, width=width)
+    console.print(board["ranking"], markup=False, highlight=False, width=width)
     head, rows = scenario_rows(board)
     if wide:
         _print_rich_table(console, "By scenario (mean over seeds)", head, rows, 3, None, width)

@@ -41,6 +41,10 @@ ABSENT_FRAME_RULE = (
 )
 
 RULES = f"""Metric rules (benchmarks.metrics)
+- Truth: one truth box per frame (sim.truth_boxes: body by default, the paper's reference;
+  deployed with the propeller discs; imaged, the pixels returning >= half a full pixel's
+  signal); the true centre is its centre (the mean of its corners). Size error against
+  the body W x H.
 - A frame has a prediction when the tracker did not flag it lost and its centre is finite;
   a lost frame counts as "no target reported" for every metric.
 {textwrap.fill(ABSENT_FRAME_RULE, 88, initial_indent='- ', subsequent_indent='  ')}
@@ -70,6 +74,31 @@ RULES = f"""Metric rules (benchmarks.metrics)
   included, "in view" = fraction with the target present and "on target" = fraction with
   the target present and a prediction within CLE <= {LOSS_THRESHOLD_PX:g} px of it.
 """
+
+
+BOX_CONVENTIONS = ("rotated", "axis-aligned")
+"""How boxes are compared: ``rotated`` (the boxes as they are; the default) or
+``axis-aligned`` (every box replaced by its axis-aligned bounding rectangle and a
+predicted centre by that rectangle's centre: what the OTB and GOT-10k toolkits score
+from their ``x,y,w,h`` files)."""
+
+
+def axis_aligned(corners) -> np.ndarray:
+    """The axis-aligned bounding rectangles (..., 4, 2) [px] of boxes (..., 4, 2):
+    corners (x0, y0), (x1, y0), (x1, y1), (x0, y1); NaN where a corner is not finite."""
+    k = _as_boxes(corners, "corners")
+    lo, hi = k.min(axis=-2), k.max(axis=-2)
+    out = np.stack([lo, np.stack([hi[..., 0], lo[..., 1]], -1), hi,
+                    np.stack([lo[..., 0], hi[..., 1]], -1)], axis=-2)
+    out[~np.isfinite(k).all(axis=(-2, -1))] = np.nan
+    return out
+
+
+def check_box_convention(name: str) -> str:
+    """``name`` if it is one of :data:`BOX_CONVENTIONS`, else ValueError."""
+    if name not in BOX_CONVENTIONS:
+        raise ValueError(f"boxes: must be one of {', '.join(BOX_CONVENTIONS)}, got {name!r}")
+    return name
 
 
 def _as_points(a, name: str) -> np.ndarray:
@@ -371,7 +400,8 @@ def summarise(*, pred_center_px, pred_corners_px, pred_size_m, lost, true_center
     dict
         ``n_frames, n_present, n_reported, cle_mean_px, cle_median_px, precision_2px,
         norm_precision_auc, success_auc, average_overlap, success_rate_50,
-        size_err_{w,h}_{body,deployed}_mm, size_under_25mm_{body,deployed},
+        size_err_{w,h}_{body,deployed}_mm, size_err_{body,deployed}_mm (the mean of the
+        W and H errors), size_under_25mm_{body,deployed},
         track_loss_frame, state_accuracy, fps, in_view_fraction, on_target_fraction``.
         The last two are over all N frames (time on target, :data:`RULES`); the loss
         threshold is their CLE bound. Fractions over zero present frames and
@@ -427,6 +457,7 @@ def summarise(*, pred_center_px, pred_corners_px, pred_size_m, lost, true_center
         for j, axis in enumerate("wh"):
             out[f"size_err_{axis}_{label}_mm"] = (
                 float(np.mean(err[has, j])) if has.any() else float("nan"))
+        out[f"size_err_{label}_mm"] = (float(np.mean(err[has])) if has.any() else float("nan"))
         out[f"size_under_25mm_{label}"] = fraction_size_under(err, SIZE_BOUND_MM)
     loss = track_loss_frame(cle, threshold_px=loss_threshold_px, k=loss_min_frames)
     out["track_loss_frame"] = None if loss is None else int(np.flatnonzero(p)[loss])

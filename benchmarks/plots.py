@@ -1,8 +1,9 @@
 """Leaderboard figures (matplotlib, Agg backend): PNG files.
 
-* ``precision.png`` precision curves (CLE <= t, t = 0..10 px) pooled over every scored
-  present frame of the suite, one line per tracker, P@2px in the legend;
-* ``success.png`` success curves (IoU > t), AUC in the legend;
+* ``precision.png`` precision curves (CLE <= t, t = 0..10 px), the mean over the suite's
+  sequences of each sequence's curve (the leaderboard's averaging), one line per
+  tracker, P@2px in the legend (equal to the table's);
+* ``success.png`` success curves (IoU > t), AUC in the legend (equal to the table's);
 * ``size_error.png`` mean |W_est - W_true| and |H_est - H_true| [mm] against the body and
   the deployed size, per tracker that estimates a size, with the 25 mm bound;
 * ``cle_<seq>.png`` CLE against frame (absent frames shaded), and
@@ -69,7 +70,7 @@ def precision_plot(board: dict, path) -> Path:
         ax.plot(t, p, _STYLES[i % 4], color=_colour(i), lw=1.8, label=f"{name} [{p2:.3f}]")
     ax.axvline(metrics.PRECISION_BOUND_PX, color="0.5", lw=0.8, ls=":")
     ax.set(xlabel="centre location error threshold [px]", ylabel="precision (fraction of frames)",
-           title=f"Precision (suite {board['suite']}); legend: P@2px", xlim=(0, t[-1]), ylim=(0, 1.02))
+           title=f"Precision (suite {board['suite']}, truth {board.get('truth', 'body')}); legend: P@2px", xlim=(0, t[-1]), ylim=(0, 1.02))
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="lower right")
     return _save(fig, Path(path))
@@ -85,7 +86,7 @@ def success_plot(board: dict, path) -> Path:
         s = np.asarray(c["success"], dtype=float)
         ax.plot(t, s, _STYLES[i % 4], color=_colour(i), lw=1.8, label=f"{name} [{s.mean():.3f}]")
     ax.set(xlabel="overlap threshold (IoU > t)", ylabel="success rate",
-           title=f"Success (suite {board['suite']}); legend: AUC", xlim=(0, 1), ylim=(0, 1.02))
+           title=f"Success (suite {board['suite']}, truth {board.get('truth', 'body')}); legend: AUC", xlim=(0, 1), ylim=(0, 1.02))
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="lower left")
     return _save(fig, Path(path))

@@ -78,8 +78,10 @@ def render(board: dict, *, plots=(), figures=(), claims=None) -> str:
         f"<p>Generated {when}; {len(board['sequences'])} sequences, "
         f"{len(board['trackers'])} trackers.</p>",
         f"<p id=\"protocol\">{html.escape(board['protocol'])}</p>",
-        "<h2>Overall</h2><p>Mean over sequences with 95 % bootstrap interval.</p>",
+        "<h2>Overall</h2><p>Mean over sequences with 95 % bootstrap interval. Truth box: "
+        f"<b>{html.escape(board.get('truth_label', board.get('truth', 'body')))}</b>.</p>",
         _table(*overall_rows(board), "overall"),
+        f"<p id=\"ranking\">{html.escape(board.get('ranking', ''))}</p>",
         "<h2>By scenario</h2><p>Mean over seeds with 95 % bootstrap interval.</p>",
         _table(*scenario_rows(board), "scenario"),
         "<h2>By attribute</h2><p>Present scored frames pooled over sequences: "

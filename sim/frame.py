@@ -41,8 +41,9 @@ class Truth:
     center_px : (2,) float64
         Projection (x, y) of the target's reference centre [px].
     corners_px : (4, 2) float64
-        Rotated box around the target's image (minimum-area rectangle of the projected
-        silhouette) [px], in cv2.boxPoints order.
+        The ``deployed`` truth box: rotated box around the target's image
+        (minimum-area rectangle of the projected silhouette, propeller discs included)
+        [px], in cv2.boxPoints order.
     range_m : float
         True range from the sensor to the target centre [m].
     size_body_m, size_deployed_m : (2,) float64
@@ -53,6 +54,10 @@ class Truth:
         per frame.
     mask : (H, W) bool
         Pixels the target covers (coverage > 0).
+    corners_body_px, corners_imaged_px : (4, 2) float64
+        The ``body`` (body parts only, the paper's reference) and ``imaged`` (pixels
+        returning at least half a full pixel's signal) truth boxes [px]
+        (:mod:`sim.truth_boxes`); NaN where unknown.
     coverage : (H, W) float32
         Fraction of each pixel's solid angle the target covers, 0..1.
     range_map_m : (H, W) float32
@@ -68,6 +73,13 @@ class Truth:
     mask: np.ndarray
     coverage: np.ndarray
     range_map_m: np.ndarray
+    corners_body_px: np.ndarray = field(default_factory=lambda: np.full((4, 2), np.nan))
+    corners_imaged_px: np.ndarray = field(default_factory=lambda: np.full((4, 2), np.nan))
+
+    def box(self, name: str) -> np.ndarray:
+        """The truth box ``name`` (``body``, ``deployed`` or ``imaged``), (4, 2) [px]."""
+        return {"body": self.corners_body_px, "deployed": self.corners_px,
+                "imaged": self.corners_imaged_px}[name]
 
 
 @dataclass

@@ -30,7 +30,9 @@ def array_specs(scn: Scenario) -> list[ArraySpec]:
     ``signal_photons`` expected signal photoelectrons per pulse (truth); ``background_pe``
     expected background + dark primary events per gate (truth); ``histogram`` TDC counts
     (H, W, K); ``coverage`` pixel fraction covered by the target; ``range_map_m`` true
-    range per pixel; ``center_px``, ``corners_px`` projected centre and rotated box;
+    range per pixel; ``center_px``, ``corners_px`` projected centre and rotated box
+    (the ``deployed`` truth box); ``corners_body_px``, ``corners_imaged_px`` the ``body``
+    and ``imaged`` truth boxes (:mod:`sim.truth_boxes`);
     ``true_range_m``; ``size_body_m``, ``size_deployed_m`` (W, H) [m]; ``visible``;
     ``time_s`` frame mid-time; ``gate_start_m`` the gate used for the frame. Scenes with
     ``[[objects]]`` (distractors, clutter; the arrays above are the primary target's) add
@@ -51,6 +53,8 @@ def array_specs(scn: Scenario) -> list[ArraySpec]:
         ArraySpec("range_map_m", (n, n), "f4", NAN),
         ArraySpec("center_px", (2,), "f8", NAN),
         ArraySpec("corners_px", (4, 2), "f8", NAN),
+        ArraySpec("corners_body_px", (4, 2), "f8", NAN),
+        ArraySpec("corners_imaged_px", (4, 2), "f8", NAN),
         ArraySpec("true_range_m", (), "f8", NAN),
         ArraySpec("size_body_m", (2,), "f8", NAN),
         ArraySpec("size_deployed_m", (2,), "f8", NAN),
@@ -226,6 +230,8 @@ class FrameSimulator:
             "range_map_m": tr.range_map_m.astype(np.float32),
             "center_px": np.asarray(tr.center_px, float),
             "corners_px": np.asarray(tr.corners_px, float),
+            "corners_body_px": np.asarray(tr.corners_body_px, float),
+            "corners_imaged_px": np.asarray(tr.corners_imaged_px, float),
             "true_range_m": np.asarray(tr.range_m, float),
             "size_body_m": np.asarray(tr.size_body_m, float),
             "size_deployed_m": np.asarray(tr.size_deployed_m, float),

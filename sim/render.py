@@ -624,7 +624,8 @@ class Renderer:
         if self.backscatter_on:  # every surface hides the haze behind it
             bs = self._backscatter(*(surfaces if surfaces is not None else (coverage, range_map)))
         background = radiometry.scenario_background_rate_hz(self.scenario, radiance).astype(np.float32)
-        truth = self._frame_truth(pose, t_s, all_verts, signal, coverage, range_map)
+        body_verts = np.concatenate([v for v, b in zip(verts, self.target.body) if b])
+        truth = self._frame_truth(pose, t_s, all_verts, signal, coverage, range_map, body_verts)
         obj_xy = obj_rng = None
         if self.objects:
             origins = np.array([p[:3, 3] for p in self._object_poses], float)
@@ -701,9 +702,10 @@ class Renderer:
         return signal, coverage, range_map, radiance, win, surfaces
 
     def _frame_truth(self, pose: np.ndarray, t_s: float, all_verts: np.ndarray, signal: np.ndarray,
-                     coverage: np.ndarray, range_map: np.ndarray) -> Truth:
+                     coverage: np.ndarray, range_map: np.ndarray, body_verts: np.ndarray) -> Truth:
         """The primary target's :class:`Truth` of a rendered frame (``visible``: it
-        covers a pixel and returns >= 1 expected signal photoelectron per frame)."""
+        covers a pixel and returns >= 1 expected signal photoelectron per frame;
+        ``body_verts`` the body parts' world vertices, for the ``body`` truth box)."""
         det = self.scenario.detector
         total = self._primary_signal(signal, range_map) if self.objects else float(signal.sum(dtype=np.float64))
         pe_per_frame = total * det.pde * det.fill_factor * det.pulses_per_frame
@@ -713,7 +715,7 @@ class Renderer:
         size_deployed = self.target.image_extent_m(t_s, pose, sen.position_m, which="deployed", up=sen.up)[:2]
         return make_truth(self.camera, origin_m=pose[:3, 3], vertices_m=all_verts, size_body_m=size_body,
                           size_deployed_m=size_deployed, coverage=coverage, range_map_m=range_map,
-                          visible=visible)
+                          visible=visible, body_vertices_m=body_verts)
 
     def _primary_signal(self, signal: np.ndarray, range_map: np.ndarray) -> float:
         """Signal photons per pulse of the primary target's pixels within the pulse support

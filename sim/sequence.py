@@ -44,6 +44,7 @@ def frame_from_arrays(scn: Scenario, index: int, data) -> Frame:
         center_px=data["center_px"], corners_px=data["corners_px"], range_m=float(data["true_range_m"]),
         size_body_m=data["size_body_m"], size_deployed_m=data["size_deployed_m"],
         visible=bool(data["visible"]), mask=coverage > 0, coverage=coverage, range_map_m=data["range_map_m"],
+        **{k: data[k] for k in ("corners_body_px", "corners_imaged_px") if k in data},
     )
     gate_start = float(data["gate_start_m"]) if "gate_start_m" in data else det.gate_start_m
     if not np.isfinite(gate_start):

@@ -8,22 +8,12 @@ import numpy as np
 
 from .camera import Camera
 from .frame import Truth
-
-
-def min_area_box(points_2d: np.ndarray) -> np.ndarray:
-    """(4, 2) float64 corners of ``cv2.minAreaRect`` of (N, 2) points, cv2.boxPoints order;
-    NaN when there are no finite points."""
-    import cv2  # third-party, ~0.9 s to import: only where a box is needed
-
-    p = np.asarray(points_2d, float)
-    p = p[np.all(np.isfinite(p), axis=1)]
-    if len(p) == 0:
-        return np.full((4, 2), np.nan)
-    return cv2.boxPoints(cv2.minAreaRect(p.astype(np.float32))).astype(np.float64)
+from .truth_boxes import imaged_box, min_area_box
 
 
 def make_truth(camera: Camera, *, origin_m: np.ndarray, vertices_m: np.ndarray, size_body_m,
-               size_deployed_m, coverage: np.ndarray, range_map_m: np.ndarray, visible: bool) -> Truth:
+               size_deployed_m, coverage: np.ndarray, range_map_m: np.ndarray, visible: bool,
+               body_vertices_m: np.ndarray | None = None) -> Truth:
     """Assemble the :class:`Truth` of one frame.
 
     Parameters
@@ -41,6 +31,11 @@ def make_truth(camera: Camera, *, origin_m: np.ndarray, vertices_m: np.ndarray, 
     range_map_m : (H, W) float32
         Coverage-weighted true range per pixel [m], NaN where uncovered.
     visible : bool
+    body_vertices_m : (M, 3), optional
+        World vertices of the body parts [m]; ``corners_body_px`` is the
+        ``cv2.minAreaRect`` of their projections (default: ``vertices_m``, a target
+        that is all body). ``corners_imaged_px`` comes from ``coverage``
+        (:mod:`sim.truth_boxes`).
     """
     origin_m = np.asarray(origin_m, float)
     xy, _ = camera.project(vertices_m)
@@ -48,6 +43,9 @@ def make_truth(camera: Camera, *, origin_m: np.ndarray, vertices_m: np.ndarray, 
     return Truth(
         center_px=center[0].astype(np.float64),
         corners_px=min_area_box(xy),
+        corners_body_px=min_area_box(camera.project(
+            vertices_m if body_vertices_m is None else body_vertices_m)[0]),
+        corners_imaged_px=imaged_box(coverage),
         range_m=float(np.linalg.norm(origin_m - camera.position_m)),
         size_body_m=np.asarray(size_body_m, dtype=np.float64),
         size_deployed_m=np.asarray(size_deployed_m, dtype=np.float64),

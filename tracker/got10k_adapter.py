@@ -9,7 +9,7 @@ would:
 * ``image``: a ``PIL.Image.Image`` in mode ``"RGB"``, the 8-bit grey frame of
   :mod:`tracker.grey8` (``rint(255 * detections / pulses)``) in all three channels, as
   ``Image.open(<grey PNG>).convert("RGB")`` gives for the frames
-  :func:`benchmarks.importer.export_sequence` writes;
+  :func:`benchmarks.importer.export_dataset` writes;
 * ``box``: the first box as a (4,) float64 ``numpy`` array ``[x, y, w, h]`` in the
   toolkit's convention: axis-aligned, top-left corner ``(x, y)``, 0-based with pixel
   ``j`` spanning ``[j, j + 1]`` (``got10k.utils.metrics.rect_iou`` intersects

@@ -2,7 +2,7 @@
 
 OpenCV's trackers (:mod:`tracker.opencv_trackers`), outside GOT-10k trackers
 (:mod:`tracker.got10k_adapter`) and the OTB / GOT-10k export
-(:func:`benchmarks.importer.export_sequence`) all see the same image:
+(:func:`benchmarks.importer.export_dataset`) all see the same image:
 
     grey = clip(rint(intensity * 255 / M), 0, 255)   (uint8)
 

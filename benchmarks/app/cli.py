@@ -226,6 +226,8 @@ def bench(
     tracker_module: Optional[list[str]] = typer.Option(None, "--tracker-module", help="an outside tracker with the GOT-10k interface, package.module:Class, run unmodified (repeatable)"),
     force: bool = typer.Option(False, "--force", help="rerun (tracker, sequence) pairs already finished"),
     quiet: bool = typer.Option(False, "--quiet", help="no progress lines"),
+    truth: str = typer.Option("body", "--truth", help="truth box scored against and given as the first box: body (the paper's reference), deployed (with the propeller discs) or imaged (pixels returning >= half a full pixel's signal)"),
+    rank_by: Optional[str] = typer.Option(None, "--rank-by", help="rank by this column first (e.g. success_auc or AUC; default: P@2px, then CLE, then size error)"),
     wide: bool = typer.Option(False, "--wide", help="print every leaderboard column (default: those that fit 100 columns; all are in the files)"),
 ):
     """Run trackers on a suite (simulating missing sequences); write the leaderboard,
@@ -234,11 +236,21 @@ def bench(
 
     if frames is not None and frames < 2:
         raise InputError(f"--frames: must be >= 2, got {frames}")
+    from benchmarks.leaderboard import rank_columns
+    from sim.truth_boxes import TRUTH_BOXES
+
+    if truth not in TRUTH_BOXES:
+        raise InputError(f"--truth: must be one of {', '.join(TRUTH_BOXES)}, got {truth!r}")
+    try:
+        rank_columns(rank_by)
+    except ValueError as exc:
+        raise InputError(f"--{exc}") from None
     _out_path(out, directory=True)
     _out_path(data, "--data", directory=True)
     res = benchmarks.run(suite=suite, trackers=trackers, out=out, seeds=_int_list(seeds, "--seeds"),
                          frames=frames, sequences=sequence or None, data=data, import_dir=import_dir,
                          tracker_modules=tracker_module or None, force=force, progress=not quiet,
+                         truth=truth, rank_by=rank_by,
                          wide=wide)
     if quiet:
         from benchmarks.leaderboard import print_table
@@ -258,7 +270,7 @@ def track(directory: Path = typer.Argument(..., help="sequence store"),
           out: Optional[Path] = typer.Option(None, "--out", help="result JSON (default ./<store>-<tracker>.json); an OTB .txt is written beside it")):
     """Run one tracker over a sequence store (one pass) and write its result file."""
     from benchmarks import harness
-    from benchmarks.boxes import format_boxes, result_boxes_xywh
+    from benchmarks.boxes import format_boxes, format_states, result_boxes_xywh
 
     _out_path(out)
     spec = harness.resolve_trackers([tracker_name])[0]
@@ -266,7 +278,8 @@ def track(directory: Path = typer.Argument(..., help="sequence store"),
     out = _out_path(out or Path(f"{data.id}-{spec.name}.json"))
     rec = harness.track_sequence(spec, data)
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.with_suffix(".txt").write_text(format_boxes(result_boxes_xywh(rec, convention="otb")))
+    out.with_suffix(".txt").write_text(format_boxes(result_boxes_xywh(rec, convention="otb"), none="0,0,0,0"))
+    out.with_name(f"{out.stem}_state.txt").write_text(format_states(rec))
     out.write_text(json.dumps(harness.jsonable(rec), indent=1, allow_nan=False))
     if rec["status"] != "ok":
         e = rec["error"]
@@ -314,15 +327,18 @@ def view(directory: Path = typer.Argument(..., help="sequence store"),
 
 
 @app.command()
-def export(directory: Path = typer.Argument(..., help="sequence store"),
-           fmt: str = typer.Option("otb", "--format", help="otb, got10k or exr"),
+def export(directory: Path = typer.Argument(..., help="sequence store, or a folder of stores (a dataset)"),
+           fmt: str = typer.Option("otb", "--format", help="otb, got10k, vot or exr"),
            out: Path = typer.Option(..., "--out", help="output directory (new or empty)"),
+           truth: str = typer.Option("body", "--truth", help="truth box written: body, deployed or imaged"),
+           otb_names: bool = typer.Option(False, "--otb-names", help="name the folders by OTB-2015 sequences (the OTB toolkit loads no others); sequence_names.tsv maps them back"),
            force: bool = typer.Option(False, "--force", help="replace an export gmapd wrote there (nothing else)")):
-    """Write a store as an OTB / GOT-10k sequence (PNG frames + ground-truth text) for
-    outside trackers (rank their results with `gmapd bench --import`), or as OpenEXR
+    """Write stores as one OTB / GOT-10k dataset root (JPEG + PNG frames, ground truth,
+    list.txt, labels, meta_info.ini) that the toolkits read unmodified, for outside
+    trackers (rank their results with `gmapd bench --import`); or a store as OpenEXR
     frames (intensity, range, truth, transient)."""
-    if fmt not in ("otb", "got10k", "exr"):
-        raise InputError(f"--format: must be otb, got10k or exr, got {fmt!r}")
+    if fmt not in ("otb", "got10k", "vot", "exr"):
+        raise InputError(f"--format: must be otb, got10k, vot or exr, got {fmt!r}")
     _out_path(out, directory=True)
     if fmt == "exr":
         from sim.export_exr import export_exr
@@ -330,9 +346,17 @@ def export(directory: Path = typer.Argument(..., help="sequence store"),
         files = export_exr(directory, out, force=force)
         print(f"wrote {len(files)} EXR files to {out}")
         return
-    from benchmarks.importer import export_sequence
+    from benchmarks.importer import export_dataset
+    from sim.truth_boxes import TRUTH_BOXES
 
-    path = export_sequence(directory, out, fmt=fmt, force=force)
+    if truth not in TRUTH_BOXES:
+        raise InputError(f"--truth: must be one of {', '.join(TRUTH_BOXES)}, got {truth!r}")
+    if not directory.exists():
+        raise InputError(f"{directory}: no such store or folder")
+    try:
+        path = export_dataset(directory, out, fmt=fmt, truth=truth, otb_names=otb_names, force=force)
+    except ValueError as exc:
+        raise InputError(str(exc)) from None
     print(f"wrote {path}")
 
 

@@ -15,6 +15,7 @@ import pytest
 from sim.pipeline import array_specs
 from sim.scenario import scenario_from_dict
 from sim.store import SequenceWriter, fingerprint
+from sim.truth_boxes import imaged_box
 from tracker.base import TrackState, box_corners
 
 PIXELS = 64
@@ -49,8 +50,11 @@ def default_path(i: int):
 
 def make_store(path, *, n_frames: int = 16, seed: int = 0, name: str = "drawn", absent=(),
                path_fn=default_path, range_m: float = 100.0, amplitude: float = 60.0,
-               background: float = 0.5, scn=None, record=None):
+               background: float = 0.5, scn=None, record=None, edit=None):
     """Write a drawn store and return its path. ``absent`` frames have no target.
+
+    ``edit(i, arrays)``, if given, changes frame ``i``'s arrays (a dict by array name)
+    before they are written (a store edited afterwards fails verification).
 
     ``scn`` and ``record`` (both or neither) give the scenario whose arrays are written and
     the store record (e.g. ``sim.simulate.store_record(scn)`` to stand in for a simulation).
@@ -86,10 +90,14 @@ def make_store(path, *, n_frames: int = 16, seed: int = 0, name: str = "drawn", 
             coverage=cov, range_map_m=np.where(cov > 0, range_m, np.nan).astype(np.float32),
             center_px=np.array([cx, cy]) if present else np.full(2, np.nan),
             corners_px=box_of((cx, cy), AXES_PX, ang) if present else np.full((4, 2), np.nan),
+            corners_body_px=box_of((cx, cy), AXES_PX, ang) if present else np.full((4, 2), np.nan),
+            corners_imaged_px=imaged_box(cov),
             true_range_m=np.float64(range_m),
             size_body_m=np.array(AXES_PX) * pix_m, size_deployed_m=np.array(AXES_PX) * pix_m * 1.4,
             visible=np.uint8(present), time_s=np.float64((i + 0.5) * scn.frame_time_s),
             gate_start_m=np.float64(range_m - 5.0))
+        if edit is not None:
+            edit(i, data)
         w.write_frame(i, data)
     w.finish()
     return path

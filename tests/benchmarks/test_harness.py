@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import benchmarks
-from benchmarks import harness
+from benchmarks import boxes, harness
 
 
 def _summary(log, name, seq):
@@ -99,14 +99,17 @@ def test_result_files_layout(drawn, tmp_path):
     store = drawn("drawn-s0", n_frames=6, absent=(3,))
     harness.evaluate([harness.load_sequence(store)], ["oracle"], tmp_path / "res")
     d = tmp_path / "res" / "oracle"
-    assert sorted(p.name for p in d.iterdir()) == ["drawn-s0.json", "drawn-s0.txt", "drawn-s0_time.txt"]
+    assert sorted(p.name for p in d.iterdir()) == ["drawn-s0.json", "drawn-s0.txt", "drawn-s0_state.txt",
+                                                   "drawn-s0_time.txt"]
     text = (d / "drawn-s0.json").read_text()
     assert "NaN" not in text  # strict JSON
     rec = json.loads(text)
     assert rec["format"] == "gmapd-track-result" and rec["status"] == "ok"
     assert len(rec["frames"]["center_px"]) == 6 and rec["frames"]["center_px"][3] is None
     lines = (d / "drawn-s0.txt").read_text().splitlines()
-    assert len(lines) == 6 and lines[3] == "NaN,NaN,NaN,NaN"
+    assert len(lines) == 6 and lines[3] == "0,0,0,0"  # no target: a miss for the toolkits
+    states = boxes.read_states(d / "drawn-s0_state.txt")
+    assert states.shape == (6, 12) and np.isnan(states[3]).all() and np.isfinite(states[4, :10]).all()
     assert len((d / "drawn-s0_time.txt").read_text().splitlines()) == 6
     assert not list(d.glob(".*tmp"))
 

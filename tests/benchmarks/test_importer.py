@@ -8,6 +8,7 @@ import pytest
 
 import benchmarks
 from benchmarks import boxes, harness, importer
+from tracker.grey8 import to_grey8
 
 
 @pytest.mark.parametrize("conv, x, centre", [
@@ -49,16 +50,7 @@ def _built_in_and_imported(drawn, tk, tmp_path, **store_kw):
     return data, log
 
 
-def test_imported_otb_result_reproduces_built_in_scores(drawn, tk, tmp_path):
-    data, log = _built_in_and_imported(drawn, tk, tmp_path)
-    built = {r["tracker"]: r for r in log.results}
-    # the harness already exported every result as OTB text: results/<tracker>/<seq>.txt
-    imported = {r["tracker"]: r for r in importer.import_results(
-        tmp_path / "results", [data], taken={"centroid", "oracle"})}
-    assert set(imported) == {"centroid-imported", "oracle-imported"}
-    a, b = built["centroid"]["summary"], imported["centroid-imported"]["summary"]
-    assert imported["centroid-imported"]["init"] == "imported"
-    assert a["average_overlap"] > 0.5  # a real, imperfect tracker
+def _same_scores(a, b):
     for k, v in a.items():
         if isinstance(v, float) and np.isnan(v):
             assert np.isnan(b[k]), k
@@ -67,11 +59,41 @@ def test_imported_otb_result_reproduces_built_in_scores(drawn, tk, tmp_path):
         elif k == "io_ms":
             assert np.isnan(b[k])  # the time files hold the tracker's time only
         else:
-            assert b[k] == pytest.approx(v, abs=1e-5), k
-    # the oracle's box is rotated: OTB keeps its centre (CLE), its IoU becomes the bounding box's
-    o, oi = built["oracle"]["summary"], imported["oracle-imported"]["summary"]
+            assert b[k] == pytest.approx(v, abs=1e-6), k
+
+
+def test_imported_otb_result_reproduces_built_in_scores(drawn, tk, tmp_path):
+    data, log = _built_in_and_imported(drawn, tk, tmp_path)
+    built = {r["tracker"]: r for r in log.results}
+    # the harness already exported every result: results/<tracker>/<seq>.txt + _state.txt
+    imported = {r["tracker"]: r for r in importer.import_results(
+        tmp_path / "results", [data], taken={"centroid", "oracle"})}
+    assert set(imported) == {"centroid-imported", "oracle-imported"}
+    assert imported["centroid-imported"]["init"] == "imported"
+    assert built["centroid"]["summary"]["average_overlap"] > 0.5  # a real, imperfect tracker
+    for name in ("centroid", "oracle"):  # the state side file makes the round trip exact
+        _same_scores(built[name]["summary"], imported[f"{name}-imported"]["summary"])
+    # without it the text box is all there is: the oracle's rotated box becomes its hull
+    (tmp_path / "results" / "oracle" / "drawn-s0_state.txt").unlink()
+    (oi,) = [r["summary"] for r in importer.import_results(tmp_path / "results" / "oracle", [data])]
     assert oi["cle_mean_px"] == pytest.approx(0.0, abs=1e-5) and oi["precision_2px"] == 1.0
-    assert oi["state_accuracy"] < o["state_accuracy"] and oi["average_overlap"] < 1.0
+    assert oi["average_overlap"] < built["oracle"]["summary"]["average_overlap"]
+
+
+def test_otb_toolkit_times_folder_and_names(drawn, tk, tmp_path):
+    """The OTB toolkit's layout: <tracker>/<name>.txt, <tracker>/times/<name>_time.txt,
+    the name taken from the export's sequence_names.tsv."""
+    data, log = _built_in_and_imported(drawn, tk, tmp_path)
+    src = tmp_path / "results" / "centroid"
+    d = tmp_path / "otbres" / "centroid"
+    (d / "times").mkdir(parents=True)
+    (d / "Basketball.txt").write_text((src / "drawn-s0.txt").read_text())
+    (d / "times" / "Basketball_time.txt").write_text("0.02\n" * data.n_frames)
+    (tmp_path / "otbres" / importer.NAMES_FILE).write_text("Basketball\tdrawn-s0\n")
+    (imp,) = importer.import_results(tmp_path / "otbres", [data])
+    assert imp["tracker"] == "centroid" and imp["summary"]["fps"] == pytest.approx(50.0)
+    assert imp["summary"]["precision_2px"] == pytest.approx(
+        log.results[0]["summary"]["precision_2px"])
 
 
 def test_imported_got10k_layout_reproduces_built_in_scores(drawn, tk, tmp_path):
@@ -117,39 +139,49 @@ def test_bench_import_ranks_outside_tracker(drawn, tk, tmp_path):
 
 
 @pytest.mark.parametrize("fmt", ["otb", "got10k"])
-def test_export_sequence_layout(drawn, tmp_path, fmt, cli):
-    store = drawn("drawn-s0", n_frames=6, absent=(0,), path_fn=lambda i: ((20.0 + i, 30.0), 0.0))
+def test_export_dataset_layout(drawn, tmp_path, fmt, cli):
+    store = drawn("drawn-s0", n_frames=6, absent=(0, 3), path_fn=lambda i: ((20.0 + i, 30.0), 0.0))
     data = harness.load_sequence(store)
     out = tmp_path / f"exp-{fmt}"
     r = cli("export", store, "--format", fmt, "--out", out)
     assert r.returncode == 0, r.stderr
-    meta = json.loads((out / "meta.json").read_text())
-    assert meta["init_frame"] == 1 and meta["sequence"] == "drawn-s0"
-    pngs = sorted((out / "img").glob("*.png")) if fmt == "otb" else sorted(out.glob("*.png"))
-    assert [p.name for p in pngs][:2] == (["0001.png", "0002.png"] if fmt == "otb" else
-                                           ["00000001.png", "00000002.png"])
-    assert len(pngs) == 6
-    im = cv2.imread(str(pngs[3]), cv2.IMREAD_UNCHANGED)
+    base = out / "val" if fmt == "got10k" else out
+    assert (base / "list.txt").read_text() == "drawn-s0\n"
+    seq = base / "drawn-s0"
+    meta = json.loads((seq / "meta.json").read_text())
+    assert meta["first_frame"] == 1 and meta["n_frames"] == 5 and meta["truth"] == "body"
+    img = seq / "img" if fmt == "otb" else seq
+    jpgs, pngs = sorted(img.glob("*.jpg")), sorted(img.glob("*.png"))
+    assert [p.name for p in jpgs][:2] == (["0001.jpg", "0002.jpg"] if fmt == "otb" else
+                                           ["00000001.jpg", "00000002.jpg"])
+    assert len(jpgs) == len(pngs) == 5  # from the first present frame
+    im = cv2.imread(str(pngs[2]), cv2.IMREAD_UNCHANGED)  # store frame 3
     assert im.dtype == np.uint8 and im.shape == (64, 64)
-    want = np.rint(data.frames[3].intensity * meta["intensity_scale"]).astype(np.uint8)
+    want = to_grey8(data.frames[3].intensity, meta["pulses_per_frame"])  # the harness's 8-bit image
+    assert meta["intensity_scale"] == pytest.approx(255.0 / meta["pulses_per_frame"])
     np.testing.assert_array_equal(im, want)
-    gt = boxes.read_boxes(out / ("groundtruth_rect.txt" if fmt == "otb" else "groundtruth.txt"))
-    assert np.isnan(gt[0]).all()
-    # axis-aligned truth: the exported box maps back to the true centre and corners
-    assert boxes.xywh_to_centers(gt[1:], fmt) == pytest.approx(data.center_px[1:])
-    iou = benchmarks.metrics.rotated_iou(boxes.xywh_to_corners(gt[1:], fmt), data.corners_px[1:])
-    assert iou == pytest.approx(1.0)
-    assert (out / "absence.label").read_text().split() == ["1", "0", "0", "0", "0", "0"]
+    gt = boxes.read_boxes(seq / ("groundtruth_rect.txt" if fmt == "otb" else "groundtruth.txt"))
+    assert np.isfinite(gt[0]).all() and np.isnan(gt[2]).all()  # first box given; frame 3 absent
+    ok = data.present[1:]
+    assert boxes.xywh_to_centers(gt[ok], fmt) == pytest.approx(data.center_px[1:][ok])
+    iou = benchmarks.metrics.rotated_iou(boxes.xywh_to_corners(gt[ok], fmt), data.corners_px[1:][ok])
+    assert iou == pytest.approx(1.0)  # the drawn box is axis-aligned here
+    rot = np.loadtxt(seq / "rotated_groundtruth.txt", delimiter=",").reshape(-1, 4, 2)
+    assert boxes.corners_to_xywh(rot[ok] - boxes.OFFSET_PX[fmt], fmt) == pytest.approx(gt[ok])
+    assert (seq / "absence.label").read_text().split() == ["0", "0", "1", "0", "0"]
+    assert (seq / "cover.label").read_text().split() == ["8", "8", "0", "8", "8"]
+    assert "resolution: (64, 64)" in (seq / "meta_info.ini").read_text()
     r = cli("export", store, "--format", fmt, "--out", out)
-    assert r.returncode == 2 and "not empty" in r.stderr
-    r = cli("export", store, "--format", "vot", "--out", tmp_path / "v")
+    assert r.returncode == 2 and "exists and is not empty" in r.stderr
+    r = cli("export", store, "--format", "mot", "--out", tmp_path / "v")
     assert r.returncode == 2 and r.stderr.startswith("error: --format")
+    r = cli("export", store, "--format", fmt, "--truth", "hull", "--out", tmp_path / "h")
+    assert r.returncode == 2 and r.stderr.startswith("error: --truth")
 
 
 def test_built_in_trackers_round_trip_through_otb(drawn, tmp_path):
-    """Every registered tracker: its OTB export, imported, gives back its centre scores;
-    those with axis-aligned boxes centred on their centre (kalman, meanshift) give back
-    every box score too."""
+    """Every registered tracker: its OTB export with its state side file, imported,
+    gives back every score of the built-in run."""
     import tracker
 
     store = drawn("drawn-s0", n_frames=30, absent=(14, 15))
@@ -157,20 +189,15 @@ def test_built_in_trackers_round_trip_through_otb(drawn, tmp_path):
     log = harness.evaluate([data], tracker.names(), tmp_path / "results")
     assert not log.crashed
     imported = {r["tracker"]: r for r in importer.import_results(tmp_path / "results", [data])}
-    exact = 0
     for rec in log.results:
-        a, b = rec["summary"], imported[rec["tracker"]]["summary"]
-        p = harness.prediction_arrays(rec)
-        has = np.isfinite(p["corners_px"]).all(axis=(1, 2))
-        k = p["corners_px"][has]
-        centred = np.allclose(k.mean(axis=1), p["center_px"][has], atol=1e-9)
-        aligned = np.allclose(k[:, 0, 1], k[:, 1, 1]) and np.allclose(k[:, 1, 0], k[:, 2, 0])
-        keys = ["precision_2px", "n_reported"] + (["cle_mean_px", "cle_median_px"] if centred else [])
-        if centred and aligned:
-            exact += 1
-            keys += ["average_overlap", "success_auc", "success_rate_50", "state_accuracy",
-                     "norm_precision_auc", "track_loss_frame"]
-        for key in keys:
-            assert b[key] == pytest.approx(a[key], abs=1e-5), (rec["tracker"], key)
-        assert b["fps"] == pytest.approx(a["fps"], rel=1e-5)
-    assert exact >= 1 or not tracker.names()
+        _same_scores(rec["summary"], imported[rec["tracker"]]["summary"])
+
+
+def test_bench_checks_the_import_folder_before_running(drawn, tmp_path):
+    store = drawn("drawn-s0", n_frames=6)
+    (tmp_path / "empty" / "tracker-x").mkdir(parents=True)
+    (tmp_path / "empty" / "tracker-x" / "other-seq.txt").write_text("1,1,2,2\n")
+    with pytest.raises(ValueError, match="no result file for any of the sequences"):
+        benchmarks.run(sequences=[store], trackers=["oracle"], out=tmp_path / "out",
+                       import_dir=tmp_path / "empty", plots=False, report=False, progress=False)
+    assert not (tmp_path / "out" / "results").exists()  # no built-in tracker ran

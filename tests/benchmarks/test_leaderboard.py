@@ -160,7 +160,7 @@ def test_terminal_table_fits_100_columns_and_wide_prints_every_column(drawn, tk,
     text = printed()
     assert max(len(line) for line in text.splitlines()) <= leaderboard.TERMINAL_COLUMNS
     tables = text.split("One-pass evaluation")[0]
-    for label in ("rank", "tracker", "P@2px", "AUC", "AO", "CLE px", "SA", "FPS"):
+    for label in ("rank", "tracker", "P@2px", "AUC", "AO", "CLE px", "size mm", "FPS"):
         assert label in tables, label
     for label in ("lock m", "in view", "on tgt", "size<25mm"):
         assert label not in tables, label
@@ -176,3 +176,93 @@ def test_fmt_ci():
     assert leaderboard.fmt_ci(None) == "-"
     assert leaderboard.fmt_ci({"mean": 0.5, "low": 0.25, "high": 0.75, "n": 3}) == "0.500 [0.250, 0.750]"
     assert leaderboard.fmt_ci({"mean": 0.5, "low": 0.5, "high": 0.5, "n": 1}) == "0.500"
+
+
+# ------------------------------------------------------------ truth boxes and ranking
+
+class _OffCentre:
+    """The truth box moved 2.5 px: the right size, the wrong place (P@2px 0, AO ~0.5)."""
+
+    needs_box = True
+
+    def init(self, frame, box=None):
+        return self.update(frame)
+
+    def update(self, frame):
+        from tracker.base import TrackState
+
+        t = frame.truth
+        if not t.visible:
+            return TrackState.lost_state()
+        k = np.asarray(t.corners_body_px) + [2.5, 0.0]
+        return TrackState(k.mean(axis=0), k, None, False, 1.0)
+
+
+class _BigBox:
+    """The right centre and a box twice the size (P@2px 1, AO 0.25), body size estimate."""
+
+    needs_box = True
+
+    def init(self, frame, box=None):
+        _BigBox.first_box = None if box is None else np.asarray(box, float)
+        return self.update(frame)
+
+    def update(self, frame):
+        from tracker.base import TrackState
+
+        t = frame.truth
+        if not t.visible:
+            return TrackState.lost_state()
+        k = np.asarray(t.corners_body_px)
+        c = k.mean(axis=0)
+        return TrackState(c, c + 2.0 * (k - c), np.asarray(t.size_body_m), False, 1.0)
+
+
+def test_ranking_follows_centre_error_then_size(drawn, tmp_path):
+    store = drawn("drawn-s0", n_frames=10)
+    data = harness.load_sequence(store)
+    log = harness.evaluate([data], [("off-centre", _OffCentre), ("big-box", _BigBox)], tmp_path / "r")
+    board = leaderboard.build(log.results, [data])
+    rows = {e["tracker"]: e for e in board["overall"]}
+    assert rows["big-box"]["precision_2px"]["mean"] == 1.0 and rows["off-centre"]["precision_2px"]["mean"] == 0.0
+    assert rows["big-box"]["average_overlap"]["mean"] == pytest.approx(0.25)
+    assert rows["off-centre"]["success_auc"]["mean"] > rows["big-box"]["success_auc"]["mean"]
+    assert [e["tracker"] for e in board["overall"]] == ["big-box", "off-centre"]  # centre error first
+    assert rows["big-box"]["size_err_body_mm"]["mean"] == pytest.approx(0.0)
+    by_auc = leaderboard.build(log.results, [data], rank_by="AUC")
+    assert [e["tracker"] for e in by_auc["overall"]] == ["off-centre", "big-box"]
+    assert by_auc["ranking"].startswith("Ranked by success_auc (--rank-by)")
+    md = leaderboard.to_markdown(board)
+    assert "Truth box: **body" in md
+    table_end = md.index("## By scenario")
+    assert md.rindex(board["ranking"], 0, table_end) > md.index("| rank |")  # the rule under the table
+    with pytest.raises(ValueError, match="rank-by: unknown column 'speed'"):
+        leaderboard.build(log.results, [data], rank_by="speed")
+    # the figures' curves average the sequences as the table does
+    cur = board["curves"]["trackers"]["big-box"]
+    assert np.mean(cur["success"]) == pytest.approx(rows["big-box"]["success_auc"]["mean"])
+
+
+def test_truth_choice_scores_and_initialises_with_that_box(drawn, tmp_path, cli):
+    """A store whose deployed box is wider than its body (propeller discs): the scored box
+    and the first box handed to a tracker follow --truth."""
+    def wider(i, arrays):  # deployed: 1.6 x wider along x
+        k = arrays["corners_px"]
+        c = k.mean(axis=0, keepdims=True)
+        arrays["corners_px"] = c + (k - c) * [1.6, 1.0]
+
+    store = drawn("drawn-s0", n_frames=8, path_fn=lambda i: ((20.0 + i, 30.0), 0.0), edit=wider)
+    res = {}
+    for truth in ("body", "deployed"):
+        data = harness.load_sequence(store, truth=truth)
+        rec = harness.track_sequence(harness.TrackerSpec("big-box", _BigBox), data)
+        np.testing.assert_allclose(_BigBox.first_box, data.boxes[truth][0])
+        oracle = harness.track_sequence(harness.resolve_trackers(["oracle"])[0], data)
+        assert oracle["summary"]["average_overlap"] == pytest.approx(1.0)
+        res[truth] = leaderboard.build([rec, oracle], [data])
+        assert res[truth]["truth"] == truth
+    big = {t: {e["tracker"]: e for e in b["overall"]}["big-box"] for t, b in res.items()}
+    assert big["body"]["average_overlap"]["mean"] == pytest.approx(0.25)
+    assert big["deployed"]["average_overlap"]["mean"] == pytest.approx(1.6 / 4)  # inside the 2 x 2 box
+    r = cli("bench", "--sequence", store, "--trackers", "oracle", "--truth", "hull", "--out", tmp_path / "o")
+    assert r.returncode == 2 and r.stderr.startswith("error: --truth")

@@ -335,6 +335,9 @@ def test_summarise_by_hand():
         "size_err_h_body_mm": (15.5 + 20.0 + 14.0) / 3,
         "size_err_w_deployed_mm": (191.1 + 190.0 + 0.0) / 3,
         "size_err_h_deployed_mm": (1.5 + 6.0 + 0.0) / 3,
+        # the mean of the W and H errors per frame, then over the frames
+        "size_err_body_mm": (9.4 + 10.5 + 200.5 + 15.5 + 20.0 + 14.0) / 6,
+        "size_err_deployed_mm": (191.1 + 190.0 + 0.0 + 1.5 + 6.0 + 0.0) / 6,
         "size_under_25mm_body": 2 / 4, "size_under_25mm_deployed": 1 / 4,
         "track_loss_frame": None,
         "state_accuracy": (1 + 1 / 3 + 0 + 1 + 0) / 5,

@@ -102,7 +102,7 @@ def test_identity_and_own_tracker_score_what_the_toolkit_scores(setup, cli, monk
         assert by[name]["init"] == "true-box" and by[name]["sees"] == ["intensity-8bit"]
         # our result file (OTB, 1-based) in the toolkit's 0-based convention
         ours = importer.read_boxes(out / "results" / name / "drawn-s0.txt") - [1, 1, 0, 0]
-        boxes, anno, ious = _toolkit_run(inner, tmp / "export")
+        boxes, anno, ious = _toolkit_run(inner, tmp / "export" / "val" / "drawn-s0")
         # the same boxes: same first box, same images (the Centroid reads them)
         assert np.abs(ours - boxes).max() < 2e-6, name
         # the toolkit's metrics on our boxes are its metrics on its own run

@@ -57,7 +57,8 @@ def test_force_on_an_export_is_refused_and_export_force_replaces_only_exports(in
     one_error_line(gmapd("export", intact, "--out", exp), str(exp), "exists and is not empty")
     res = gmapd("export", intact, "--out", exp, "--force", "--format", "got10k")
     assert res.returncode == 0, res.stderr
-    assert (exp / "groundtruth.txt").is_file() and not (exp / "groundtruth_rect.txt").exists()
+    seq = exp / "val" / intact.name  # the GOT-10k dataset root replaced the OTB one
+    assert (seq / "groundtruth.txt").is_file() and not (exp / intact.name).exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["otb"]
     # ... but never a user's folder, nor a store
     mine = tmp_path / "mine"
