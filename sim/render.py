@@ -670,8 +670,9 @@ class Renderer:
             range_map = np.where(coverage > 0, np.tensordot(w, cov * rng_sum, axes=1) / coverage, np.nan)
         t_mid = float(np.median(times))
         verts = apply(pose, self.target.points(t_mid, which="deployed"))
+        body_verts = apply(pose, self.target.points(t_mid, which="body"))
         truth = self._frame_truth(pose, t_mid, verts, signal, coverage.astype(np.float32),
-                                  range_map.astype(np.float32))
+                                  range_map.astype(np.float32), body_verts)
         wins = np.array([r.window_px for r in runs if r.window_px[2] > 0])
         if wins.size:
             x0, y0 = wins[:, 0].min(), wins[:, 1].min()
