@@ -688,7 +688,8 @@ class Renderer:
         if self.backscatter_on:  # every surface hides the haze behind it
             bs = self._backscatter(*(surfaces if surfaces is not None else (coverage, range_map)))
         background = radiometry.scenario_background_rate_hz(self.scenario, radiance).astype(np.float32)
-        truth = self._frame_truth(pose, t_s, all_verts, signal, coverage, range_map,
+        body_verts = np.concatenate([v for v, b in zip(verts, self.target.body) if b])
+        truth = self._frame_truth(pose, t_s, all_verts, signal, coverage, range_map, body_verts,
                                   window=None if self.blur_on else win)
         obj_xy = obj_rng = None
         if self.objects:
@@ -729,8 +730,9 @@ class Renderer:
             range_map = np.where(coverage > 0, np.tensordot(w, cov * rng_sum, axes=1) / coverage, np.nan)
         t_mid = float(np.median(times))
         verts = apply(pose, self.target.points(t_mid, which="deployed"))
+        body_verts = apply(pose, self.target.points(t_mid, which="body"))
         truth = self._frame_truth(pose, t_mid, verts, signal, coverage.astype(np.float32),
-                                  range_map.astype(np.float32))
+                                  range_map.astype(np.float32), body_verts)
         wins = np.array([r.window_px for r in runs if r.window_px[2] > 0])
         if wins.size:
             x0, y0 = wins[:, 0].min(), wins[:, 1].min()
@@ -812,11 +814,12 @@ class Renderer:
         return signal, coverage, range_map, radiance, win, surfaces
 
     def _frame_truth(self, pose: np.ndarray, t_s: float, all_verts: np.ndarray, signal: np.ndarray,
-                     coverage: np.ndarray, range_map: np.ndarray, window=None) -> Truth:
+                     coverage: np.ndarray, range_map: np.ndarray, body_verts: np.ndarray, window=None) -> Truth:
         """The primary target's :class:`Truth` of a rendered frame (``visible``: it
-        covers a pixel and returns >= 1 expected signal photoelectron per frame);
+        covers a pixel and returns >= 1 expected signal photoelectron per frame;
+        ``body_verts`` the body parts' world vertices, for the ``body`` truth box;
         ``window`` (x0, y0, w, h): the only pixels that hold signal (no blur), summed
-        alone."""
+        alone)."""
         det = self.scenario.detector
         if self.objects:
             total = self._primary_signal(signal, range_map)
@@ -832,7 +835,7 @@ class Renderer:
         size_deployed = self.target.image_extent_m(t_s, pose, sen.position_m, which="deployed", up=sen.up)[:2]
         return make_truth(self.camera, origin_m=pose[:3, 3], vertices_m=all_verts, size_body_m=size_body,
                           size_deployed_m=size_deployed, coverage=coverage, range_map_m=range_map,
-                          visible=visible)
+                          visible=visible, body_vertices_m=body_verts)
 
     def _primary_signal(self, signal: np.ndarray, range_map: np.ndarray) -> float:
         """Signal photons per pulse of the primary target's pixels within the pulse support
