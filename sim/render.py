@@ -797,7 +797,7 @@ class Renderer:
                 if not np.array_equal(self._endpoint_motion[key], motion):
                     self._move_endpoint(key, motion)
             self.params.update()
-            film, sums = self._window_kernels(w)(self.scene, self._frame_inputs(sid, seed))
+            film, sums = self._run_window_kernels(w, self._frame_inputs(sid, seed))
             sig_w = self._window_photons(film, w)
             cov_w, rng_w, rad_w, *any_w = self._truth_maps(sums, w)
             # paste the part of the window inside the frame
@@ -889,7 +889,21 @@ class Renderer:
             "sun": vec(mi.Vector3f, inv[:3, :3] @ np.asarray(self.sky.sun_direction, float)),
         }
 
-    def _window_kernels(self, w: int):
+    def _run_window_kernels(self, w: int, inputs: dict):
+        """Run :meth:`_window_kernels` of window size ``w``; a recording that Dr.Jit refuses
+        to replay (measured: "The number of registry entries ... did not match the number
+        of registry entries recorded" once other Mitsuba objects were made or freed in the
+        process, e.g. another renderer) is dropped and the frame traced."""
+        fn = self._window_kernels(w)
+        try:
+            return fn(self.scene, inputs)
+        except RuntimeError as exc:
+            if fn is self._kernels.get(w) and "registry" in str(exc):
+                self._kernels.pop(w)
+                return self._window_kernels(w, traced=True)(self.scene, inputs)
+            raise
+
+    def _window_kernels(self, w: int, traced: bool = False):
         """The Dr.Jit work of one ``w`` x ``w`` window: ``f(scene, inputs) -> (film, sums)``
         with the fine-grid transient (:meth:`_transient`) and the truth pass's per-pixel
         sums (:meth:`_truth_pass`), evaluated together.
@@ -911,7 +925,7 @@ class Renderer:
             n_s = self.grid_for_window(w) ** 2
             return film, [self._dr.block_sum(v, n_s) for v in per_ray]
 
-        if not (self._freeze and self._dr.is_jit_v(self.mi.Float)):
+        if traced or not (self._freeze and self._dr.is_jit_v(self.mi.Float)):
             return window
         if self._kernels_version != self._geometry_version:  # new vertices: trace this frame
             self._kernels.clear()
