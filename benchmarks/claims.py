@@ -99,16 +99,29 @@ PROFILE = "paper_profile/"
 """Scenes of the paper profile (scenes/paper_profile/, docs/paper_profile.md): each claim also
 measures on its scene's profile variant, the same experiment at the calibrated settings."""
 
+FAST = "_fast"
+"""Suffix of a profile scene's reduced variant (``paper_profile/elf4_long_range_fast``: the
+same per-frame physics, the flight at 4x the speed; docs/paper_profile.md): it stands for
+the same paper scene. Claims counted in frames count its frames (4x the range per frame)."""
+
+
+def profile_variants(scene: str) -> tuple[str, ...]:
+    """The profile scenes that stand for paper scene ``scene``: the profile scene and its
+    reduced variant."""
+    return (PROFILE + scene, PROFILE + scene + FAST)
+
 
 def _base_scene(scene: str) -> str:
     """The paper scene a (profile) scene name stands for."""
-    return scene.removeprefix(PROFILE)
+    if scene.startswith(PROFILE):
+        return scene.removeprefix(PROFILE).removesuffix(FAST)
+    return scene
 
 
 def _claim(**kw):
     def deco(fn):
         scenes = (kw["scenes"],) if isinstance(kw["scenes"], str) else tuple(kw["scenes"])
-        kw["scenes"] = scenes + tuple(PROFILE + s for s in scenes)
+        kw["scenes"] = scenes + tuple(v for s in scenes for v in profile_variants(s))
         CLAIMS.append(Claim(measure=fn, **kw))
         return fn
     return deco

@@ -31,10 +31,13 @@ per-pixel Bernoulli data of the first-photon law
 
 Signal per pixel: the closed-form lidar equation of an extended Lambertian surface at
 normal incidence (:func:`sim.radiometry.lidar_signal_photons`) times the coverage, with
-the atmosphere's two-way transmission, all in one TDC bin at the gate's centre.
-Background per pixel: :func:`sim.radiometry.scenario_background_rate_hz` of the sky
-radiance, or for a target pixel the radiance it sees (the target lit by the uniform dome
-through the airlight). Crosstalk and defects are left out (the law is per pixel; pick
+the atmosphere's two-way transmission, all in one TDC bin at the gate's centre; with
+``atmosphere.backscatter`` the haze's return in the gate is added to it (it scales with the
+pulse energy). Background per pixel: :func:`sim.radiometry.scenario_background_rate_hz` of
+the sky radiance, or for a target pixel the radiance it sees (the target lit by the sky
+through the airlight): the uniform dome, or with ``sky_distribution = "cie"`` the CIE sky
+in the sensor's look direction and the sky and ground light on a surface facing the sensor
+(:func:`ambient_light`). Crosstalk and defects are left out (the law is per pixel; pick
 good pixels). The maximum-likelihood fit uses :func:`scipy.optimize.minimize`; the
 uncertainties are from the observed Fisher information (the Hessian of the negative
 log-likelihood in the log-parameters, by central differences of its analytic gradient).
@@ -57,6 +60,16 @@ from .scenario import Scenario, ScenarioError
 PARAMETERS = ("pulse_energy_j", "background_scale")
 """The parameters calibrate can fit (``fit = [...]`` in the observation file)."""
 
+ALTERNATIVE_NLL = 2.0
+"""A local optimum whose -log L is within this of the best is reported as an alternative
+(a likelihood ratio of e^2: not rejected at about 2 sigma)."""
+
+SCAN_LOG = 12.0
+"""The one-parameter fit scans ``u = log(theta / theta_0)`` over ``[-SCAN_LOG, SCAN_LOG]``
+(within ``[bounds]``) for its starts: with haze backscatter the contrast is not monotonic in
+the pulse energy (it falls again once the haze saturates the sky), so the likelihood can
+have several optima."""
+
 _KINDS = ("counts", "sky", "contrast", "frame")
 
 
@@ -77,7 +90,8 @@ class PixelSet:
 class ContrastSet:
     """A stated contrast ``z +- z_sigma`` of a target pixel (signal photons ``signal_photons``
     per pulse at the scenario's energy, background ``background_rate_hz``) against a sky
-    pixel (``sky_rate_hz``) over ``pulses`` pulses."""
+    pixel (``sky_rate_hz``; laser photons ``sky_signal_photons``, the haze backscatter) over
+    ``pulses`` pulses."""
 
     name: str
     z: float
@@ -86,6 +100,7 @@ class ContrastSet:
     signal_photons: float
     background_rate_hz: float
     sky_rate_hz: float
+    sky_signal_photons: float = 0.0
 
 
 @dataclass
@@ -97,6 +112,7 @@ class Observations:
     pixels: list[PixelSet] = field(default_factory=list)
     contrasts: list[ContrastSet] = field(default_factory=list)
     source: str = ""
+    bounds: dict[str, tuple[float, float]] = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -115,6 +131,9 @@ class Fit:
     n_pixels: int
     n_contrasts: int
     converged: bool
+    alternatives: tuple[tuple[dict, float], ...] = ()
+    """Other local optima ``(values, -log L)`` within :data:`ALTERNATIVE_NLL` of the best:
+    solutions the data do not tell apart (restrict them with ``[bounds]``)."""
 
 
 # -- the model ---------------------------------------------------------------------------
@@ -148,8 +167,10 @@ def detection_probability(det: Detector, signal_photons, background_rate_hz) -> 
 
 
 def pixel_signal_photons(scn: Scenario, *, range_m: float, reflectance: float, coverage) -> np.ndarray:
-    """Signal photons per pulse of pixels a Lambertian target at ``range_m`` [m] covers by
-    ``coverage`` (array, 0..1), at normal incidence, through the atmosphere (closed form)."""
+    """Laser photons per pulse in the gate (before PDE and fill) of pixels a Lambertian target
+    at ``range_m`` [m] covers by ``coverage`` (array, 0..1): the target's return at normal
+    incidence through the atmosphere (closed form), plus, with ``atmosphere.backscatter``,
+    the haze's (:func:`pixel_backscatter_photons`; it scales with the pulse energy too)."""
     s = scn.sensor
     t = transmission(range_m, scn.atmosphere.visibility_km, scn.laser.wavelength_nm)
     full = radiometry.lidar_signal_photons(
@@ -157,28 +178,88 @@ def pixel_signal_photons(scn: Scenario, *, range_m: float, reflectance: float, c
         reflectance=reflectance, aperture_area_m2=s.aperture_area_m2, pixel_solid_angle_sr=s.pixel_solid_angle_sr,
         optics_transmission=s.receiver_transmission, wavelength_nm=scn.laser.wavelength_nm,
         transmission_one_way=t)
-    return full * np.asarray(coverage, float)
+    c = np.asarray(coverage, float)
+    return full * c + pixel_backscatter_photons(scn, range_m=range_m, coverage=c)
+
+
+def calibration_gate_m(scn: Scenario, range_m: float | None = None) -> tuple[float, float]:
+    """The gate ``(start, end)`` [m] an observation is taken in: centred on ``range_m`` for a
+    gate that follows the target (``gate_mode`` "tracker" once locked, or "oracle-truth"),
+    else the scenario's fixed gate from ``gate_start_m``."""
+    det = scn.detector
+    if range_m is not None and det.gate_mode in ("tracker", "oracle-truth"):
+        start = max(0.0, float(range_m) - det.gate_width_m / 2)
+    else:
+        start = float(det.gate_start_m)
+    return start, start + det.n_bins * det.bin_width_m
+
+
+def pixel_backscatter_photons(scn: Scenario, *, range_m: float | None = None, coverage=0.0) -> np.ndarray:
+    """Haze backscatter photons per pulse in the gate (:func:`calibration_gate_m`) of
+    pixels a target at ``range_m`` covers by ``coverage`` (it hides ``coverage`` of the air
+    behind it; :mod:`sim.backscatter`, overlap 1: the beam covers the pixel); 0 when
+    ``atmosphere.backscatter`` is off. Its spread over the gate is left out: the first-photon
+    law counts it with the target's return."""
+    c = np.asarray(coverage, float)
+    a = scn.atmosphere
+    if not a.backscatter:
+        return np.zeros(c.shape)
+    from . import backscatter as haze
+    from .atmosphere import extinction_per_m
+
+    g0, g1 = calibration_gate_m(scn, range_m)
+    kw = dict(intensity_j_per_sr=radiometry.scenario_intensity_j_per_sr(scn),
+              extinction_per_m=extinction_per_m(a.visibility_km, scn.laser.wavelength_nm),
+              lidar_ratio_sr=a.lidar_ratio_sr, photons_per_exposure=radiometry.scenario_photons_per_exposure(scn))
+    if range_m is None:
+        return np.full(c.shape, float(haze.photons_per_shell(g0, g1, **kw)))
+    r = min(max(float(range_m), g0), g1)
+    front, behind = float(haze.photons_per_shell(g0, r, **kw)), float(haze.photons_per_shell(r, g1, **kw))
+    return front + (1.0 - c) * behind
+
+
+def ambient_light(scn: Scenario) -> tuple[float, float]:
+    """``(L, L_lit)``: the sky radiance a pixel looking along the sensor's axis sees, and
+    ``E / pi`` of the irradiance E on a surface facing the sensor (a white Lambertian
+    surface's radiance) [W m^-2 sr^-1 nm^-1]. Uniform dome (default): both ``L``.
+    ``sky_distribution = "cie"``: the CIE sky (or the ground through the haze below the
+    horizon) in the look direction, and the sky + ground irradiance on the tilted surface
+    (:mod:`sim.sky`; the direct sun of a clear sky left out)."""
+    l_sky = radiometry.scenario_sky(scn).sky_radiance
+    if scn.atmosphere.sky_distribution != "cie":
+        return float(l_sky), float(l_sky)
+    from . import sky
+
+    dist = sky.scenario_sky_distribution(scn)
+    d = np.asarray(scn.sensor.look_at_m, float) - np.asarray(scn.sensor.position_m, float)
+    d = d / np.linalg.norm(d)
+    sun = np.asarray(dist.sun_direction, float)
+    l_dir = dist.radiance(np.array([d[2]]), np.array([d @ sun]), sky.horizon_sun_cosine(d[None, :], sun))
+    e_face = dist.tilted_irradiance(np.array([-d[2]]))
+    return float(np.asarray(l_dir).ravel()[0]), float(np.asarray(e_face).ravel()[0]) / math.pi
 
 
 def pixel_background_rate_hz(scn: Scenario, *, range_m: float | None = None, reflectance: float = 0.0,
                              coverage=0.0) -> np.ndarray:
     """Background rate [photons/s] of pixels that see the sky, or a target at ``range_m``
-    of ``reflectance`` covering ``coverage`` of them (lit by the uniform dome, airlight)."""
-    l_sky = radiometry.scenario_sky(scn).sky_radiance
+    of ``reflectance`` covering ``coverage`` of them, lit by the ambient light and seen
+    through the airlight (:func:`ambient_light`)."""
+    l_sky, l_lit = ambient_light(scn)
     c = np.asarray(coverage, float)
     if range_m is None:
         radiance = np.full(c.shape, l_sky)
     else:
         t = transmission(range_m, scn.atmosphere.visibility_km, scn.laser.wavelength_nm)
-        seen = t * reflectance * l_sky + (1 - t) * l_sky
+        seen = t * reflectance * l_lit + (1 - t) * l_sky
         radiance = (1 - c) * l_sky + c * seen
     return np.asarray(radiometry.scenario_background_rate_hz(scn, radiance), float)
 
 
 def contrast_z(det: Detector, pulses: int, signal_photons: float, background_rate_hz: float,
-               sky_rate_hz: float) -> float:
-    """``M (p_t - p_b) / sqrt(M p_b (1 - p_b))`` of a target pixel against a sky pixel."""
-    p = detection_probability(det, [signal_photons, 0.0], [background_rate_hz, sky_rate_hz])
+               sky_rate_hz: float, sky_signal_photons: float = 0.0) -> float:
+    """``M (p_t - p_b) / sqrt(M p_b (1 - p_b))`` of a target pixel against a sky pixel (whose
+    laser photons per pulse, the haze backscatter, are ``sky_signal_photons``)."""
+    p = detection_probability(det, [signal_photons, sky_signal_photons], [background_rate_hz, sky_rate_hz])
     pt, pb = float(p[0]), float(p[1])
     return pulses * (pt - pb) / math.sqrt(pulses * pb * (1 - pb))
 
@@ -216,7 +297,7 @@ class Model:
     def contrasts(self, u) -> np.ndarray:
         a, k = self.scales(u)
         return np.array([contrast_z(self.det2, c.pulses, a * c.signal_photons, k * c.background_rate_hz,
-                                    k * c.sky_rate_hz) for c in self.obs.contrasts])
+                                    k * c.sky_rate_hz, a * c.sky_signal_photons) for c in self.obs.contrasts])
 
     def nll(self, u) -> float:
         """Negative log-likelihood (Binomial counts + Gaussian contrast terms), constants dropped."""
@@ -229,20 +310,57 @@ class Model:
         return out
 
 
+def _log_bounds(obs: Observations) -> tuple[np.ndarray, np.ndarray]:
+    """``[bounds]`` as limits on the log-multipliers (-inf, inf where unbounded)."""
+    base = {"pulse_energy_j": obs.scenario.laser.pulse_energy_j, "background_scale": 1.0}
+    lo = np.full(len(obs.fit), -np.inf)
+    hi = np.full(len(obs.fit), np.inf)
+    for i, name in enumerate(obs.fit):
+        if name in obs.bounds:
+            a, b = obs.bounds[name]
+            lo[i], hi[i] = math.log(a / base[name]), math.log(b / base[name])
+    return lo, hi
+
+
+def _starts(model: Model, lo: np.ndarray, hi: np.ndarray) -> list[np.ndarray]:
+    """Starting points: for one parameter, every local minimum of -log L on a grid of
+    ``u`` (step 0.25) over :data:`SCAN_LOG` within the bounds; else 0, +-2 (clipped)."""
+    P = lo.size
+    if P == 1:
+        g = np.arange(max(lo[0], -SCAN_LOG), min(hi[0], SCAN_LOG) + 1e-12, 0.25)
+        if g.size < 3:
+            return [np.array([float(np.clip(0.0, lo[0], hi[0]))])]
+        v = np.array([model.nll([u]) for u in g])
+        idx = [i for i in range(g.size) if (i == 0 or v[i] <= v[i - 1]) and (i == g.size - 1 or v[i] <= v[i + 1])]
+        return [np.array([g[i]]) for i in idx]
+    return [np.clip(np.full(P, st), lo, hi) for st in (0.0, 2.0, -2.0)]
+
+
 def fit(obs: Observations, *, step: float = 1e-3) -> Fit:
-    """Maximum-likelihood fit of ``obs.fit`` (:class:`Fit`), uncertainties from the Hessian."""
+    """Maximum-likelihood fit of ``obs.fit`` (:class:`Fit`) within ``obs.bounds``,
+    uncertainties from the Hessian; other optima the data do not reject are kept in
+    ``alternatives``."""
     from scipy.optimize import minimize
 
     model = Model(obs)
     P = len(obs.fit)
-    best = None
-    for start in (0.0, 2.0, -2.0):  # a few starts in log: the likelihood can be flat far off
-        r = minimize(model.nll, np.full(P, start), method="Nelder-Mead",
+    lo, hi = _log_bounds(obs)
+
+    def nll(u):
+        u = np.asarray(u, float)
+        if np.any(u < lo) or np.any(u > hi):
+            return np.inf
+        return model.nll(u)
+
+    runs = []
+    for start in _starts(model, lo, hi):  # the likelihood can be flat far off, or have several optima
+        r = minimize(nll, start, method="Nelder-Mead",
                      options={"xatol": 1e-7, "fatol": 1e-9, "maxiter": 4000 * P})
-        if best is None or r.fun < best.fun:
-            best = r
+        runs.append(r)
+    runs.sort(key=lambda r: r.fun)
+    best = runs[0]
     u = best.x
-    h = _hessian(model.nll, u, step)
+    h = _hessian(nll, u, step)
     try:
         cov = np.linalg.inv(h)
     except np.linalg.LinAlgError:
@@ -256,8 +374,13 @@ def fit(obs: Observations, *, step: float = 1e-3) -> Fit:
         v = base[name] * math.exp(u[i])
         ls = math.sqrt(cov[i, i])
         values[name], lsig[name], sigma[name] = v, ls, v * ls
+    alts, seen = [], [u]
+    for r in runs[1:]:
+        if r.fun - best.fun < ALTERNATIVE_NLL and all(np.max(np.abs(r.x - w)) > 0.25 for w in seen):
+            seen.append(r.x)
+            alts.append(({n: base[n] * math.exp(r.x[i]) for i, n in enumerate(obs.fit)}, float(r.fun)))
     return Fit(tuple(obs.fit), values, sigma, lsig, cov, float(best.fun), int(model.n_pixels),
-               len(obs.contrasts), bool(best.success))
+               len(obs.contrasts), bool(best.success), tuple(alts))
 
 
 def _hessian(f, x, h) -> np.ndarray:
@@ -293,7 +416,7 @@ def load_observations(path: str | Path) -> Observations:
         raw = json.loads(path.read_text()) if path.suffix == ".json" else tomllib.loads(path.read_text())
     except (tomllib.TOMLDecodeError, json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise ScenarioError(f"observations: cannot parse {path}: {exc}") from None
-    known = {"scenario", "fit", "description", *_KINDS}
+    known = {"scenario", "fit", "description", "bounds", *_KINDS}
     for k in raw:
         if k not in known:
             raise ScenarioError(f"{k}: unknown key (known: {', '.join(sorted(known))})")
@@ -306,7 +429,7 @@ def load_observations(path: str | Path) -> Observations:
     if not isinstance(fit_names, list) or not fit_names or any(n not in PARAMETERS for n in fit_names) \
             or len(set(fit_names)) != len(fit_names):
         raise ScenarioError(f"fit: give a non-empty list of distinct names from {', '.join(PARAMETERS)}, got {fit_names!r}")
-    obs = Observations(scn, tuple(fit_names), source=str(path))
+    obs = Observations(scn, tuple(fit_names), source=str(path), bounds=_bounds(raw.get("bounds", {}), fit_names))
     for kind in _KINDS:
         entries = raw.get(kind, [])
         if isinstance(entries, dict):
@@ -332,6 +455,21 @@ def load_observations(path: str | Path) -> Observations:
     if "background_scale" in obs.fit and not obs.pixels:
         raise ScenarioError("sky: background_scale needs detection counts ([[sky]], [[counts]] or [[frame]])")
     return obs
+
+
+def _bounds(raw, fit_names) -> dict[str, tuple[float, float]]:
+    """``[bounds]``: ``name = [low, high]`` (SI, 0 < low < high) for fitted parameters."""
+    if not isinstance(raw, dict):
+        raise ScenarioError("bounds: must be a table of name = [low, high]")
+    out = {}
+    for name, v in raw.items():
+        if name not in fit_names:
+            raise ScenarioError(f"bounds.{name}: not a fitted parameter (fit = {list(fit_names)!r})")
+        if (not isinstance(v, list) or len(v) != 2 or not all(isinstance(x, (int, float)) and math.isfinite(x) for x in v)
+                or not 0 < v[0] < v[1]):
+            raise ScenarioError(f"bounds.{name}: give [low, high] with 0 < low < high, got {v!r}")
+        out[name] = (float(v[0]), float(v[1]))
+    return out
 
 
 def _number(e: dict, key: str, where: str, *, lo: float | None = None, lo_open: bool = True,
@@ -378,7 +516,7 @@ def _counts(scn: Scenario, e: dict, where: str, *, sky: bool) -> PixelSet:
     m = np.full(n.size, _number(e, "pulses", where, lo=0))
     _check_counts(n, m, where)
     if sky:
-        s = np.zeros(n.size)
+        s = pixel_backscatter_photons(scn, coverage=np.zeros(n.size))
         b = pixel_background_rate_hz(scn, coverage=np.zeros(n.size))
     else:
         c = _array(e, "coverage", where)
@@ -409,7 +547,8 @@ def _contrast(scn: Scenario, e: dict, where: str) -> ContrastSet:
     s = float(pixel_signal_photons(scn, range_m=r, reflectance=rho, coverage=c))
     b = float(pixel_background_rate_hz(scn, range_m=r, reflectance=rho, coverage=c))
     sky = float(pixel_background_rate_hz(scn, coverage=0.0))
-    return ContrastSet(str(e.get("name", where)), z, zs, m, s, b, sky)
+    sky_s = float(pixel_backscatter_photons(scn, range_m=r, coverage=0.0))
+    return ContrastSet(str(e.get("name", where)), z, zs, m, s, b, sky, sky_s)
 
 
 def read_image(path: Path, where: str) -> np.ndarray:
@@ -460,7 +599,8 @@ def _frame(scn: Scenario, e: dict, where: str, base: Path) -> list[PixelSet]:
                       pixel_signal_photons(scn, range_m=r, reflectance=rho, coverage=cov),
                       pixel_background_rate_hz(scn, range_m=r, reflectance=rho, coverage=cov))
     n_sky = int((~tgt).sum())
-    sky = PixelSet(name + ":sky", img[~tgt], np.full(n_sky, m), np.zeros(n_sky),
+    sky = PixelSet(name + ":sky", img[~tgt], np.full(n_sky, m),
+                   pixel_backscatter_photons(scn, range_m=r, coverage=np.zeros(n_sky)),
                    pixel_background_rate_hz(scn, coverage=np.zeros(n_sky)))
     return [target, sky] if n_sky else [target]
 
@@ -511,6 +651,12 @@ def summary(obs: Observations, result: Fit) -> str:
     if len(result.names) == 2 and np.all(np.isfinite(result.covariance_log)):
         c = result.covariance_log
         out.append(f"  correlation(log E, log B) = {c[0, 1] / math.sqrt(c[0, 0] * c[1, 1]):.3f}")
+    for name, (lo, hi) in obs.bounds.items():
+        edge = " (at a bound: widen it)" if min(abs(math.log(result.values[name] / b)) for b in (lo, hi)) < 1e-3 else ""
+        out.append(f"  {name} bounded to [{lo:.4g}, {hi:.4g}]{edge}")
+    for vals, f in result.alternatives:
+        out.append("  ANOTHER OPTIMUM the data do not reject: " + ", ".join(f"{n} = {v:.4g}" for n, v in vals.items())
+                   + f" (-log L = {f:.4g}, best {result.neg_log_likelihood:.4g}); restrict it with [bounds]")
     out.append(f"  aperture_diameter_m = {obs.scenario.sensor.aperture_diameter_m:g} m held: it scales signal and "
                f"background alike, degenerate with the fitted pair; focus not fitted")
     return "\n".join(out)

@@ -13,7 +13,7 @@ class Figure:
 
     name: str
     caption: str
-    scenes: tuple[str, ...]
+    scenes: tuple[str, ...]  # the paper scenes, then their profile variants (claims.profile_variants)
     draw: Callable
     trackers: tuple[str, ...] = ()
     options: dict = field(default_factory=dict)
@@ -25,8 +25,13 @@ FIGURES: dict[str, Figure] = {}
 
 def figure(name: str, *, caption: str, scenes, trackers=(), **options):
     """Decorator: register ``fn`` as figure ``name`` (may be stacked to register one
-    function several times with other ``options``)."""
+    function several times with other ``options``). ``scenes``: the paper scenes it is
+    drawn from; their paper-profile variants (:func:`benchmarks.claims.profile_variants`)
+    are added after them."""
+    from ..claims import profile_variants
+
     scenes = (scenes,) if isinstance(scenes, str) else tuple(scenes)
+    scenes = scenes + tuple(v for s in scenes for v in profile_variants(s))
 
     def deco(fn):
         if name in FIGURES and FIGURES[name].draw is not fn:

@@ -151,6 +151,8 @@ def test_cli_fits_a_frame_and_mask_and_writes_a_fragment(scn, tmp_path, cli):
     ('[[sky]]\ndetections = [3, 4]\npulses = 10\n', "counts: no target pixels"),
     ('[[sky]]\ndetections = [30, 4]\npulses = 10\n', "sky[0].detections"),
     ('[[contrast]]\nz = 5\ncoverage = 0.3\nrange_m = -4\nreflectance = 0.5\n', "contrast[0].range_m"),
+    ('fit = ["pulse_energy_j"]\n[bounds]\npulse_energy_j = [1e-6, 1e-9]\n[[contrast]]\nz = 5\ncoverage = 0.3\nrange_m = 40\nreflectance = 0.5\n',
+     "bounds.pulse_energy_j"),
 ])
 def test_bad_observations_exit_2_naming_the_field(tmp_path, cli, body, field):
     (tmp_path / "obs.toml").write_text('scenario = "elf4_hover_100m"\n' + body)
