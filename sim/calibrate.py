@@ -25,6 +25,8 @@ per-pixel Bernoulli data of the first-photon law
   ``M (p_t - p_b) / sqrt(M p_b (1 - p_b))`` (the SNR of
   :func:`benchmarks.analysis.return_budget`) with a stated uncertainty ``z_sigma``: a
   Gaussian pseudo-likelihood;
+* ``[bounds]``: optional ``name = [low, high]`` limits of a fitted parameter (SI): with haze
+  backscatter a stated contrast can be met on two branches (:data:`SCAN_LOG`);
 * ``[[frame]]``: a measured intensity frame (detections per pixel, ``.npy`` or 16-bit
   ``.png``) and a ``mask`` (``.npy``/``.png``; > 0: target pixels, its value / max the
   coverage; 0: sky pixels), over ``pulses`` pulses, at ``range_m`` with ``reflectance``.

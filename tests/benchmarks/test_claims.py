@@ -151,3 +151,19 @@ def test_tracks_every_frame_and_why_it_stops(drawn):
     assert ef["measured"]["mean"] == 0.0 and ef["holds"] is False
     # the 'why' quotes the drone's peak against the background, measured on those frames
     assert "reports no target in 100%" in ef["why"] and "too faint" in ef["why"]
+
+
+def test_profile_scenes_stand_for_their_paper_scene():
+    """A paper-profile scene and its reduced ``_fast`` variant are measured and drawn as the
+    paper scene they stand for; the oracle-gate twin is not (it is a comparison run)."""
+    from benchmarks.figures import FIGURES
+
+    assert claims._base_scene("paper_profile/elf4_long_range_fast") == "elf4_long_range"
+    assert claims._base_scene("paper_profile/elf4_hover_100m") == "elf4_hover_100m"
+    assert claims._base_scene("elf4_long_range_fast") == "elf4_long_range_fast"
+    long_claims = [c for c in claims.CLAIMS if "elf4_long_range" in c.scenes]
+    assert long_claims and all("paper_profile/elf4_long_range_fast" in c.scenes for c in long_claims)
+    fig = FIGURES["fig22_789m"].scenes
+    assert fig[:2] == ("elf4_long_range", "elf4_recede_100m_1500m")   # the paper scenes first
+    assert "paper_profile/elf4_long_range_fast" in fig
+    assert not any("oracle_gate" in s for c in claims.CLAIMS for s in c.scenes) and not any("oracle_gate" in s for s in fig)
