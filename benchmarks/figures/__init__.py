@@ -44,12 +44,13 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from sim import catalog
 from sim.store import read_meta
 
 from .. import claims as claims_mod
 from ..analysis import as_data
 from ..bench import run as bench_run
-from ..bench import suite_stores
+from ..bench import sequence_id, suite_stores
 from ..report import write_report
 # registration: importing the modules registers their figures, in this order
 from . import fig04_12_centers, fig13_fov_edge, fig14_cle  # noqa: F401
@@ -116,9 +117,13 @@ def draw_all(out="gmapd-out", suite: str = "paper", cache_dir=None, *, frames: i
     bench = bench_run(suite=suite, out=out, data=cache, frames=frames, seeds=seeds,
                       report=False, progress=progress)
     stores = suite_stores(suite, cache, seeds=seeds, frames=frames, simulate=False, progress=False)
+    # keyed by the suite's scene name ("paper_profile/elf4_long_range_fast"): a store records
+    # only its file's stem, which a profile scene shares with the paper scene it stands for
+    suite_scene = {sequence_id(e["scene"], int(seed)): e["scene"] for e in catalog.load_suite(suite)["entries"]
+                   for seed in (list(seeds) if seeds is not None else e["seeds"])}
     by_scene: dict[str, list[tuple[str, Path]]] = {}
     for sid, path in stores:
-        by_scene.setdefault(read_meta(path)["name"], []).append((sid, path))
+        by_scene.setdefault(suite_scene.get(sid) or read_meta(path)["name"], []).append((sid, path))
     results = bench.log.results
 
     drawn: dict[str, Path] = {}

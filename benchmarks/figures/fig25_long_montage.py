@@ -19,11 +19,14 @@ LOSS_RANGE_M = 1200.0
 
 @figure("fig25_long_montage", scenes=LONG_SCENES, trackers=(TRACKER,),
         caption="Fig. 25: long-range tracking from 1.2 km up to the loss, and CLE against range")
-def draw_fig25(data, path, *, panels: int = 8, start_range_m: float = LOSS_RANGE_M, results=None):
+def draw_fig25(data, path, *, panels: int = 8, start_range_m: float = LOSS_RANGE_M,
+               zoom_half: float | None = 6.0, results=None):
     """``panels`` consecutive frames from the first beyond ``start_range_m`` (when the
-    sequence does not get there: ending at its last frame), the loss frame marked, and the
-    CLE against true range below, over every frame with the drone in view (also those the
-    simulator flags absent for returning less than one photoelectron)."""
+    sequence does not get there: ending at its last frame), each zoomed to +-``zoom_half`` px
+    around the truth (None: whole frames; beyond 1.2 km the drone is one pixel of 64, which a
+    whole frame does not show), the loss frame marked, and the CLE against true range below,
+    over every frame with the drone in view (also those the simulator flags absent for
+    returning less than one photoelectron)."""
     data = as_data(data)
     rec = tracker_result(data, TRACKER, results)
     rng = np.array([f.truth.range_m for f in data.frames], dtype=float)
@@ -68,7 +71,8 @@ def draw_fig25(data, path, *, panels: int = 8, start_range_m: float = LOSS_RANGE
 
     lost_txt = (f"track lost at frame {lost_at} (R = {rng[lost_at]:.0f} m)" if lost_at is not None
                 else "track never lost")
-    fig = montage(data, rec, idx, path, cols=min(4, n), extra=extra, mask=view,
+    zoomed = f"; zoomed to +-{zoom_half:g} px around the truth" if zoom_half else ""
+    fig = montage(data, rec, idx, path, cols=min(4, n), extra=extra, mask=view, zoom_half=zoom_half,
                   title=f"Fig. 25 - long-range tracking with the improved Mean-Shift, {scene_of(data)}: "
-                        f"{why}; {lost_txt}\n(magenta dashed: fitted box, white +: true position)")
+                        f"{why}; {lost_txt}\n(magenta dashed: fitted box, white +: true position{zoomed})")
     return save(fig, path)
