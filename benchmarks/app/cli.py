@@ -261,7 +261,7 @@ def _int_list(text: str | None, option: str) -> list[int] | None:
 
 @app.command()
 def bench(
-    suite: str = typer.Option("default", "--suite", help="suite under scenes/suites/ (default, paper, paper-profile, paper-as-stated, long-range, smoke, hard, servo)"),
+    suite: str = typer.Option("default", "--suite", help="suite under scenes/suites/ (default, paper, paper-profile, paper-profile-fast, paper-as-stated, long-range, smoke, hard, servo)"),
     trackers: Optional[str] = typer.Option(None, "--trackers", help="comma-separated tracker names (default: all; 'oracle' = truth replayed)"),
     out: Path = typer.Option(Path("gmapd-out"), "--out", help="output directory"),
     import_dir: Optional[Path] = typer.Option(None, "--import", help="results of outside trackers (OTB or GOT-10k layout) to rank with the built-in ones"),
