@@ -54,8 +54,9 @@ from pathlib import Path
 
 import numpy as np
 
-from . import catalog, radiometry
-from .atmosphere import transmission
+from . import backscatter as haze
+from . import catalog, radiometry, sky
+from .atmosphere import extinction_per_m, transmission
 from .detector import Detector
 from .scenario import Scenario, ScenarioError
 
@@ -206,9 +207,6 @@ def pixel_backscatter_photons(scn: Scenario, *, range_m: float | None = None, co
     a = scn.atmosphere
     if not a.backscatter:
         return np.zeros(c.shape)
-    from . import backscatter as haze
-    from .atmosphere import extinction_per_m
-
     g0, g1 = calibration_gate_m(scn, range_m)
     kw = dict(intensity_j_per_sr=radiometry.scenario_intensity_j_per_sr(scn),
               extinction_per_m=extinction_per_m(a.visibility_km, scn.laser.wavelength_nm),
@@ -230,8 +228,6 @@ def ambient_light(scn: Scenario) -> tuple[float, float]:
     l_sky = radiometry.scenario_sky(scn).sky_radiance
     if scn.atmosphere.sky_distribution != "cie":
         return float(l_sky), float(l_sky)
-    from . import sky
-
     dist = sky.scenario_sky_distribution(scn)
     d = np.asarray(scn.sensor.look_at_m, float) - np.asarray(scn.sensor.position_m, float)
     d = d / np.linalg.norm(d)

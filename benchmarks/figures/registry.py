@@ -5,6 +5,8 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from typing import Callable
 
+from ..claims import profile_variants
+
 @dataclass(frozen=True)
 class Figure:
     """A registered figure: file stem ``name``, ``caption``, the ``scenes`` it can be drawn
@@ -28,8 +30,6 @@ def figure(name: str, *, caption: str, scenes, trackers=(), **options):
     function several times with other ``options``). ``scenes``: the paper scenes it is
     drawn from; their paper-profile variants (:func:`benchmarks.claims.profile_variants`)
     are added after them."""
-    from ..claims import profile_variants
-
     scenes = (scenes,) if isinstance(scenes, str) else tuple(scenes)
     scenes = scenes + tuple(v for s in scenes for v in profile_variants(s))
 
