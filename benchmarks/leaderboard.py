@@ -11,7 +11,9 @@ Aggregation
   are omitted and ``n`` counts the rest. One seed gives the degenerate interval.
 * Overall: the same over every sequence of the suite. Trackers are ranked as the
   mission scores them: by precision at 2 px, ties broken by mean CLE, then by the mean
-  body size error (:data:`DEFAULT_RANKING`; ``rank_by`` picks another column first); a
+  body size error (:data:`DEFAULT_RANKING`; ``rank_by`` picks another column first). A
+  tie is a difference the sequences cannot resolve (:func:`rank_in_tiers`: a paired
+  bootstrap test over sequences), not only an exact one; a
   tracker that crashed on (or, when imported, lacks) any sequence is ranked after those
   that completed them all, its means being over fewer sequences.
 * The truth is one of the truth boxes (:mod:`sim.truth_boxes`, ``body`` by default), named
@@ -102,9 +104,81 @@ def ranking_rule(rank_by: str | None = None) -> str:
     words = [f"{c} ({'lower' if c in LOWER_IS_BETTER else 'higher'} first)" for c in cols]
     head = ("Ranked by centre error, then size error, as the mission scores trackers: "
             if rank_by is None else f"Ranked by {cols[0]} (--rank-by), then ")
-    return (head + " > ".join(words) + "; means over sequences; a tracker without a value "
+    return (head + " > ".join(words) + f"; trackers whose {cols[0]} is not worse than the "
+            f"best of their tier beyond chance (paired over sequences: the {TIE_CONFIDENCE:.0%} "
+            "bootstrap interval of the mean difference includes 0) share a tier and are ordered "
+            f"within it by {' > '.join(cols[1:])}; means over sequences; a tracker without a value "
             "(no size estimate) ranks after those with one; a tracker that crashed on (or, "
             "imported, lacks) a sequence ranks after those that completed every one.")
+
+
+TIE_CONFIDENCE = 0.95
+"""Confidence of the paired test that separates ranking tiers (:func:`rank_in_tiers`)."""
+
+
+def _sort_value(e: dict, col: str) -> float:
+    """``e``'s mean of ``col`` as a sort key, best first (inf when it has none)."""
+    m = e[col]["mean"] if e.get(col) and e[col].get("mean") is not None else None
+    return math.inf if m is None else (m if col in LOWER_IS_BETTER else -m)
+
+
+def _significantly_worse(lead: str, other: str, col: str, per_seq: list[dict]) -> bool:
+    """Whether tracker ``other`` is worse than ``lead`` on ``col`` beyond chance: the
+    :data:`TIE_CONFIDENCE` percentile-bootstrap interval of the mean per-sequence paired
+    difference (over the sequences both scored) lies wholly on ``lead``'s side. With one
+    common sequence the interval is that sequence's difference; with none they are not
+    comparable (True)."""
+    vals = {(r["tracker"], r["sequence"]): r.get(col) for r in per_seq if r["status"] == "ok"}
+    seqs = [s for (t, s) in vals if t == lead]
+    sign = -1.0 if col in LOWER_IS_BETTER else 1.0
+    d = [sign * (vals[(lead, s)] - vals[(other, s)]) for s in seqs
+         if vals.get((other, s)) is not None and vals[(lead, s)] is not None
+         and math.isfinite(vals[(lead, s)]) and math.isfinite(vals[(other, s)])]
+    if not d:
+        return True
+    return bootstrap_mean_ci(d, confidence=TIE_CONFIDENCE).low > 0.0
+
+
+def rank_in_tiers(overall: list[dict], per_seq: list[dict], ranked_by: tuple[str, ...]) -> list[dict]:
+    """Order the overall rows (sets ``rank`` 1.. and ``tier`` 1..).
+
+    Rows are sorted by ``ranked_by[0]``; a row joins the tier of the row that leads it
+    unless it is significantly worse than that leader (:func:`_significantly_worse`, a
+    paired test over sequences), so differences that the sequences cannot resolve are
+    ties. Within a tier the rows are ordered by ``ranked_by[1:]`` (mean CLE, then size
+    error, by default), then name. A row that crashed on or lacks a sequence, or has no
+    value of ``ranked_by[0]``, starts a tier after the complete ones.
+    """
+    first, rest = ranked_by[0], ranked_by[1:]
+    incomplete = lambda e: e["n_ok"] < e["n_sequences"]  # noqa: E731
+    order = sorted(overall, key=lambda e: (incomplete(e), _sort_value(e, first),
+                                           *(_sort_value(e, c) for c in rest), e["tracker"]))
+    tiers: list[list[dict]] = []
+    for e in order:
+        lead = tiers[-1][0] if tiers else None
+        if (lead is None or incomplete(e) != incomplete(lead) or math.isinf(_sort_value(e, first))
+                or math.isinf(_sort_value(lead, first))
+                or _significantly_worse(lead["tracker"], e["tracker"], first, per_seq)):
+            tiers.append([e])
+        else:
+            tiers[-1].append(e)
+    out = []
+    for t, members in enumerate(tiers, 1):
+        members.sort(key=lambda e: (*(_sort_value(e, c) for c in rest), e["tracker"]))
+        for e in members:
+            e["tier"] = t
+        out += members
+    for i, e in enumerate(out, 1):
+        e["rank"] = i
+    return out
+
+
+def tiers_line(overall: list[dict]) -> str:
+    """The tiers of ranked ``overall`` rows in words, e.g. ``"Tiers: 1 = a, b; 2 = c."``."""
+    tiers: dict[int, list[str]] = {}
+    for e in overall:
+        tiers.setdefault(e.get("tier", e["rank"]), []).append(e["tracker"])
+    return "Tiers: " + "; ".join(f"{t} = {', '.join(n)}" for t, n in tiers.items()) + "."
 
 
 PROTOCOL = (
@@ -285,16 +359,7 @@ def build(results: list[dict], sequences: list[SequenceData], *, suite: str = "c
             entry[m] = _ci([r.get(m) for r in ok])
         overall.append(entry)
 
-    def key(e):
-        vals = []
-        for c in ranked_by:
-            m = e[c]["mean"] if e.get(c) and e[c].get("mean") is not None else None
-            vals.append(math.inf if m is None else (m if c in LOWER_IS_BETTER else -m))
-        return (e["n_ok"] < e["n_sequences"], *vals, e["tracker"])
-
-    overall.sort(key=key)
-    for i, e in enumerate(overall, 1):
-        e["rank"] = i
+    overall = rank_in_tiers(overall, per_seq, ranked_by)
 
     attributes = {}
     for attr, (title, _) in ATTRIBUTES.items():
@@ -333,7 +398,8 @@ def build(results: list[dict], sequences: list[SequenceData], *, suite: str = "c
     return jsonable({
         "suite": suite, "created_unix": time.time(), "truth": truth,
         "truth_label": TRUTH_LABELS.get(truth, truth), "boxes": boxes,
-        "ranking": ranking_rule(rank_by), "ranked_by": list(ranked_by), "protocol": PROTOCOL,
+        "ranking": ranking_rule(rank_by), "ranked_by": list(ranked_by), "tiers": tiers_line(overall),
+        "protocol": PROTOCOL,
         "rules": metrics.RULES, "absent_frame_rule": metrics.ABSENT_FRAME_RULE,
         "trackers": names, "sequences": seq_rows, "per_sequence": per_seq,
         "per_scenario": per_scn, "overall": overall, "attributes": attributes,
@@ -423,7 +489,7 @@ def to_markdown(board: dict) -> str:
            f" (`--truth body|deployed|imaged`); boxes compared {board['boxes']}; size error "
            "against the body W x H.", "", board["protocol"], "",
            "## Overall (mean over sequences, 95 % bootstrap CI)", "", _md_table(*overall_rows(board)),
-           "", board["ranking"], "", "## By scenario (mean over seeds, 95 % bootstrap CI)", "",
+           "", board["ranking"], "", board.get("tiers", ""), "", "## By scenario (mean over seeds, 95 % bootstrap CI)", "",
            _md_table(*scenario_rows(board)), "",
            *([f"*{oracle_note(board)}*", ""] if oracle_note(board) else []),
            "## By attribute (present scored frames pooled over sequences)", ""]
@@ -530,6 +596,8 @@ def print_table(board: dict, console=None, *, wide: bool = False) -> None:
                       None if wide else ("rank", "tracker", "seqs") + labels, width)
     console.print(f"Truth box: {board['truth_label']}.", markup=False, highlight=False, width=width)
     console.print(board["ranking"], markup=False, highlight=False, width=width)
+    if board.get("tiers"):
+        console.print(board["tiers"], markup=False, highlight=False, width=width)
     head, rows = scenario_rows(board)
     if wide:
         _print_rich_table(console, "By scenario (mean over seeds)", head, rows, 4, None, width)

@@ -266,3 +266,32 @@ def test_truth_choice_scores_and_initialises_with_that_box(drawn, tmp_path, cli)
     assert big["deployed"]["average_overlap"]["mean"] == pytest.approx(1.6 / 4)  # inside the 2 x 2 box
     r = cli("bench", "--sequence", store, "--trackers", "oracle", "--truth", "hull", "--out", tmp_path / "o")
     assert r.returncode == 2 and r.stderr.startswith("error: --truth")
+
+
+def _rows(table: dict) -> tuple[list[dict], list[dict]]:
+    """Overall and per-sequence rows of ``table`` ({tracker: [(P@2px, CLE), ...] per sequence})."""
+    per_seq, overall = [], []
+    for name, vals in table.items():
+        for i, (p, c) in enumerate(vals):
+            per_seq.append({"tracker": name, "sequence": f"s{i}", "status": "ok",
+                            "precision_2px": p, "cle_mean_px": c, "size_err_body_mm": None})
+        overall.append({"tracker": name, "n_ok": len(vals), "n_sequences": len(vals),
+                        "precision_2px": {"mean": float(np.mean([p for p, _ in vals]))},
+                        "cle_mean_px": {"mean": float(np.mean([c for _, c in vals]))},
+                        "size_err_body_mm": None})
+    return overall, per_seq
+
+
+def test_ranking_tiers_are_differences_beyond_chance():
+    # B is 0.025 below A on P@2px from one sequence of four: the paired bootstrap interval
+    # of the mean difference, [0, 0.1 x 3/4 ...], includes 0, a tie, broken by CLE (B's 0.5 px
+    # beats A's 2 px); C is below both on every sequence: a tier of its own, whatever its CLE.
+    overall, per_seq = _rows({"A": [(1.0, 2.0)] * 4, "B": [(1.0, 0.5)] * 3 + [(0.9, 0.5)],
+                              "C": [(0.5, 0.1)] * 4})
+    ranked = leaderboard.rank_in_tiers(overall, per_seq, leaderboard.DEFAULT_RANKING)
+    assert [(e["tracker"], e["tier"], e["rank"]) for e in ranked] == [("B", 1, 1), ("A", 1, 2), ("C", 2, 3)]
+    assert leaderboard.tiers_line(ranked) == "Tiers: 1 = B, A; 2 = C."
+    # one sequence: its difference is the interval, so any difference separates the tiers
+    overall, per_seq = _rows({"A": [(1.0, 2.0)], "B": [(0.9, 0.5)], "C": [(1.0, 1.0)]})
+    ranked = leaderboard.rank_in_tiers(overall, per_seq, leaderboard.DEFAULT_RANKING)
+    assert [(e["tracker"], e["tier"]) for e in ranked] == [("C", 1), ("A", 1), ("B", 2)]
