@@ -61,7 +61,7 @@ from pathlib import Path
 import numpy as np
 
 from . import flight
-from .pipeline import FrameSimulator, array_specs, preflight
+from .pipeline import FrameSimulator, array_specs, event_names, preflight
 from .range_gate import RangeGateServo, predicted_range
 from .progress import write_frames
 from .scenario import Scenario
@@ -259,7 +259,7 @@ def simulate_closed_loop(scn: Scenario, out, tracker, *, frames: int | None = No
     preflight(scn)
     n = scn.run.frames
     specs = closed_loop_specs(scn)
-    writer = SequenceWriter(out, specs, n, store_record(scn), resume=resume, force=force)
+    writer = SequenceWriter(out, specs, n, store_record(scn), resume=resume, force=force, events=event_names(scn))
     done = writer.done_frames()
     n_done = int(np.argmin(done)) if not done.all() else n
     # frames after the first missing or corrupt one (resume re-verifies) depend on it: all rerun, bit-exact

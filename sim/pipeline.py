@@ -69,6 +69,17 @@ def array_specs(scn: Scenario) -> list[ArraySpec]:
         + ([ArraySpec("gate_width_m", (), "f8", NAN)] if scn.detector.gate_mode == "tracker" else [])
 
 
+EVENT_ARRAYS = ("pulse", "row", "col", "tdc_bin")
+"""The raw event arrays of an events-mode frame (:class:`sim.detector.Events`), stored as
+``events/<frame>/<name>`` and covered by the chunk manifest (:mod:`sim.store`)."""
+
+
+def event_names(scn: Scenario) -> tuple[str, ...]:
+    """The raw event arrays each frame of ``scn`` stores: :data:`EVENT_ARRAYS` in events
+    mode (``detector.mode = "events"``), else none."""
+    return EVENT_ARRAYS if scn.detector.mode == "events" else ()
+
+
 FRAME_STREAM = 0x46524D45  # "FRME": spawn key of the per-frame detector streams
 RENDER_STREAM = 0x524E4452  # "RNDR": the renderer's per-frame sampler seeds
 OBJECT_STREAM = 0x4F424A53  # "OBJS": the flights of the scene's other objects
@@ -299,5 +310,5 @@ class FrameSimulator:
         events = None
         if out.events is not None:
             ev = out.events
-            events = {"pulse": ev.pulse, "row": ev.row, "col": ev.col, "tdc_bin": ev.tdc_bin}
+            events = {k: getattr(ev, k) for k in EVENT_ARRAYS}
         return data, events

@@ -157,11 +157,9 @@ class Sequence:
         return self._reader.read(name, i)
 
     def events(self, index: int) -> dict[str, np.ndarray] | None:
-        """Raw per-pulse events of frame ``index`` (events mode), else None."""
-        if "events" not in self._g or str(index) not in self._g["events"]:
-            return None
-        eg = self._g["events"][str(index)]
-        return {k: np.asarray(eg[k][...]) for k in eg.array_keys()}
+        """Raw per-pulse events of frame ``index`` (events mode: name -> (E,) array, each
+        verified against the chunk manifest before it is decoded), else None."""
+        return self._reader.events(int(index))
 
     def __getitem__(self, index: int) -> Frame:
         if not isinstance(index, (int, np.integer)):

@@ -58,7 +58,7 @@ def simulate(scn: Scenario, out, *, frames: int | None = None, seed: int | None 
     # 3-5 s of `python -X importtime -c "import sim.pipeline"` on the shared 2-core machine that
     # `import sim` (store readers, `gmapd inspect`, `gmapd scenes`) does not need
     from . import execution
-    from .pipeline import array_specs, preflight
+    from .pipeline import array_specs, event_names, preflight
 
     scn = with_run(scn, frames=frames, seed=seed)
     if workers is not None and workers < 1:
@@ -68,7 +68,8 @@ def simulate(scn: Scenario, out, *, frames: int | None = None, seed: int | None 
                          f"sim.closed_loop.simulate_closed_loop(scn, out, tracker) or benchmarks.simulate")
     preflight(scn)  # fail on bad targets/flights before anything is written
     record = store_record(scn)
-    writer = SequenceWriter(out, array_specs(scn), scn.run.frames, record, resume=resume, force=force)
+    writer = SequenceWriter(out, array_specs(scn), scn.run.frames, record, resume=resume, force=force,
+                            events=event_names(scn))
     todo = [int(i) for i in (~writer.done_frames()).nonzero()[0]]
     scenario_json = json.dumps(scn.model_dump(mode="json"))
     label = f"simulate {scn.name}"

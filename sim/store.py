@@ -7,7 +7,8 @@ Layout::
     DIR/checksum/...         (N, 32) uint8: SHA-256 of each finished frame's arrays
     DIR/chunk_sha256/...     (N, A, 32) uint8: SHA-256 of each frame's stored chunk bytes,
                              one row per array (record "chunk_manifest" names them)
-    DIR/events/<i>/...       per-frame sparse event arrays (events mode only)
+    DIR/events/<i>/<k>/...   frame i's raw event arrays (events mode only), one chunk
+                             each; in the chunk manifest as "events/<k>"
     DIR/.gmapd               marker: gmapd wrote this (sim.safe_output)
     DIR/.gmapd.lock          the writer's flock (one writer at a time)
 
@@ -24,7 +25,17 @@ manifest (format 2) hashes the stored bytes: every reader (:class:`StoreReader`,
 :mod:`sim.sequence`, ``inspect``, ``--resume``) checks a chunk against it before the
 chunk is decompressed, so a corrupt, truncated, swapped or missing chunk is an error
 naming the store, frame and array, never silent data or a crash in a decoder.
-``--resume`` re-verifies the finished frames and writes the bad ones again.
+``--resume`` re-verifies the finished frames and writes the bad ones again. An events
+array (its length differs frame to frame, so it is an array of its own) has one
+manifest entry, ``events/<k>``: the SHA-256 of its ``zarr.json`` bytes followed by its
+chunk's bytes, so its shape, dtype and codecs are verified with its data, and it is
+decoded from the verified metadata alone.
+
+Format 1 (before the chunk manifest) is refused by every reader (:class:`StoreReader`):
+its checksums hash decoded arrays, so a chunk could only be checked after a decoder had
+run on it -- the crash the manifest exists to prevent. Such a store is re-simulated
+(``gmapd simulate SCENE --out DIR --force``; the same scenario and seed give the same
+frames); nothing in it is deleted until then.
 
 Safety of the output (:mod:`sim.safe_output`): ``force`` replaces only a gmapd store,
 written beside it and swapped in when complete; one writer per store (a lock the kernel
@@ -276,6 +287,8 @@ KIND = "sequence-store"
 """The :mod:`sim.safe_output` marker kind of a store."""
 
 CHUNK_MANIFEST = "chunk_sha256"
+EVENTS = "events"
+"""The group of the per-frame event arrays: ``events/<frame>/<name>``."""
 """(N, A, 32) uint8 array: SHA-256 of each frame's stored chunk bytes, one row per array
 in the order of the record's ``chunk_manifest`` (format 2). Readers check it before they
 decompress anything."""
@@ -308,6 +321,9 @@ class SequenceWriter:
     force : replace the gmapd store at ``path`` (only a store, see
         :mod:`sim.safe_output`): the new one is written beside it and swapped in by
         :meth:`finish`, so the old one stays whole until then.
+    events : names of the raw event arrays every frame carries (events mode, e.g.
+        ``("pulse", "row", "col", "tdc_bin")``; empty: none). They go into the chunk
+        manifest as ``events/<name>``, and :meth:`write_frame` requires exactly these.
 
     The writer holds the store's lock (:class:`sim.safe_output.WriterLock`) until
     :meth:`finish` or :meth:`close`.
@@ -322,8 +338,11 @@ class SequenceWriter:
     """
 
     def __init__(self, path, specs: list[ArraySpec], n_frames: int, record: dict, *,
-                 resume: bool = False, force: bool = False):
+                 resume: bool = False, force: bool = False, events=()):
         self.path = Path(path)
+        self.events = tuple(sorted(events))
+        self.manifest_names = sorted(s.name for s in specs) + [f"{EVENTS}/{k}" for k in self.events]
+        """The arrays of the chunk manifest, in its order (the record's ``chunk_manifest``)."""
         self.dir = self.path  # where frames go (the pending replacement with force)
         self.specs = {s.name: s for s in specs}
         self.n_frames = int(n_frames)
@@ -400,7 +419,7 @@ class SequenceWriter:
                                     dtype=s.dtype, fill_value=s.fill, compressors=_compressor(s))
         self.group.create_array("checksum", shape=(self.n_frames, 32), chunks=(1, 32), dtype="u1", fill_value=0,
                                 compressors=None)
-        names = sorted(self.specs)
+        names = self.manifest_names
         self.group.create_array(CHUNK_MANIFEST, shape=(self.n_frames, len(names), 32), chunks=(1, len(names), 32),
                                 dtype="u1", fill_value=0, compressors=None)
         meta = {"format": FORMAT, "format_version": FORMAT_VERSION, "status": "partial",
@@ -418,9 +437,12 @@ class SequenceWriter:
             raise StoreError(f"{self.path}: the store's record is unreadable; use --force to start it again") from None
         if old.get("fingerprint") != record.get("fingerprint"):
             raise StoreError(f"{self.path}: was made from a different scenario, seed or frame count; use --force to overwrite it")
-        if CHUNK_MANIFEST not in self.group or old.get("chunk_manifest") != sorted(self.specs):
+        if CHUNK_MANIFEST not in self.group:
             raise StoreError(f"{self.path}: store format {old.get('format_version', 1)} has no chunk manifest "
                              f"(made by an older gmapd); use --force to simulate it again")
+        if old.get("chunk_manifest") != self.manifest_names:
+            raise StoreError(f"{self.path}: its chunk manifest covers {old.get('chunk_manifest')}, not "
+                             f"{self.manifest_names} (made by an older gmapd); use --force to simulate it again")
         for tmp in directory.rglob("*.partial"):  # zarr's temporary chunk files of a killed run
             tmp.unlink(missing_ok=True)
         self._open_arrays()
@@ -514,8 +536,8 @@ class SequenceWriter:
         store = self.group.store
         items = [(store, self._chunk_key(name, index), buf.from_bytes(b)) for name, b in enc.chunks.items()]
         _set_all(items)
-        self._write_events(index, enc.events)
-        row = b"".join(hashlib.sha256(enc.chunks[name]).digest() for name in sorted(self.specs))
+        ev_rows = self._write_events(index, enc.events)
+        row = b"".join(hashlib.sha256(enc.chunks[name]).digest() for name in sorted(self.specs)) + ev_rows
         _set_all([(store, self._chunk_key(CHUNK_MANIFEST, index), buf.from_bytes(row))])
         key = self._chunk_key("checksum", index)
         _set_all([(store, key, buf.from_bytes(enc.digest))])  # last: marks the frame finished
@@ -527,22 +549,36 @@ class SequenceWriter:
         return f"{a.path}/{a.metadata.encode_chunk_key(coords)}" if a.path else a.metadata.encode_chunk_key(coords)
 
     def _finish_frame(self, index: int, arrays: dict[str, np.ndarray], events) -> bytes:
-        self._write_events(index, events)
+        ev_rows = self._write_events(index, events)
         row = b"".join(hashlib.sha256((self.dir / self._chunk_key(name, index)).read_bytes()).digest()
-                       for name in sorted(self.specs))
-        self._chunk_manifest[index] = np.frombuffer(row, dtype="u1").reshape(len(self.specs), 32)
+                       for name in sorted(self.specs)) + ev_rows
+        self._chunk_manifest[index] = np.frombuffer(row, dtype="u1").reshape(len(self.manifest_names), 32)
         digest = frame_checksum(arrays, events)
         self._checksum[index] = np.frombuffer(digest, dtype="u1")
         return digest
 
-    def _write_events(self, index: int, events) -> None:
-        if events is not None:
-            eg = self.group.require_group(f"events/{index}")
-            for k, v in events.items():
-                v = np.ascontiguousarray(v)
-                arr = eg.create_array(k, shape=v.shape, chunks=(max(1, v.shape[0]),) + v.shape[1:] if v.ndim else (), dtype=v.dtype, overwrite=True)
-                if v.size:
-                    arr[...] = v
+    def _write_events(self, index: int, events) -> bytes:
+        """Write frame ``index``'s event arrays (one chunk each, always stored: an
+        all-zero one too) and return their manifest entries, in :attr:`manifest_names`
+        order: SHA-256 of each array's ``zarr.json`` bytes, then its chunk's bytes (none
+        for an empty array), as written to disk."""
+        names = sorted(events) if events is not None else []
+        if names != list(self.events):
+            raise ValueError(f"events: frame {index} has event arrays {names}, the store expects {list(self.events)}")
+        if not names:
+            return b""
+        eg = self.group.require_group(f"{EVENTS}/{index}")
+        rows = []
+        for k in names:
+            v = np.ascontiguousarray(events[k])
+            if v.ndim != 1:
+                raise ValueError(f"events[{k!r}]: must be 1-D, got shape {v.shape}")
+            arr = eg.create_array(k, shape=v.shape, chunks=(max(1, v.shape[0]),), dtype=v.dtype, overwrite=True,
+                                  config={"write_empty_chunks": True})
+            if v.size:
+                arr[...] = v
+            rows.append(_events_entry(self.dir / EVENTS / str(index) / k))
+        return b"".join(rows)
 
     def finish(self) -> None:
         """Mark the store complete (only when every frame is written), put a ``force``
@@ -599,6 +635,60 @@ def _read_file(path: str) -> bytes:
         return f.read()
 
 
+def _events_chunk_path(directory: Path, meta: dict) -> Path:
+    """The one chunk file of a 1-D events array (zarr v3 ``default`` chunk keys)."""
+    enc = meta.get("chunk_key_encoding") or {}
+    if enc.get("name") != "default":
+        raise ValueError(f"chunk_key_encoding {enc.get('name')!r} not supported")
+    sep = (enc.get("configuration") or {}).get("separator", "/")
+    return directory / f"c{sep}0"
+
+
+def _read_events_array(directory: Path) -> tuple[bytes, bytes | None]:
+    """(the ``zarr.json`` bytes, the chunk's bytes or None when no chunk file) of the
+    events array in ``directory``; OSError / ValueError when its metadata is unreadable."""
+    meta_b = _read_file(str(directory / "zarr.json"))
+    meta = json.loads(meta_b)
+    try:
+        chunk = _read_file(str(_events_chunk_path(directory, meta)))
+    except FileNotFoundError:
+        chunk = None
+    return meta_b, chunk
+
+
+def _events_digest(meta_b: bytes, chunk: bytes | None) -> bytes:
+    """Manifest entry of an events array: SHA-256 over the SHA-256 of its ``zarr.json``
+    and that of its chunk (b"" when it has none)."""
+    return hashlib.sha256(hashlib.sha256(meta_b).digest() + hashlib.sha256(chunk or b"").digest()).digest()
+
+
+def _events_entry(directory: Path) -> bytes:
+    """The manifest entry of the events array in ``directory``, from its files on disk."""
+    return _events_digest(*_read_events_array(directory))
+
+
+def _decode_chunk(b: bytes, chain, shape: tuple[int, ...], dtype: np.dtype, out: np.ndarray) -> str | None:
+    """Decode a (verified) chunk ``b`` through ``chain`` (:func:`_codec_chain`) into
+    ``out`` (shape ``shape``, dtype ``dtype``); the problem, or None when it decoded."""
+    endian, codecs = chain
+    if endian is not None and dtype.itemsize > 1:
+        dt = dtype.newbyteorder("<" if endian == "little" else ">")
+    else:
+        dt = dtype
+    for c in reversed(codecs[1:]):
+        b = c.decode(b)
+    if dt == dtype and codecs and out.flags.c_contiguous:
+        codecs[0].decode(b, out=out)
+        return None
+    if codecs:
+        b = codecs[0].decode(b)
+    n = out.nbytes
+    if len(b) != n:
+        return f"decoded {len(b)} bytes, expected {n}"
+    out[...] = np.frombuffer(b, dt).reshape(shape)
+    return None
+
+
 class StoreReader:
     """Verified reads of a store's per-frame arrays.
 
@@ -609,8 +699,15 @@ class StoreReader:
     frame can crash the process inside c-blosc). Verified bytes are decoded with the
     numcodecs codecs zarr uses (:func:`_codec_chain`), straight into the output array.
 
-    A store of format 1 (no chunk manifest) is verified frame by frame after decoding,
-    against the frame checksum (:func:`frame_checksum`).
+    The raw events of a frame (events mode, :meth:`events`) are verified the same way:
+    each array's manifest entry covers its metadata and its chunk (see the module
+    docstring), checked before anything is parsed or decoded.
+
+    Raises
+    ------
+    StoreError
+        The store is of format 1 (no chunk manifest): its chunks cannot be checked
+        before they are decoded, so it is refused (re-simulate it with ``--force``).
     """
 
     def __init__(self, path, group=None):
@@ -620,7 +717,13 @@ class StoreReader:
         meta = g.attrs["gmapd"]
         self.n_frames = int(meta["n_frames"])
         self.names = [k for k in array_names(g) if k not in ("checksum", CHUNK_MANIFEST)]
-        self._manifest_names = meta.get("chunk_manifest") if CHUNK_MANIFEST in g else None
+        if CHUNK_MANIFEST not in g or not meta.get("chunk_manifest"):
+            raise StoreError(f"{self.path}: store format {meta.get('format_version', 1)} has no chunk manifest "
+                             f"(made by an older gmapd), so its chunks cannot be verified before they are decoded; "
+                             f"simulate it again with `gmapd simulate SCENE --out {self.path} --force`")
+        self._manifest_names = list(meta["chunk_manifest"])
+        self.event_names = [k.split("/", 1)[1] for k in self._manifest_names if k.startswith(EVENTS + "/")]
+        """Names of the raw event arrays each frame holds (events mode; empty otherwise)."""
         self._meta = {}
         for k in self.names:
             a = g[k]
@@ -628,12 +731,6 @@ class StoreReader:
             self._meta[k] = (a, tuple(a.shape[1:]), np.dtype(a.dtype), chain)
         self._rows = self._sums = None
         self._templates: dict[str, str] = {}
-        self._v1_ok: set[int] = set()
-
-    @property
-    def verified_by_chunk(self) -> bool:
-        """True for format 2 (chunk manifest): hash before decompressing."""
-        return self._manifest_names is not None
 
     def _key(self, a, i: int) -> str:
         """The chunk file of frame ``i`` of array ``a`` (a template made once per array:
@@ -683,12 +780,15 @@ class StoreReader:
         return StoreError(f"{self.path}: frame {i}, array {name!r}: {problem}; "
                           f"re-render it with `gmapd simulate ... --out {self.path} --resume`")
 
-    def chunk_problem(self, name: str, i: int) -> tuple[str | None, bytes | None]:
-        """(problem or None, the chunk's verified bytes or None), hashing only."""
-        a = self._meta[name][0]
+    def chunk_problem(self, name: str, i: int):
+        """(problem or None, the chunk's verified bytes or None), hashing only. For an
+        events array (``events/<k>``) the verified bytes are (``zarr.json``, chunk or None)."""
         rows = self._manifest_rows()
         if not self._has_row[i]:
             return "no manifest entry (frame not written, or its manifest chunk is missing or damaged)", None
+        if name.startswith(EVENTS + "/"):
+            return self._events_problem(name, i, rows[i, self._column[name]].tobytes())
+        a = self._meta[name][0]
         try:
             b = _read_file(self._key(a, i))
         except FileNotFoundError:
@@ -699,24 +799,51 @@ class StoreReader:
             return "chunk does not match its SHA-256 in the manifest (corrupt, truncated or replaced)", None
         return None, b
 
+    def _events_problem(self, name: str, i: int, want: bytes):
+        d = self.path / EVENTS / str(i) / name.split("/", 1)[1]
+        try:
+            meta_b, chunk = _read_events_array(d)
+        except FileNotFoundError:
+            return "events array missing (no zarr.json)", None
+        except (OSError, ValueError) as exc:
+            return f"events array unreadable: {getattr(exc, 'strerror', None) or exc}", None
+        if _events_digest(meta_b, chunk) != want:
+            if chunk is None:
+                return "chunk file missing", None
+            return "events array does not match its SHA-256 in the manifest (corrupt, truncated or replaced)", None
+        return None, (meta_b, chunk)
+
     def _decode(self, name: str, i: int, b: bytes, out: np.ndarray) -> None:
         _, shape, dtype, chain = self._meta[name]
-        endian, codecs = chain
-        if endian is not None and dtype.itemsize > 1:
-            dt = dtype.newbyteorder("<" if endian == "little" else ">")
-        else:
-            dt = dtype
-        for c in reversed(codecs[1:]):
-            b = c.decode(b)
-        if dt == dtype and codecs and out.flags.c_contiguous:
-            codecs[0].decode(b, out=out)
-            return
-        if codecs:
-            b = codecs[0].decode(b)
-        n = out.nbytes
-        if len(b) != n:
-            raise self._fail(i, name, f"decoded {len(b)} bytes, expected {n}")
-        out[...] = np.frombuffer(b, dt).reshape(shape)
+        problem = _decode_chunk(b, chain, shape, dtype, out)
+        if problem:
+            raise self._fail(i, name, problem)
+
+    def events(self, i: int) -> dict[str, np.ndarray] | None:
+        """The raw event arrays of frame ``i`` (name -> (E,) array), verified (metadata
+        and chunk hashed against the manifest before either is parsed or decoded); None
+        when the store has no events (not events mode)."""
+        if not self.event_names:
+            return None
+        out = {}
+        for k in self.event_names:
+            name = f"{EVENTS}/{k}"
+            problem, verified = self.chunk_problem(name, i)
+            if problem:
+                raise self._fail(i, name, problem)
+            meta_b, chunk = verified
+            meta = json.loads(meta_b)
+            shape, dtype = tuple(meta["shape"]), np.dtype(meta["data_type"])
+            a = np.empty(shape, dtype)
+            if a.size:
+                chain = _codec_chain(meta.get("codecs") or [])
+                if chain is None or chunk is None or tuple(meta["chunk_grid"]["configuration"]["chunk_shape"]) != shape:
+                    raise self._fail(i, name, "events array layout not supported (one chunk, bytes/zstd/blosc codecs)")
+                problem = _decode_chunk(chunk, chain, shape, dtype, a)
+                if problem:
+                    raise self._fail(i, name, problem)
+            out[k] = a
+        return out
 
     def read(self, name: str, i: int, out: np.ndarray | None = None) -> np.ndarray:
         """Array ``name`` of frame ``i`` (shape excluding the frame axis), verified."""
@@ -725,10 +852,8 @@ class StoreReader:
         _, shape, dtype, chain = self._meta[name]
         if out is None:
             out = np.empty(shape, dtype)
-        if not self.verified_by_chunk or chain is None or name not in self._manifest_names:
-            self._verify_v1(i)
-            out[...] = np.asarray(self._meta[name][0][i])
-            return out
+        if chain is None or name not in self._manifest_names:
+            raise self._fail(i, name, "not covered by the chunk manifest, or codecs this reader cannot verify")
         problem, b = self.chunk_problem(name, i)
         if problem:
             raise self._fail(i, name, problem)
@@ -753,38 +878,17 @@ class StoreReader:
                     self.read(name, i, out=a[i:i + 1].reshape(a.shape[1:]))  # a view, also for scalars
         return out
 
-    def _verify_v1(self, i: int) -> None:
-        if i in self._v1_ok:
-            return
-        problems = self.frame_problems(i)
-        if problems:
-            raise StoreError(f"{self.path}: frame {i}: {problems[0]}; re-render it with `gmapd simulate ... --resume`")
-        self._v1_ok.add(i)
-
     def frame_problems(self, i: int) -> list[str]:
-        """What is wrong with frame ``i`` (empty: intact). Format 2: chunk hashes only,
-        nothing is decompressed; format 1: decoded and compared with the frame checksum."""
-        if self.verified_by_chunk:
-            if not self._checksums()[i].any():
-                return ["not written"]
-            return [f"array {k!r}: {p}" for k in self._manifest_names if (p := self.chunk_problem(k, i)[0])]
-        sums = np.asarray(self._g["checksum"][i])
-        if not sums.any():
+        """What is wrong with frame ``i`` (empty: intact): chunk hashes only (events
+        arrays included), nothing is decompressed."""
+        if not self._checksums()[i].any():
             return ["not written"]
-        try:
-            data = {k: np.asarray(self._meta[k][0][i]) for k in self.names}
-            events = None
-            if "events" in self._g and str(i) in self._g["events"]:
-                eg = self._g["events"][str(i)]
-                events = {k: np.asarray(eg[k][...]) for k in eg.array_keys()}
-        except Exception as exc:  # unreadable chunk
-            return [f"unreadable: {type(exc).__name__}: {exc}"]
-        return [] if frame_checksum(data, events) == sums.tobytes() else ["checksum mismatch"]
+        return [f"array {k!r}: {p}" for k in self._manifest_names if (p := self.chunk_problem(k, i)[0])]
 
 
 def verify(path) -> list[tuple[int, str]]:
-    """Check every frame against the manifest (format 2: each chunk's SHA-256, nothing
-    decompressed; format 1: decoded arrays against the frame checksum).
+    """Check every frame against the chunk manifest (each chunk's SHA-256, nothing
+    decompressed; a format-1 store raises :class:`StoreError`, see :class:`StoreReader`).
 
     Returns
     -------
