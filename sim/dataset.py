@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import json
 import math
-import shutil
 import tomllib
 from pathlib import Path
 
@@ -33,7 +32,8 @@ import numpy as np
 
 from . import catalog, execution
 from .closed_loop import simulate_closed_loop
-from .safe_output import check_replaceable, write_marker
+from .safe_output import (OutputError, WriterLock, check_replaceable, is_empty_dir, marker_kind, pending_path,
+                          remove_stale, swap_dirs, write_marker)
 from .scenario import Scenario, ScenarioError, with_overrides
 from .simulate import simulate
 from .store import StoreError, read_meta
@@ -127,6 +127,12 @@ def make_dataset(spec_path, out, *, loop_tracker=None, workers: int | None = Non
     Finished sequences are kept on ``resume``; a partial one is resumed. Without
     ``resume`` or ``force`` an existing ``out`` is an error.
 
+    ``force`` replaces only a dataset gmapd wrote (its ``.gmapd`` marker,
+    :mod:`sim.safe_output`), and atomically: the new dataset is written beside it
+    (``PARENT/.NAME.gmapd-new``) and swapped in once its card is written, so a run killed
+    on the way leaves the old dataset whole; ``resume`` then finishes that replacement.
+    One writer per dataset (a lock the kernel drops when the process dies).
+
     Parameters
     ----------
     loop_tracker : callable (Scenario) -> tracker
@@ -142,6 +148,9 @@ def make_dataset(spec_path, out, *, loop_tracker=None, workers: int | None = Non
         ``workers`` or ``scheduler`` with a ``[servo]`` (closed-loop) scene among the
         drawn sequences, or such a scene and no ``loop_tracker``, before anything is
         written (such a sequence runs in-process).
+    sim.safe_output.OutputError
+        ``out`` exists and is not a dataset of gmapd (``force``, ``resume``), or another
+        process is writing it; nothing is touched then.
     """
     spec = load_spec(spec_path)
     drawn = draw(spec)  # validates every scenario before anything is written
@@ -158,13 +167,50 @@ def make_dataset(spec_path, out, *, loop_tracker=None, workers: int | None = Non
                              f"scene needs its in-loop tracker (loop_tracker)")
         trackers[name] = loop_tracker(scn)
     out = Path(out)
-    if out.exists() and any(out.iterdir()) and not (resume or force):
+    locks: list[WriterLock] = []
+    try:
+        target = _open_target(out, locks, resume=resume, force=force)
+        card = _write(spec, drawn, trackers, target, workers=workers, scheduler=scheduler, progress=progress)
+        if target != out:  # a --force replacement, complete: put it in place (the old one goes)
+            swap_dirs(target, out)
+    finally:
+        for lock in locks:
+            lock.release()
+    return card
+
+
+def _open_target(out: Path, locks: list, *, resume: bool, force: bool) -> Path:
+    """Where the dataset is written: ``out`` itself, or beside it
+    (:func:`sim.safe_output.pending_path`) when ``force`` replaces an existing dataset or
+    ``resume`` continues such a replacement. The locks of ``out`` and of that directory
+    are appended to ``locks``, held. Refuses (OutputError) anything at ``out`` that is
+    not a dataset of gmapd, before anything is written."""
+    if force or resume:
+        check_replaceable(out, "dataset")  # a file, a user's folder, a store: refused, untouched
+    occupied = out.exists() and not is_empty_dir(out)
+    pend = pending_path(out)
+    if occupied and not (resume or force):
         raise StoreError(f"{out}: already exists; pass --resume to continue it or --force to overwrite it")
-    if force and out.exists():
-        check_replaceable(out, "dataset")  # only a dataset gmapd wrote (its marker), never a user's folder
-        shutil.rmtree(out)
-    out.mkdir(parents=True, exist_ok=True)
-    write_marker(out, "dataset")
+    if occupied:
+        locks.append(WriterLock(out).acquire())  # one writer: a second one stops here, naming the first
+    if force and occupied:
+        remove_stale(pend, "dataset")  # a replacement left by an earlier killed --force: ours, start again
+        target = pend
+    elif resume and occupied and marker_kind(pend) == "dataset":
+        target = pend  # an interrupted --force replacement: finish it
+    else:
+        target = out
+    target.mkdir(parents=True, exist_ok=True)
+    if target != out or not occupied:
+        locks.append(WriterLock(target).acquire())
+    if not is_empty_dir(target) and marker_kind(target) != "dataset":  # made meanwhile by another process
+        raise OutputError(f"--out: {target} is not a dataset of gmapd; refusing to write into it")
+    write_marker(target, "dataset")
+    return target
+
+
+def _write(spec: dict, drawn, trackers: dict, out: Path, *, workers, scheduler, progress: bool) -> dict:
+    """Simulate (or resume) every drawn sequence into ``out``, then write the card."""
     entries = []
     with execution.dask_client(workers=workers, scheduler=scheduler) as client:
         for name, values, scn in drawn:
@@ -191,10 +237,10 @@ def make_dataset(spec_path, out, *, loop_tracker=None, workers: int | None = Non
                             "problems": len(info["problems"])})
     card = {"name": spec["name"], "description": spec.get("description", ""), "spec": spec,
             "sequences": entries}
-    tmp = out / "dataset.json.tmp"
-    tmp.write_text(json.dumps(card, indent=1, default=str))
-    tmp.replace(out / "dataset.json")
-    (out / "dataset.md").write_text(render_card(card))
+    for fname, text in (("dataset.json", json.dumps(card, indent=1, default=str)), ("dataset.md", render_card(card))):
+        tmp = out / f"{fname}.tmp"
+        tmp.write_text(text)
+        tmp.replace(out / fname)
     return card
 
 

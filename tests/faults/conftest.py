@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.faults.helpers import TINY, gmapd
+from tests.faults.helpers import TINY, TINY_EVENTS, gmapd
 
 
 @pytest.fixture(scope="session")
@@ -15,6 +15,15 @@ def intact(tmp_path_factory) -> Path:
     """A complete, uninterrupted store of the tiny scene (read-only: copy it to change it)."""
     out = tmp_path_factory.mktemp("intact") / "tiny"
     res = gmapd("simulate", TINY, "--out", out, "--quiet")
+    assert res.returncode == 0, res.stderr
+    return out
+
+
+@pytest.fixture(scope="session")
+def intact_events(tmp_path_factory) -> Path:
+    """A complete store of the tiny scene in events mode (read-only: copy it to change it)."""
+    out = tmp_path_factory.mktemp("intact_events") / "tiny_events"
+    res = gmapd("simulate", TINY_EVENTS, "--out", out, "--quiet")
     assert res.returncode == 0, res.stderr
     return out
 

@@ -13,6 +13,7 @@ from pathlib import Path
 from tests.conftest import run_cli
 
 TINY = Path(__file__).resolve().parent / "tiny.toml"
+TINY_EVENTS = TINY.with_name("tiny_events.toml")  # the tiny scene in events mode
 FRAMES = 6  # the tiny scene's run.frames
 
 
