@@ -116,3 +116,35 @@ def test_resume_on_a_complete_intact_store_writes_nothing(intact, copy_of):
     assert res.returncode == 0, res.stderr
     assert res.stdout.strip() == f"store complete: {FRAMES} frames verified, nothing to do"
     assert stat_snapshot(s) == before
+
+
+def _as_format_1(store):
+    """Turn a store into one of format 1 (before the chunk manifest and the marker)."""
+    import shutil
+
+    shutil.rmtree(store / "chunk_sha256")
+    (store / ".gmapd").unlink()
+    root = json.loads((store / "zarr.json").read_text())
+    rec = root["attributes"]["gmapd"]
+    rec["format_version"] = 1
+    del rec["chunk_manifest"]
+    (store / "zarr.json").write_text(json.dumps(root))
+
+
+def test_format_1_store_is_refused_by_readers_and_replaced_by_force(intact, copy_of, tmp_path):
+    """Format 1 has no chunk manifest: its chunks cannot be checked before a decoder runs,
+    so every reader refuses it (exit 2, one line naming the store, its format and the
+    fix) and leaves it as it is; --resume refuses too; --force re-simulates it."""
+    s = copy_of(intact)
+    _as_format_1(s)
+    before = stat_snapshot(s)
+    for res in (gmapd("inspect", s, "--quiet"),
+                gmapd("track", s, "--tracker", "oracle", "--out", tmp_path / "r.json")):
+        one_error_line(res, str(s), "store format 1 has no chunk manifest", "cannot be verified before", "--force")
+    assert not (tmp_path / "r.json").exists()
+    res = gmapd("simulate", TINY, "--out", s, "--resume", "--quiet")
+    one_error_line(res, str(s), "store format 1 has no chunk manifest", "--force")
+    assert stat_snapshot(s) == before  # refused, untouched
+    res = gmapd("simulate", TINY, "--out", s, "--force", "--quiet")
+    assert res.returncode == 0, res.stderr
+    assert snapshot(s) == snapshot(intact)
