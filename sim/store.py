@@ -689,6 +689,10 @@ def _decode_chunk(b: bytes, chain, shape: tuple[int, ...], dtype: np.dtype, out:
     return None
 
 
+_UNCOVERED_EVENTS = ("events not in the chunk manifest (written by an older gmapd), so they cannot be verified "
+                     "before they are decoded; simulate the store again with --force")
+
+
 class StoreReader:
     """Verified reads of a store's per-frame arrays.
 
@@ -724,6 +728,7 @@ class StoreReader:
         self._manifest_names = list(meta["chunk_manifest"])
         self.event_names = [k.split("/", 1)[1] for k in self._manifest_names if k.startswith(EVENTS + "/")]
         """Names of the raw event arrays each frame holds (events mode; empty otherwise)."""
+        self._unverifiable_events = not self.event_names and (self.path / EVENTS).is_dir()
         self._meta = {}
         for k in self.names:
             a = g[k]
@@ -824,6 +829,8 @@ class StoreReader:
         and chunk hashed against the manifest before either is parsed or decoded); None
         when the store has no events (not events mode)."""
         if not self.event_names:
+            if self._unverifiable_events and (self.path / EVENTS / str(i)).exists():
+                raise StoreError(f"{self.path}: frame {i}, array {EVENTS!r}: {_UNCOVERED_EVENTS}")
             return None
         out = {}
         for k in self.event_names:
@@ -883,7 +890,10 @@ class StoreReader:
         arrays included), nothing is decompressed."""
         if not self._checksums()[i].any():
             return ["not written"]
-        return [f"array {k!r}: {p}" for k in self._manifest_names if (p := self.chunk_problem(k, i)[0])]
+        out = [f"array {k!r}: {p}" for k in self._manifest_names if (p := self.chunk_problem(k, i)[0])]
+        if self._unverifiable_events and (self.path / EVENTS / str(i)).exists():
+            out.append(f"array {EVENTS!r}: {_UNCOVERED_EVENTS}")
+        return out
 
 
 def verify(path) -> list[tuple[int, str]]:

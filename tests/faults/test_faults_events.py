@@ -91,3 +91,37 @@ def test_resume_rerenders_damaged_events_bit_exact(intact_events, copy_of):
     assert "wrote 1 frames" in res.stdout, res.stdout
     assert snapshot(s) == snapshot(intact_events)
     assert gmapd("inspect", s, "--quiet").returncode == 0
+
+
+def _drop_events_from_manifest(store) -> None:
+    """Make the store one written before events were in the manifest (format 2, events
+    on disk, manifest rows of the other arrays only)."""
+    root = json.loads((store / "zarr.json").read_text())
+    rec = root["attributes"]["gmapd"]
+    keep = [j for j, k in enumerate(rec["chunk_manifest"]) if not k.startswith("events/")]
+    rec["chunk_manifest"] = [rec["chunk_manifest"][j] for j in keep]
+    (store / "zarr.json").write_text(json.dumps(root))
+    meta_p = store / "chunk_sha256" / "zarr.json"
+    meta = json.loads(meta_p.read_text())
+    meta["shape"][1] = meta["chunk_grid"]["configuration"]["chunk_shape"][1] = len(keep)
+    meta_p.write_text(json.dumps(meta))
+    for i in range(FRAMES):
+        c = store / "chunk_sha256" / "c" / str(i) / "0" / "0"
+        c.write_bytes(np.frombuffer(c.read_bytes(), np.uint8).reshape(-1, 32)[keep].tobytes())
+
+
+def test_events_outside_the_manifest_are_refused_not_read(intact_events, copy_of, tmp_path):
+    """A store whose events the manifest does not cover (an older gmapd's): ``inspect``
+    says so (exit 2, naming the store, a frame and 'events'), the reader refuses them
+    (never returns unverified events, nor None as if there were none), the other arrays
+    still read, and --resume refuses rather than mixing layouts."""
+    s = copy_of(intact_events)
+    _drop_events_from_manifest(s)
+    res = gmapd("inspect", s, "--quiet")
+    one_error_line(res, str(s), "frame 0, array 'events'", "not in the chunk manifest", "--force")
+    seq = open_sequence(s)
+    with pytest.raises(StoreError, match="array 'events': events not in the chunk manifest"):
+        seq.events(1)
+    assert seq[1].intensity.shape == (8, 8)
+    res = gmapd("simulate", TINY_EVENTS, "--out", s, "--resume", "--quiet")
+    one_error_line(res, str(s), "chunk manifest covers", "--force")
