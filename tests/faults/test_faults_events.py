@@ -6,6 +6,7 @@ bit-exact."""
 from __future__ import annotations
 
 import json
+import signal
 
 import numpy as np
 import pytest
@@ -14,7 +15,8 @@ import zarr
 from sim.sequence import open_sequence
 from sim.store import StoreError
 
-from tests.faults.helpers import TINY_EVENTS, FRAMES, gmapd, one_error_line, snapshot, truncate
+from tests.faults.helpers import (FRAMES, TINY_EVENTS, gmapd, gmapd_popen, kill_after, one_error_line, snapshot,
+                                  truncate)
 
 BAD = 2  # the damaged frame
 
@@ -125,3 +127,17 @@ def test_events_outside_the_manifest_are_refused_not_read(intact_events, copy_of
     assert seq[1].intensity.shape == (8, 8)
     res = gmapd("simulate", TINY_EVENTS, "--out", s, "--resume", "--quiet")
     one_error_line(res, str(s), "chunk manifest covers", "--force")
+
+
+def test_killed_events_run_resumes_bit_exact(intact_events, tmp_path):
+    """kill -9 at a (fixed-seed) random frame of an events-mode run, --resume: the bytes of
+    the uninterrupted run, events and manifest included."""
+    out = tmp_path / "s"
+    k = int(np.random.default_rng(7).integers(1, FRAMES - 1))
+    p = gmapd_popen("simulate", TINY_EVENTS, "--out", out, "--quiet")
+    done = kill_after(p, out, k, signal.SIGKILL)
+    assert p.returncode == -signal.SIGKILL and done < FRAMES, (p.returncode, done)
+    res = gmapd("simulate", TINY_EVENTS, "--out", out, "--resume", "--quiet")
+    assert res.returncode == 0, res.stderr
+    assert f"wrote {FRAMES - done} frames" in res.stdout, (done, res.stdout)
+    assert snapshot(out) == snapshot(intact_events)
