@@ -27,9 +27,9 @@ chunk is decompressed, so a corrupt, truncated, swapped or missing chunk is an e
 naming the store, frame and array, never silent data or a crash in a decoder.
 ``--resume`` re-verifies the finished frames and writes the bad ones again. An events
 array (its length differs frame to frame, so it is an array of its own) has one
-manifest entry, ``events/<k>``: the SHA-256 of its ``zarr.json`` bytes followed by its
-chunk's bytes, so its shape, dtype and codecs are verified with its data, and it is
-decoded from the verified metadata alone.
+manifest entry, ``events/<k>``: the SHA-256 over the SHA-256 of its ``zarr.json`` and
+that of its chunk (:func:`_events_digest`), so its shape, dtype and codecs are verified
+with its data, and it is decoded from the verified metadata alone.
 
 Format 1 (before the chunk manifest) is refused by every reader (:class:`StoreReader`):
 its checksums hash decoded arrays, so a chunk could only be checked after a decoder had
@@ -287,11 +287,12 @@ KIND = "sequence-store"
 """The :mod:`sim.safe_output` marker kind of a store."""
 
 CHUNK_MANIFEST = "chunk_sha256"
-EVENTS = "events"
-"""The group of the per-frame event arrays: ``events/<frame>/<name>``."""
 """(N, A, 32) uint8 array: SHA-256 of each frame's stored chunk bytes, one row per array
 in the order of the record's ``chunk_manifest`` (format 2). Readers check it before they
 decompress anything."""
+
+EVENTS = "events"
+"""The group of the per-frame event arrays: ``events/<frame>/<name>``."""
 
 
 def array_names(group) -> list[str]:
@@ -560,8 +561,7 @@ class SequenceWriter:
     def _write_events(self, index: int, events) -> bytes:
         """Write frame ``index``'s event arrays (one chunk each, always stored: an
         all-zero one too) and return their manifest entries, in :attr:`manifest_names`
-        order: SHA-256 of each array's ``zarr.json`` bytes, then its chunk's bytes (none
-        for an empty array), as written to disk."""
+        order (:func:`_events_digest` of each array's files as written to disk)."""
         names = sorted(events) if events is not None else []
         if names != list(self.events):
             raise ValueError(f"events: frame {index} has event arrays {names}, the store expects {list(self.events)}")
