@@ -193,8 +193,9 @@ def _open_target(out: Path, locks: list, *, resume: bool, force: bool) -> Path:
         raise StoreError(f"{out}: already exists; pass --resume to continue it or --force to overwrite it")
     if occupied:
         locks.append(WriterLock(out).acquire())  # one writer: a second one stops here, naming the first
-    if force and occupied:
+    if force:
         remove_stale(pend, "dataset")  # a replacement left by an earlier killed --force: ours, start again
+    if force and occupied:
         target = pend
     elif resume and occupied and marker_kind(pend) == "dataset":
         target = pend  # an interrupted --force replacement: finish it

@@ -6,6 +6,7 @@ then finishes the replacement, byte for byte the dataset of an uninterrupted run
 from __future__ import annotations
 
 import json
+import os
 import signal
 from pathlib import Path
 
@@ -93,3 +94,20 @@ def test_dataset_force_replaces_a_dataset(ref, tmp_path):
     assert res.returncode == 0, res.stderr
     assert dataset_bytes(out) == dataset_bytes(ref)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["ds", "spec0.toml", "spec1.toml"]
+
+
+def test_a_second_dataset_writer_is_refused_naming_the_first(tmp_path):
+    """While a process holds a dataset's lock, --force and --resume into it are exit 2,
+    naming the holder; nothing in it changes."""
+    from sim.safe_output import WriterLock, write_marker
+
+    out = tmp_path / "ds"
+    (out / "seq_0000").mkdir(parents=True)
+    write_marker(out, "dataset")
+    with WriterLock(out):
+        before = stat_snapshot(out)
+        for flag in ("--force", "--resume"):
+            res = gmapd("dataset", _spec(tmp_path, 0), "--out", out, flag, "--quiet")
+            one_error_line(res, str(out), "another gmapd run is writing it", f"pid {os.getpid()}")
+            assert stat_snapshot(out) == before
+    assert not (tmp_path / ".ds.gmapd-new").exists()
