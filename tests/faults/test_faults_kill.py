@@ -132,8 +132,11 @@ def test_dask_worker_killed_mid_run(intact_long, tmp_path):
 @pytest.mark.slow
 @pytest.mark.parametrize("workers", [None, 2], ids=["one-worker", "two-workers"])
 def test_kill9_at_random_frames_ten_times_in_a_row(intact_long, tmp_path, workers):
-    """The issue's bar: kill -9 at a random frame, --resume, identical bytes; 10 in a row."""
+    """The issue's bar: kill -9 at a random frame, --resume, identical bytes; 10 in a row.
+    On two workers the frames come back 8 at a time (a Dask task's chunk) and are written
+    one by one by the driver: a kill point inside a chunk lands while its frames are being
+    written, one at a multiple of 8 between chunks, so both are drawn."""
     rng = np.random.default_rng(2026)
     for rep in range(10):
-        k = int(rng.integers(1, LONG - 8)) if workers is None else int(rng.choice([8, 16, 24]))
+        k = int(rng.integers(1, LONG - 8))
         _kill_and_resume(tmp_path / f"s{rep}", intact_long, sig=signal.SIGKILL, k=k, frames=LONG, workers=workers)
