@@ -76,6 +76,7 @@ from .scenario import DetectorConfig
 
 DEFECT_STREAM = 0x44454645  # "DEFE": spawn key of the defect-map stream (> any frame index)
 _PULSE_CHUNK_ELEMS = 1 << 21  # events mode: pulses x pixels processed at once
+_EXP_MIN_RATE = 1e-6  # histogram mode: background rate per bin [events] from which bins are drawn as floor(E/n) mod K
 
 
 # --------------------------------------------------------------------------------------
@@ -217,9 +218,9 @@ class _DiscreteSampler:
     def draw(self, rng: np.random.Generator, n: int) -> np.ndarray:
         """n independent draws. The cell is drawn as an integer; only in cells holding a
         CDF step is the position within the cell drawn (uniform), so the law is exact."""
-        cell = rng.integers(0, self.g, size=n)
+        cell = rng.integers(0, self.g, size=n, dtype=np.uint16 if self.g <= 1 << 16 else np.int64)
         if self._small is not None:
-            out = self._small[cell]
+            out = self._small.take(cell)
             amb = np.flatnonzero(out == 127)
         else:
             out = self.table[cell]
@@ -242,6 +243,7 @@ class _Law:
     cdf: np.ndarray  # (n_sig, K) inclusive CDF F_k = 1 - exp(-sum_{j<=k} N_j)
     neg_inv_n: np.ndarray  # (P,) -1 / n_const on background-only pixels with n > 0, else -1
     pf_bg: np.ndarray  # (P,) p_fire on background-only pixels, else 0
+    inv_n: np.ndarray  # (P,) 1 / n_const on background-only pixels with n >= _EXP_MIN_RATE, else 0
 
 
 def _validate_rng(rng) -> np.random.Generator:
@@ -418,7 +420,9 @@ class Detector:
         with np.errstate(divide="ignore"):
             neg_inv_n = np.where(bg, -1.0 / n_const, -1.0)
         pf_bg = np.where(bg, p_fire, 0.0)
-        return _Law(n_const, p_fire, sig_row, sig_pix, cdf, neg_inv_n, pf_bg)
+        with np.errstate(divide="ignore"):
+            inv_n = np.where(bg & (n_const >= _EXP_MIN_RATE), 1.0 / n_const, 0.0)
+        return _Law(n_const, p_fire, sig_row, sig_pix, cdf, neg_inv_n, pf_bg, inv_n)
 
     def mean_events(self, signal_photons, background_rate_hz) -> np.ndarray:
         """Mean primary events per bin ``N_k = pde fill (S_k + B dt) + DCR dt``.
@@ -589,7 +593,18 @@ class Detector:
         return self._histogram(self._law(signal_photons, background_rate_hz), self.pulses, rng)
 
     def _histogram(self, law: _Law, m: int, rng) -> np.ndarray:
-        """(H, W, K) histogram of ``m`` pulses of the law ``law`` (see :meth:`sample_histogram`)."""
+        """(H, W, K) histogram of ``m`` pulses of the law ``law`` (see :meth:`sample_histogram`).
+
+        Pixel block by pixel block (cache-sized work arrays), every detection becomes one
+        index into the block's histogram, padded by the jitter's reach on both sides of
+        the gate (jitter then needs no test: the padding, where lost detections land, is
+        cut off), and one ``bincount`` makes the block. The bin of a detection of a
+        background-only pixel (rate n per bin) is ``floor(E / n) mod K`` with E ~ Exp(1):
+        E mod nK is exactly the exponential truncated to the gate (memorylessness), so no
+        logarithm is taken. Signal-bearing pixels, and background-only ones with
+        n < ``_EXP_MIN_RATE`` (where E / n would lose precision), are drawn beforehand by
+        :meth:`_sample_bins` (bisection in the CDF; inverse CDF).
+        """
         npx, k = self.n_pixels, self.n_bins
         xt_pix = xt_bins = None
         w_xt = 0
@@ -598,20 +613,32 @@ class Detector:
             w_xt = np.bincount(xt_pix, minlength=npx)
         counts = rng.binomial(m - w_xt, law.p_fire)
         half = self._jitter_half
-        width = k + 2 * half  # local histogram with room for jitter outside the gate
+        width = k + 2 * half
         out = np.empty((npx, k), self._hist_dtype)
         chunk = max(1, (1 << 17) // width)  # pixel blocks: cache-sized work arrays
-        offsets = np.arange(chunk, dtype=np.float64) * width + half  # row of each pixel in the block
+        offsets = np.arange(half, chunk * width, width, dtype=np.int64)  # bin 0 of each pixel of a block
         starts = np.concatenate([[0], np.cumsum(counts)])
-        # signal-bearing pixels, all at once: bisection in their CDF
-        c_sig = counts[law.sig_pix]
-        sig_starts = np.concatenate([[0], np.cumsum(c_sig)])
-        sig_bins = self._bisect(law, np.repeat(np.arange(law.sig_pix.size), c_sig), rng.random(int(sig_starts[-1])))
+        # the detections not drawn as E mod nK, all at once, in pixel order
+        rare = np.flatnonzero((law.inv_n == 0) & (counts > 0))
+        c_rare = counts[rare]
+        rare_starts = np.concatenate([[0], np.cumsum(c_rare)])
+        rare_bins = self._sample_bins(law, np.repeat(rare, c_rare), rng.random(int(rare_starts[-1])))
         for p0 in range(0, npx, chunk):
             p1 = min(npx, p0 + chunk)
-            x = self._block_bins(law, p0, p1, counts, starts, c_sig, sig_starts, sig_bins, rng)
-            x += np.repeat(offsets[:p1 - p0], counts[p0:p1])
-            local = np.bincount(x.astype(np.intp), minlength=(p1 - p0) * width)
+            c = counts[p0:p1]
+            e = rng.standard_exponential(int(starts[p1] - starts[p0]))
+            e *= np.repeat(law.inv_n[p0:p1], c)
+            x = e.astype(np.int64)
+            np.remainder(x, k, out=x)
+            j0, j1 = np.searchsorted(rare, [p0, p1])
+            if rare_starts[j1] > rare_starts[j0]:
+                cr = c_rare[j0:j1]
+                first = np.repeat(starts[rare[j0:j1]] - starts[p0] - (rare_starts[j0:j1] - rare_starts[j0]), cr)
+                x[first + np.arange(int(cr.sum()))] = rare_bins[rare_starts[j0]:rare_starts[j1]]
+            if self._jitter_sampler is not None:
+                x += self._jitter_sampler.draw(rng, x.size)
+            x += np.repeat(offsets[:p1 - p0], c)
+            local = np.bincount(x, minlength=(p1 - p0) * width)
             out[p0:p1] = local.reshape(p1 - p0, width)[:, half:half + k]
         if xt_pix is not None and xt_pix.size:
             b = self._jitter(xt_bins, rng)
@@ -620,31 +647,6 @@ class Detector:
             flat = out.reshape(-1)
             flat[uniq] += cnt.astype(out.dtype)
         return out.reshape(*self.shape, k)
-
-    def _block_bins(self, law: _Law, p0: int, p1: int, counts: np.ndarray, starts: np.ndarray,
-                    c_sig: np.ndarray, sig_starts: np.ndarray, sig_bins: np.ndarray, rng) -> np.ndarray:
-        """Jittered bins (float64, in ``-L .. K - 0.5 + L``) of the ``counts[p0:p1]``
-        primary detections of pixels ``p0 .. p1 - 1``, pixel by pixel: background-only
-        pixels by the inverse CDF of their truncated geometric law, signal-bearing pixels
-        from their pre-drawn ``sig_bins`` (``c_sig`` per pixel of ``law.sig_pix``, from
-        ``sig_starts``); ``starts`` are the cumulative ``counts``."""
-        k = self.n_bins
-        c = counts[p0:p1]
-        n = int(starts[p1] - starts[p0])
-        # background-only pixels: truncated geometric by inverse CDF
-        x = rng.random(n)
-        x *= np.repeat(-law.pf_bg[p0:p1], c)
-        np.log1p(x, out=x)
-        x *= np.repeat(law.neg_inv_n[p0:p1], c)
-        np.minimum(x, k - 0.5, out=x)
-        j0, j1 = np.searchsorted(law.sig_pix, [p0, p1])
-        if sig_starts[j1] > sig_starts[j0]:
-            cs = c_sig[j0:j1]
-            first = np.repeat(starts[law.sig_pix[j0:j1]] - starts[p0] - (sig_starts[j0:j1] - sig_starts[j0]), cs)
-            x[first + np.arange(int(cs.sum()))] = sig_bins[sig_starts[j0]:sig_starts[j1]]
-        if self._jitter_sampler is not None:
-            x += self._jitter_sampler.draw(rng, n)
-        return x
 
     def _crosstalk_pairs(self, law: _Law, rng, m_: int) -> tuple[np.ndarray, np.ndarray]:
         """(pixel, pre-jitter bin) of each (pixel, pulse) that receives a crosstalk candidate.
