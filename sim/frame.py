@@ -90,7 +90,7 @@ class Frame:
         Expected signal photoelectrons per pulse, before detection (truth).
     background_pe : (H, W) float32
         Expected background + dark primary events per gate per pixel (truth).
-    histogram : (H, W, K) uint16
+    histogram : (H, W, K) uint8, uint16 or uint32 (the narrowest that holds M: :func:`sim.detector.histogram_dtype`)
         TDC histogram of the frame (first detections per bin, summed over M pulses). May be
         given as a zero-argument callable returning it: it is then read on each access,
         not kept (:func:`sim.sequence.frame_from_arrays` does so).

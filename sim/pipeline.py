@@ -13,17 +13,13 @@ from . import flight, reconstruct, targets
 from .blade_states import blade_period_s, blade_schedule
 from .camera import Camera
 from .constants import C_M_PER_S
-from .detector import Detector
+from .detector import Detector, histogram_dtype
 from .range_gate import fixed_gate, oracle_gate
 from .render import Renderer
 from .scenario import Scenario, ScenarioError
 from .store import ArraySpec
 
 NAN = float("nan")
-
-
-def histogram_dtype(pulses_per_frame: int) -> str:
-    return "u2" if pulses_per_frame < 2**16 else "u4"
 
 
 def array_specs(scn: Scenario) -> list[ArraySpec]:
@@ -52,7 +48,7 @@ def array_specs(scn: Scenario) -> list[ArraySpec]:
         ArraySpec("range_m", (n, n), "f4", NAN),
         ArraySpec("signal_photons", (n, n), "f4", 0),
         ArraySpec("background_pe", (n, n), "f4", 0),
-        ArraySpec("histogram", (n, n, k), histogram_dtype(scn.detector.pulses_per_frame), 0),
+        ArraySpec("histogram", (n, n, k), f"u{histogram_dtype(scn.detector.pulses_per_frame).itemsize}", 0),
         ArraySpec("coverage", (n, n), "f4", 0),
         ArraySpec("range_map_m", (n, n), "f4", NAN),
         ArraySpec("center_px", (2,), "f8", NAN),
@@ -273,7 +269,7 @@ class FrameSimulator:
                                           jitter_sigma_s=det.timing_jitter_ps * 1e-12)
         tr = res.truth
         data = {
-            "intensity": reconstruct.intensity(hist).astype(np.float32),
+            "intensity": reconstruct.intensity(hist),
             "range_m": rng_img.astype(np.float32),
             "signal_photons": detector.expected_signal_pe(signal),
             "background_pe": detector.expected_background_pe(res.background_rate_hz),

@@ -411,7 +411,7 @@ def test_same_seed_same_bytes(mode):
         assert np.array_equal(a.events.to_histogram(), a.histogram)
     else:
         assert a.events is None
-    assert a.histogram.dtype == np.uint16
+    assert a.histogram.dtype == np.uint8  # M = 200 <= 255: the narrowest dtype that holds M (histogram_dtype)
     # inputs are not modified
     s2, b2 = inputs(det, (16, 16), np.linspace(0, 2, 256).reshape(16, 16), 0.7, centre=200.0, sigma=4.2)
     assert np.array_equal(s, s2) and np.array_equal(b, b2)
@@ -597,3 +597,18 @@ def test_blade_states_bad_input_names_the_field():
         det.sample_states(SignalStates(s[None], b[None], np.zeros(9, np.int64)), np.random.default_rng(0))
     with pytest.raises(ValueError, match="states"):
         det.sample_states(SignalStates(s[None], b[None], np.full(10, 1)), np.random.default_rng(0))
+
+
+def test_histogram_dtype_is_the_narrowest_that_holds_m():
+    from sim.detector import histogram_dtype
+
+    assert [histogram_dtype(m) for m in (1, 255, 256, 65535, 65536)] == [np.uint8, np.uint8, np.uint16, np.uint16,
+                                                                           np.uint32]
+    # every pulse detected in one bin: M counts, no wrap-around at the dtype's edge
+    for m in (255, 256):
+        cfg = config(n_bins=4, pulses_per_frame=m, timing_jitter_ps=0.0, dark_count_rate_hz=0.0)
+        det = Detector(cfg, 1, seed=0)
+        s = np.zeros((1, 1, 4), np.float32)
+        s[..., 1] = 1e3  # certain detection in bin 1
+        h = det.sample(s, np.zeros((1, 1), np.float32), np.random.default_rng(0)).histogram
+        assert h.dtype == histogram_dtype(m) and h[0, 0].tolist() == [0, m, 0, 0]
