@@ -481,38 +481,53 @@ def _ml_location(h: np.ndarray, tau0: np.ndarray, *, pulses: int, sigma_bins: fl
     for i, wd in enumerate(w):  # d = i - lj
         jmat[np.arange(nw) + 2 * lj - i, np.arange(nw)] = wd
 
-    def jitter(x):
-        return x @ jmat
-
+    # per iteration: the Gaussian's CDF and density at the extended window's bin edges
+    # (one evaluation per edge, shared by the two bins beside it); the three jittered
+    # quantities (P, dP/dtau, dP/dA) in one matrix product
+    edges = (np.concatenate([idx_e, idx_e[:, -1:] + 1], -1) - 0.5).astype(np.float64)
+    in_e_f = in_e.astype(np.float64)
+    b_in = b[:, None] * in_e_f
+    inv_in = inv * in_e_f
+    log_pre = (b * n_pre)[:, None]
+    stack = np.empty((3, n, idx_e.shape[1]))
     for _ in range(iterations):
-        zl = (idx_e - (tau[:, None] + 0.5)) / s
-        zh = zl + 1 / s
-        g = (ndtr(zh) - ndtr(zl)) * in_e
-        dg = (np.exp(-0.5 * zl * zl) - np.exp(-0.5 * zh * zh)) * inv * in_e  # d g / d tau
-        lam = amp[:, None] * g + b[:, None] * in_e
-        surv = np.exp(-(b * n_pre)[:, None] - (np.cumsum(lam, -1) - lam))
+        ze = (edges - tau[:, None]) / s
+        cdf = ndtr(ze)
+        g = (cdf[:, 1:] - cdf[:, :-1]) * in_e_f
+        phi = np.exp(-0.5 * ze * ze)
+        dl_t = (phi[:, :-1] - phi[:, 1:]) * inv_in  # d g / d tau
+        dl_t *= amp[:, None]  # d lam / d tau; d lam / d A = g
+        lam = amp[:, None] * g + b_in
+        before = np.cumsum(lam, -1) - lam
+        surv = np.exp(-log_pre - before)
         e = np.exp(-lam)
-        pre = surv * (1 - e)
-        p_w = np.maximum(jitter(pre) * in_w, 1e-300)
-        p_b = np.maximum(c0 + (pre * to_before).sum(-1), 1e-300)
+        fire = 1 - e
+        np.multiply(surv, fire, out=stack[0])  # P before jitter
+        for i, dl in ((1, dl_t), (2, g)):
+            cd = np.cumsum(dl, -1) - dl
+            np.multiply(surv, e * dl - fire * cd, out=stack[i])
+        jw = (stack @ jmat) * in_w  # (3, n, nw): recorded window
+        jb = (stack * to_before).sum(-1)  # (3, n): jittered into "before"
+        p_w = np.maximum(jw[0], 1e-300)
+        p_b = np.maximum(c0 + jb[0], 1e-300)
         p_a = np.maximum(1 - p_b - p_w.sum(-1), 1e-300)
-        grads = []
-        for dl in (amp[:, None] * dg, g):  # d lam / d tau, d lam / d A
-            dpre = surv * (e * dl - (1 - e) * (np.cumsum(dl, -1) - dl))
-            gw = jitter(dpre) * in_w
-            gb = (dpre * to_before).sum(-1)
-            grads.append((gw, gb, -gb - gw.sum(-1)))
         ip = np.where(in_w, 1 / p_w, 0)
-        score, info = [], np.zeros((n, 2, 2))
-        for i, (gw, gb, ga) in enumerate(grads):
-            score.append((hw * ip * gw).sum(-1) + h_before / p_b * gb + h_after / p_a * ga)
-            for j, (gw2, gb2, ga2) in enumerate(grads):
-                info[:, i, j] = pulses * ((ip * gw * gw2).sum(-1) + gb * gb2 / p_b + ga * ga2 / p_a)
-        det = info[:, 0, 0] * info[:, 1, 1] - info[:, 0, 1] ** 2
+        gw_t, gw_a = jw[1], jw[2]
+        gb_t, gb_a = jb[1], jb[2]
+        ga_t, ga_a = -gb_t - gw_t.sum(-1), -gb_a - gw_a.sum(-1)
+        hb, ha = h_before / p_b, h_after / p_a
+        hip = hw * ip
+        score_t = (hip * gw_t).sum(-1) + hb * gb_t + ha * ga_t
+        score_a = (hip * gw_a).sum(-1) + hb * gb_a + ha * ga_a
+        ipt = ip * gw_t
+        i_tt = pulses * ((ipt * gw_t).sum(-1) + gb_t * gb_t / p_b + ga_t * ga_t / p_a)
+        i_ta = pulses * ((ipt * gw_a).sum(-1) + gb_t * gb_a / p_b + ga_t * ga_a / p_a)
+        i_aa = pulses * ((ip * gw_a * gw_a).sum(-1) + gb_a * gb_a / p_b + ga_a * ga_a / p_a)
+        det = i_tt * i_aa - i_ta ** 2
         ok = det > 0
         safe = np.where(ok, det, 1)
-        d_t = np.where(ok, (info[:, 1, 1] * score[0] - info[:, 0, 1] * score[1]) / safe, 0)
-        d_a = np.where(ok, (info[:, 0, 0] * score[1] - info[:, 0, 1] * score[0]) / safe, 0)
+        d_t = np.where(ok, (i_aa * score_t - i_ta * score_a) / safe, 0)
+        d_a = np.where(ok, (i_tt * score_a - i_ta * score_t) / safe, 0)
         tau = np.clip(tau + np.clip(d_t, -s, s), base - half + 1, base + half - 1)
         amp = np.clip(amp + d_a, 0.5 * amp, 2 * amp + 1e-3)
     return tau
@@ -599,7 +614,7 @@ def significance_screen(histogram, *, pulses: int, bin_width_s: float, pulse_sig
     shape, k = h.shape[:-1], h.shape[-1]
     h = np.ascontiguousarray(h.reshape(-1, k).T)  # (K, P): bins along the slow axis
     n_px = h.shape[1]
-    n_tot = h.sum(0, dtype=np.int64)
+    n_tot = h.sum(0, dtype=np.uint32 if h.dtype.itemsize <= 4 else np.uint64).astype(np.int64)  # exact, narrow accumulator
     if n_px and n_tot.max() > m:
         raise ValueError(f"histogram: holds more detections than pulses={m} in some pixel")
     sigma_bins = math.hypot(pulse_sigma_s, jitter_sigma_s) / bin_width_s
@@ -614,7 +629,7 @@ def significance_screen(histogram, *, pulses: int, bin_width_s: float, pulse_sig
     for j in range(k):  # row by row: numpy's cumsum along an axis is far slower
         np.add(c[pad + j], h[j], out=c[pad + j + 1])
     c[pad + k + 1:] = c[pad + k]
-    a_tot = m * k - c[pad:pad + k].sum(0, dtype=np.float64)  # sum_k (M - C_k)
+    a_tot = m * k - c[pad:pad + k].sum(0, dtype=np.uint64).astype(np.float64)  # sum_k (M - C_k), exact
     cols = np.arange(k)
 
     def n_in(half):  # bins of the window [k - half, k + half] inside the gate
