@@ -612,3 +612,23 @@ def test_histogram_dtype_is_the_narrowest_that_holds_m():
         s[..., 1] = 1e3  # certain detection in bin 1
         h = det.sample(s, np.zeros((1, 1), np.float32), np.random.default_rng(0)).histogram
         assert h.dtype == histogram_dtype(m) and h[0, 0].tolist() == [0, m, 0, 0]
+
+
+@pytest.mark.parametrize("jitter_ps", [0.0, 300.0, 1000.0])
+def test_background_only_pixels_follow_the_first_photon_law(jitter_ps):
+    """Pixels without signal (the bulk of a frame, drawn by the background-only sampler:
+    a truncated geometric, jitter, gate edges) against the exact jittered first-photon law
+    (:meth:`Detector.first_detection_law`): chi-square per pixel over the bins and "none",
+    at rates from 0.01 to 6 events per gate (incl. a hot pixel's)."""
+    pulses, k = 100000, 40  # a 3 % error in the rate gives p < 1e-6
+    cfg = config(n_bins=k, pulses_per_frame=pulses, timing_jitter_ps=jitter_ps, hot_pixel_fraction=0.2,
+                 hot_pixel_rate_hz=5e7)
+    det = Detector(cfg, (3, 4), seed=6)
+    assert det.hot.any()
+    s, b = inputs(det, (3, 4), 0.0, np.geomspace(0.01, 6.0, 12).reshape(3, 4))
+    hist = det.sample_histogram(s, b, np.random.default_rng(60)).astype(np.int64)
+    prob, none = det.first_detection_law(s, b)
+    pvals = [gof_p(with_none(hist[i, j], pulses), np.append(prob[i, j], none[i, j]))
+             for i in range(3) for j in range(4)]
+    # 12 independent tests: the smallest p-value of 12 uniform ones is < 1e-3 with probability 1.2 %
+    assert min(pvals) > 1e-3, pvals
