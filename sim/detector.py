@@ -76,7 +76,8 @@ from .scenario import DetectorConfig
 
 DEFECT_STREAM = 0x44454645  # "DEFE": spawn key of the defect-map stream (> any frame index)
 _PULSE_CHUNK_ELEMS = 1 << 21  # events mode: pulses x pixels processed at once
-_EXP_MIN_RATE = 1e-6  # histogram mode: background rate per bin [events] from which bins are drawn as floor(E/n) mod K
+_EXP_MIN_RATE = 1e-6  # histogram mode: background rates per bin [events] for which bins are drawn as
+_EXP_MAX_RATE = 50.0  # floor(E / n) mod K (below: E / n loses precision; above: e^(n L) overflows)
 
 
 # --------------------------------------------------------------------------------------
@@ -249,7 +250,23 @@ class _Law:
     cdf: np.ndarray  # (n_sig, K) inclusive CDF F_k = 1 - exp(-sum_{j<=k} N_j)
     neg_inv_n: np.ndarray  # (P,) -1 / n_const on background-only pixels with n > 0, else -1
     pf_bg: np.ndarray  # (P,) p_fire on background-only pixels, else 0
-    inv_n: np.ndarray  # (P,) 1 / n_const on background-only pixels with n >= _EXP_MIN_RATE, else 0
+    inv_n: np.ndarray  # (P,) 1 / n_const on background-only pixels with _EXP_MIN_RATE <= n <= _EXP_MAX_RATE, else 0
+
+
+def _row_search(cdf: np.ndarray, rows: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Smallest j with ``cdf[row, j] > u`` for each (row, u) (vectorised bisection;
+    ``cdf`` (R, J) non-decreasing rows ending at 1, ``u`` in [0, 1))."""
+    j = cdf.shape[1]
+    flat = cdf.ravel()
+    base = rows * j
+    lo = np.zeros(rows.size, np.int64)
+    hi = np.full(rows.size, j - 1, np.int64)
+    for _ in range(max(1, int(math.ceil(math.log2(j))) + 1) if j > 1 else 0):
+        mid = (lo + hi) >> 1
+        go = flat[base + mid] > u
+        hi = np.where(go, mid, hi)
+        lo = np.where(go, lo, mid + 1)
+    return hi
 
 
 def _validate_rng(rng) -> np.random.Generator:
@@ -300,13 +317,21 @@ def crosstalk_neighbours(dead: np.ndarray) -> np.ndarray:
 
 def bernoulli_positions(n_slots: int, p: float, rng) -> np.ndarray:
     """Sorted positions of the successes of n_slots Bernoulli(p) trials, drawn by
-    geometric skipping (cost ~ n_slots p)."""
+    geometric skipping (cost ~ n_slots p): the gaps are ``1 + floor(E / -ln(1 - p))``,
+    E ~ Exp(1), exactly geometric (no logarithm per draw, unlike ``Generator.geometric``).
+    Requires n_slots p well below 2^62."""
     pos = []
     last = -1  # position of the last success drawn so far
+    inv_rate = -1.0 / math.log1p(-p) if p < 1 else 0.0  # gap = 1 + floor(E / -ln(1 - p)), E ~ Exp(1)
     while last < n_slots:
         rest = (n_slots - last - 1) * p  # expected successes still to come
         size = int(rest + 6 * math.sqrt(rest) + 64)
-        g = np.cumsum(rng.geometric(p, size=size), dtype=np.int64) + last
+        e = rng.standard_exponential(size)
+        e *= inv_rate
+        g = e.astype(np.int64)
+        g += 1
+        np.cumsum(g, out=g)
+        g += last
         pos.append(g)
         last = int(g[-1])
     idx = np.concatenate(pos)
@@ -372,6 +397,13 @@ class Detector:
         self._jitter_sampler = (_DiscreteSampler(self.jitter_weights, self.jitter_offsets)
                                 if self.jitter_offsets.size > 1 else None)
         self._jitter_half = int(self.jitter_offsets[-1])
+        # recorded edge bins from the pre-jitter bins feeding them (:meth:`_edge_law`):
+        # W[i, c] = w_(j_c - i) for pre-jitter i = 0 .. 2L (low edge j = 0 .. L-1, and, for
+        # the bins K-1-2L+i, the high edge j = L+1 .. 2L of that frame)
+        lj = self._jitter_half
+        dmat = np.arange(2 * lj + 1)[None, :] - np.arange(2 * lj + 1)[:, None]  # j - i
+        wfull = np.where(np.abs(dmat) <= lj, self.jitter_weights[np.clip(dmat + lj, 0, 2 * lj)], 0.0)
+        self._edge_weights = (wfull[:, :lj], wfull[:, lj + 1:])
         self._nbr = crosstalk_neighbours(self.dead)
         self._hist_dtype = histogram_dtype(self.pulses)
 
@@ -427,7 +459,7 @@ class Detector:
             neg_inv_n = np.where(bg, -1.0 / n_const, -1.0)
         pf_bg = np.where(bg, p_fire, 0.0)
         with np.errstate(divide="ignore"):
-            inv_n = np.where(bg & (n_const >= _EXP_MIN_RATE), 1.0 / n_const, 0.0)
+            inv_n = np.where(bg & (n_const >= _EXP_MIN_RATE) & (n_const <= _EXP_MAX_RATE), 1.0 / n_const, 0.0)
         return _Law(n_const, p_fire, sig_row, sig_pix, cdf, neg_inv_n, pf_bg, inv_n)
 
     def mean_events(self, signal_photons, background_rate_hz) -> np.ndarray:
@@ -519,19 +551,35 @@ class Detector:
         return e.astype(np.float32)
 
     # ---------------------------------------------------------------- sampling primitives
-    def _sample_bins(self, law: _Law, pix: np.ndarray, u: np.ndarray) -> np.ndarray:
+    def _sample_bins(self, law: _Law, pix: np.ndarray, rng) -> np.ndarray:
         """Pre-jitter first-detection bin of one detection of each pixel ``pix`` (given it
-        fired), from uniforms ``u``; any pixel order."""
-        # background-only: F(k) = 1 - exp(-n (k+1)), so k = floor(ln(1 - U F(K-1)) / -n)
-        x = np.log1p(-u * law.pf_bg[pix])
-        x *= law.neg_inv_n[pix]
-        bins = x.astype(np.int64)  # x >= 0: truncation is floor
-        np.minimum(bins, self.n_bins - 1, out=bins)
-        if law.sig_pix.size:
-            rows = law.sig_row[pix]
-            sel = np.flatnonzero(rows >= 0)
-            if sel.size:
-                bins[sel] = self._bisect(law, rows[sel], u[sel])
+        fired), any pixel order: background-only pixels with ``law.inv_n > 0`` as
+        ``floor(E / n) mod K`` (E ~ Exp(1), see :meth:`_histogram`), other background-only
+        ones by the inverse CDF ``floor(ln(1 - U F(K-1)) / -n)`` of
+        ``F(k) = 1 - exp(-n (k+1))``, signal-bearing ones by bisection in their CDF."""
+        pix = np.asarray(pix)
+        bins = np.empty(pix.size, np.int64)
+        inv = law.inv_n[pix]
+        geo = inv > 0
+        g = np.flatnonzero(geo)
+        if g.size:
+            e = rng.standard_exponential(g.size)
+            e *= inv[g]
+            bins[g] = np.remainder(e.astype(np.int64), self.n_bins)
+        o = np.flatnonzero(~geo)
+        if o.size:
+            po = pix[o]
+            u = rng.random(o.size)
+            x = np.log1p(-u * law.pf_bg[po])
+            x *= law.neg_inv_n[po]
+            b = x.astype(np.int64)  # x >= 0: truncation is floor
+            np.minimum(b, self.n_bins - 1, out=b)
+            if law.sig_pix.size:
+                rows = law.sig_row[po]
+                sel = np.flatnonzero(rows >= 0)
+                if sel.size:
+                    b[sel] = self._bisect(law, rows[sel], u[sel])
+            bins[o] = b
         return bins
 
     def _bisect(self, law: _Law, rows: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -601,15 +649,18 @@ class Detector:
     def _histogram(self, law: _Law, m: int, rng) -> np.ndarray:
         """(H, W, K) histogram of ``m`` pulses of the law ``law`` (see :meth:`sample_histogram`).
 
-        Pixel block by pixel block (cache-sized work arrays), every detection becomes one
-        index into the block's histogram, padded by the jitter's reach on both sides of
-        the gate (jitter then needs no test: the padding, where lost detections land, is
-        cut off), and one ``bincount`` makes the block. The bin of a detection of a
-        background-only pixel (rate n per bin) is ``floor(E / n) mod K`` with E ~ Exp(1):
-        E mod nK is exactly the exponential truncated to the gate (memorylessness), so no
-        logarithm is taken. Signal-bearing pixels, and background-only ones with
-        n < ``_EXP_MIN_RATE`` (where E / n would lose precision), are drawn beforehand by
-        :meth:`_sample_bins` (bisection in the CDF; inverse CDF).
+        The bulk of a frame, the background-only pixels (rate n per bin, :meth:`_edge_law`),
+        takes no jitter draw: their recorded law (jitter included) is, in the gate's
+        interior ``L <= j < K - L`` (L: the jitter's reach), the geometric ``r^j`` again
+        (r = e^-n), of mass ``m_int``; a pixel's c detections split as
+        ``Binomial(c, m_int)`` interior ones, drawn as ``L + floor(E / n) mod (K - 2L)``
+        with E ~ Exp(1) (E mod nK' is exactly the exponential truncated to K' bins, by
+        memorylessness: no logarithm), and the rest, drawn one by one from the pixel's
+        2L edge bins and "lost" (jittered out of the gate). Signal-bearing pixels, and
+        background-only ones outside ``_EXP_MIN_RATE .. _EXP_MAX_RATE``, are drawn by
+        :meth:`_sample_bins` plus a jitter offset, as are crosstalk-fired detections.
+        Pixel block by pixel block (cache-sized work arrays), one ``bincount`` makes the
+        block's histogram.
         """
         npx, k = self.n_pixels, self.n_bins
         xt_pix = xt_bins = None
@@ -619,40 +670,79 @@ class Detector:
             w_xt = np.bincount(xt_pix, minlength=npx)
         counts = rng.binomial(m - w_xt, law.p_fire)
         half = self._jitter_half
-        width = k + 2 * half
+        k_int = k - 2 * half
+        geo = law.inv_n > 0
+        if k_int < 1:
+            geo[:] = False  # a gate no wider than the jitter: every detection by inverse CDF
+        geo_pix = np.flatnonzero(geo)
+        m_int, edge_cdf = self._edge_law(law.n_const[geo_pix])
+        c_int = np.zeros(npx, np.int64)
+        c_int[geo_pix] = rng.binomial(counts[geo_pix], m_int)
+        # (pixel, bin) of every other detection, sorted by pixel: edge bins of the
+        # background-only pixels, then the other pixels, then crosstalk
+        c_edge = counts[geo_pix] - c_int[geo_pix]
+        e_pix = np.repeat(geo_pix, c_edge)
+        e_row = np.repeat(np.arange(geo_pix.size), c_edge)
+        cat = _row_search(edge_cdf, e_row, rng.random(e_pix.size))  # category 0 .. 2L (lost)
+        e_bin = np.where(cat < half, cat, cat + k_int)  # 0 .. L-1, K-L .. K-1; 2L -> K (lost)
+        rare = np.flatnonzero(~geo & (counts > 0))
+        r_pix = np.repeat(rare, counts[rare])
+        r_bin = self._jitter(self._sample_bins(law, r_pix, rng), rng)
+        parts = [(e_pix, e_bin), (r_pix, r_bin)]
+        if xt_pix is not None and xt_pix.size:
+            parts.append((xt_pix, self._jitter(xt_bins, rng)))
+        parts = [(p[b < k], b[b < k]) for p, b in parts]
         out = np.empty((npx, k), self._hist_dtype)
-        chunk = max(1, (1 << 17) // width)  # pixel blocks: cache-sized work arrays
-        offsets = np.arange(half, chunk * width, width, dtype=np.int64)  # bin 0 of each pixel of a block
-        starts = np.concatenate([[0], np.cumsum(counts)])
-        # the detections not drawn as E mod nK, all at once, in pixel order
-        rare = np.flatnonzero((law.inv_n == 0) & (counts > 0))
-        c_rare = counts[rare]
-        rare_starts = np.concatenate([[0], np.cumsum(c_rare)])
-        rare_bins = self._sample_bins(law, np.repeat(rare, c_rare), rng.random(int(rare_starts[-1])))
+        chunk = max(1, (1 << 17) // k)  # pixel blocks: cache-sized work arrays
+        offsets = np.arange(half, chunk * k, k, dtype=np.int64)  # bin L of each pixel of a block
+        starts = np.concatenate([[0], np.cumsum(c_int)])
         for p0 in range(0, npx, chunk):
             p1 = min(npx, p0 + chunk)
-            c = counts[p0:p1]
+            c = c_int[p0:p1]
             e = rng.standard_exponential(int(starts[p1] - starts[p0]))
             e *= np.repeat(law.inv_n[p0:p1], c)
             x = e.astype(np.int64)
-            np.remainder(x, k, out=x)
-            j0, j1 = np.searchsorted(rare, [p0, p1])
-            if rare_starts[j1] > rare_starts[j0]:
-                cr = c_rare[j0:j1]
-                first = np.repeat(starts[rare[j0:j1]] - starts[p0] - (rare_starts[j0:j1] - rare_starts[j0]), cr)
-                x[first + np.arange(int(cr.sum()))] = rare_bins[rare_starts[j0]:rare_starts[j1]]
-            if self._jitter_sampler is not None:
-                x += self._jitter_sampler.draw(rng, x.size)
+            np.remainder(x, max(k_int, 1), out=x)
             x += np.repeat(offsets[:p1 - p0], c)
-            local = np.bincount(x, minlength=(p1 - p0) * width)
-            out[p0:p1] = local.reshape(p1 - p0, width)[:, half:half + k]
-        if xt_pix is not None and xt_pix.size:
-            b = self._jitter(xt_bins, rng)
-            keep = b < k
-            uniq, cnt = np.unique(xt_pix[keep] * k + b[keep], return_counts=True)
-            flat = out.reshape(-1)
-            flat[uniq] += cnt.astype(out.dtype)
+            idx = [x]
+            for pix, b in parts:
+                j0, j1 = np.searchsorted(pix, [p0, p1])
+                idx.append((pix[j0:j1] - p0) * k + b[j0:j1])
+            local = np.bincount(np.concatenate(idx), minlength=(p1 - p0) * k)
+            out[p0:p1] = local.reshape(p1 - p0, k)
         return out.reshape(*self.shape, k)
+
+    def _edge_law(self, n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Recorded law of one detection of background-only pixels of rate ``n`` (G,) per
+        bin, split as in :meth:`_histogram`: ``m_int`` (G,), the probability of the
+        interior ``L <= j < K - L``, and (G, 2L + 1) the CDF, given "not interior", of
+        the categories bins 0 .. L-1, bins K-L .. K-1, lost.
+
+        Pre-jitter, ``p_i = (1 - r) r^i / (1 - r^K)`` (r = e^-n); recorded
+        ``q_j = sum_d w_d p_{j-d}`` (jitter w, offsets -L..L), which inside the interior is
+        ``r^j (1 - r) C / (1 - r^K)`` with ``C = sum_d w_d r^-d``, so
+        ``m_int = C r^L (1 - r^(K-2L)) / (1 - r^K)``; the 2L edge bins by the sum itself.
+        """
+        k, half = self.n_bins, self._jitter_half
+        n = np.asarray(n, np.float64)
+        if half == 0:
+            return np.ones(n.size), np.ones((n.size, 1))
+        w = self.jitter_weights
+        g = -np.expm1(-n * k)  # 1 - r^K
+        i = np.arange(2 * half + 1)  # pre-jitter bins 0 .. 2L, and K-1-2L .. K-1
+        r_i = np.exp(-n[:, None] * i)  # r^i
+        c_sum = (r_i[:, ::-1] * w).sum(1) / r_i[:, half]  # C = sum_d w_d r^-d = r^-L sum_d w_d r^(L-d)
+        m_int = c_sum * np.exp(-n * half) * -np.expm1(-n * (k - 2 * half)) / g
+        p_lo = r_i * (-np.expm1(-n) / g)[:, None]  # p_i, i = 0 .. 2L
+        p_hi = p_lo * np.exp(-n * (k - 1 - 2 * half))[:, None]  # p_i, i = K-1-2L .. K-1
+        q = np.concatenate([p_lo @ self._edge_weights[0], p_hi @ self._edge_weights[1]], 1)
+        rest = 1.0 - m_int
+        lost = np.maximum(rest - q.sum(1), 0.0)
+        cdf = np.cumsum(np.concatenate([q, lost[:, None]], 1), 1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            cdf /= cdf[:, -1:]
+        cdf[:, -1] = 1.0
+        return np.clip(m_int, 0.0, 1.0), np.nan_to_num(cdf, nan=1.0)
 
     def _crosstalk_pairs(self, law: _Law, rng, m_: int) -> tuple[np.ndarray, np.ndarray]:
         """(pixel, pre-jitter bin) of each (pixel, pulse) that receives a crosstalk candidate.
@@ -671,7 +761,7 @@ class Detector:
         while cur.size:
             t_node = np.full(cur.size, k, np.int64)
             fire = np.flatnonzero(rng.random(cur.size) < law.p_fire[cur])  # own primary
-            t_node[fire] = self._sample_bins(law, cur[fire], rng.random(fire.size))
+            t_node[fire] = self._sample_bins(law, cur[fire], rng)
             levels.append((t_node, parent))
             pos = bernoulli_positions(cur.size * 4, self.crosstalk, rng)  # coins w -> cur
             node = pos >> 2
@@ -694,7 +784,7 @@ class Detector:
         tmin = key[first] - pair * k
         v = pair // m_
         own = np.flatnonzero(rng.random(v.size) < law.p_fire[v])  # v's own primary, same pulse
-        t_own = self._sample_bins(law, v[own], rng.random(own.size))
+        t_own = self._sample_bins(law, v[own], rng)
         tmin[own] = np.minimum(tmin[own], t_own)
         return v, tmin
 
@@ -736,7 +826,7 @@ class Detector:
         npx, k = self.n_pixels, self.n_bins
         fired = np.flatnonzero(rng.random((c, npx)) < law.p_fire)  # own primary, per pulse
         t = np.full(c * npx, k, np.int32)
-        t[fired] = self._sample_bins(law, fired % npx, rng.random(fired.size))
+        t[fired] = self._sample_bins(law, fired % npx, rng)
         if self.crosstalk > 0:
             pm, src, dst = self._coin_edges(c, rng)
             src = pm * npx + src

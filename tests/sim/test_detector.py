@@ -614,7 +614,7 @@ def test_histogram_dtype_is_the_narrowest_that_holds_m():
         assert h.dtype == histogram_dtype(m) and h[0, 0].tolist() == [0, m, 0, 0]
 
 
-@pytest.mark.parametrize("jitter_ps", [0.0, 300.0, 1000.0])
+@pytest.mark.parametrize("jitter_ps", [0.0, 300.0, 1000.0, 3000.0])  # 3 ns: a gate narrower than 2 x the jitter reach
 def test_background_only_pixels_follow_the_first_photon_law(jitter_ps):
     """Pixels without signal (the bulk of a frame, drawn by the background-only sampler:
     a truncated geometric, jitter, gate edges) against the exact jittered first-photon law
