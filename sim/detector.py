@@ -40,11 +40,17 @@ Two sampling modes, exact and equal in distribution when ``p = 0``:
   fixed point ``T_v = min(X_v, min_{u -> v coin} T_u)`` (X = own first primary), i.e. the
   earliest own-primary time over the pixels that reach v through successful coins.
 * **histogram**: per-pixel counts drawn without per-pulse work: detections per pixel
-  ``Binomial(M, 1 - P_none)``, then each detection's bin by inverse CDF. Background-only
-  pixels (N_k = n constant) use the closed-form truncated geometric
-  ``k = floor(ln(1 - U (1 - e^{-nK})) / -n)``; signal-bearing pixels (any S_k > 0) get
-  a K-length CDF and a vectorised bisection; jitter is one offset per detection. Cost
-  grows with detections and signal-bearing pixels, not with M K.
+  ``Binomial(M, 1 - P_none)``, then each detection's bin. Background-only pixels
+  (N_k = n constant: the bulk of a frame) are drawn from their exact *recorded* law,
+  jitter and gate edges included, without a jitter draw: in the gate's interior
+  (L <= k < K - L, L the jitter kernel's reach) that law is again geometric, so
+  ``Binomial(c, m_int)`` of a pixel's c detections land there, at
+  ``L + floor(E / n) mod (K - 2L)`` with E ~ Exp(1) (E mod nK' is exactly an exponential
+  truncated to K' bins: memorylessness), and the rest in the 2L edge bins or lost, by
+  their law (:meth:`Detector._edge_law`). Signal-bearing pixels (any S_k > 0) get a
+  K-length CDF and a vectorised bisection, plus one jitter offset per detection. Cost
+  grows with detections and signal-bearing pixels, not with M K (measured on 64 x 64 x
+  400 frames: ~35 ns per detection, 4.3e5 detections at M = 200, 2.8e6 at M = 1000).
   Crosstalk, *tree (Bethe) approximation*: the coins are drawn as in events mode, but a
   coin u -> v in a pulse brings v an independent draw of u's firing time excluding v,
   ``T_u = min(X_u, T_w over coins w -> u, w != v)``, X_w an independent draw of w's own
@@ -754,7 +760,7 @@ class Detector:
         Sorted by pixel; each entry is one detection (the pixel surely fires in that pulse);
         ``m_`` pulses.
         """
-        npx, k = self.n_pixels, self.n_bins
+        k = self.n_bins
         m, src, dst = self._coin_edges(m_, rng)
         levels = []  # per tree level: (firing time of the node's source, index of its parent node)
         cur, excl, parent = src, dst, None
