@@ -14,6 +14,15 @@ jitter. Rows:
   ranges, from the pixels that pass the significance screen).
 
 Run ``python -m benchmarks.perf.detector [--frames N] [--reference-pulses M]``.
+
+Measured (2026-12-17, 2 cores under load average ~10, CPU time, the old sampler run side
+by side in one process on rendered frames of the catalog scenes): ``sample_histogram``
+25.4 -> 21.0 ms per elf4_hover_100m frame (4.3e5 detections, 2 % crosstalk), 142 -> 112 ms
+per elf4_long_range frame (M = 1000, 2.8e6 detections; 92 -> 65 ms without crosstalk),
+by drawing background-only pixels from their jittered law without a jitter draw and
+without logarithms (:meth:`sim.detector.Detector._histogram`). What remains is ~25-35 ns
+per detection of NumPy passes (Exp(1) draws 7, modulo 2.4, repeats 3, bincount 2, ...):
+the floor of a per-detection sampler in NumPy.
 """
 from __future__ import annotations
 
@@ -139,6 +148,7 @@ def run(*, frames: int = 10, reference_pulses: int = PULSES) -> list[dict]:
                      per_pulse_us=float("nan"), detections=int(hist.sum())))
     for r in rows:
         r["speedup"] = t_ref * 1e3 / r["frame_ms"] if r["case"] in ("histogram", "events") else float("nan")
+        r["ns_per_detection"] = 1e6 * r["frame_ms"] / max(1, r["detections"])
     return rows
 
 
@@ -150,10 +160,11 @@ def main(argv=None) -> None:
     rows = run(frames=args.frames, reference_pulses=args.reference_pulses)
     print(f"{N_PIXELS}x{N_PIXELS} px, M={PULSES}, K={N_BINS}, {BG_EVENTS_PER_GATE} background events/gate, "
           f"10x10 target at {TARGET_PE} pe/pulse")
-    print(f"{'case':<12} {'xt':>5} {'frame ms':>10} {'min ms':>9} {'us/pulse':>9} {'detections':>11} {'speed-up':>9}")
+    print(f"{'case':<12} {'xt':>5} {'frame ms':>10} {'min ms':>9} {'us/pulse':>9} {'detections':>11} {'ns/det':>7} "
+          f"{'speed-up':>9}")
     for r in rows:
         print(f"{r['case']:<12} {r['crosstalk']:>5.2f} {r['frame_ms']:>10.1f} {r['min_ms']:>9.1f} "
-              f"{r['per_pulse_us']:>9.1f} {r['detections']:>11d} {r['speedup']:>9.0f}")
+              f"{r['per_pulse_us']:>9.1f} {r['detections']:>11d} {r['ns_per_detection']:>7.1f} {r['speedup']:>9.0f}")
 
 
 if __name__ == "__main__":

@@ -632,3 +632,24 @@ def test_background_only_pixels_follow_the_first_photon_law(jitter_ps):
              for i in range(3) for j in range(4)]
     # 12 independent tests: the smallest p-value of 12 uniform ones is < 1e-3 with probability 1.2 %
     assert min(pvals) > 1e-3, pvals
+
+
+def test_edge_law_is_the_jittered_first_photon_law_split_at_the_interior():
+    """Detector._edge_law (the background-only sampler's closed form) against the jittered
+    law computed by convolution (first_detection_law): interior mass, each edge bin and
+    the lost mass, per detection, to rounding."""
+    k = 40
+    cfg = config(n_bins=k, timing_jitter_ps=600.0, dark_count_rate_hz=0.0)
+    det = Detector(cfg, (1, 5), seed=0)
+    half = det._jitter_half
+    rates = np.array([1e-5, 0.003, 0.05, 0.4, 3.0])  # events per bin
+    s = np.zeros((1, 5, k), np.float32)
+    b = (rates / (cfg.pde * cfg.fill_factor * cfg.tdc_bin_ps * 1e-12)).reshape(1, 5)
+    prob, none = det.first_detection_law(s, b)
+    n = det._law(s, b).n_const
+    m_int, cdf = det._edge_law(n)
+    p_fire = -np.expm1(-n * k)
+    prob = prob[0] / p_fire[:, None]
+    np.testing.assert_allclose(m_int, prob[:, half:k - half].sum(1), rtol=1e-9, atol=1e-13)
+    edges = np.concatenate([prob[:, :half], prob[:, k - half:], (1 - prob.sum(1))[:, None]], 1)
+    np.testing.assert_allclose(np.diff(cdf, prepend=0, axis=1) * (1 - m_int)[:, None], edges, rtol=1e-7, atol=1e-12)
