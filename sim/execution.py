@@ -127,8 +127,10 @@ def _finish_server(fd: int) -> None:
     answers each with ("ok", (index, arrays or EncodedFrame, events)) or ("error",
     exception); exits at end of input."""
     import pickle
+    import signal
     from multiprocessing.connection import Connection
 
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's: it ends our input
     conn = Connection(fd)
     try:
         scenario_json, seed, encoder = pickle.loads(conn.recv_bytes())
@@ -163,10 +165,14 @@ def _pipelined_process(sim, indices: list[int], encoder) -> Iterator[tuple[int, 
     import sys
     import threading
     from multiprocessing.connection import Connection
+    from pathlib import Path
 
     ours, theirs = socket.socketpair()
+    env = dict(os.environ)  # this package importable there, however it was found here
+    root = str(Path(__file__).resolve().parents[1])
+    env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
     proc = subprocess.Popen([sys.executable, "-c", f"from sim.execution import _finish_server; _finish_server({theirs.fileno()})"],
-                            pass_fds=(theirs.fileno(),), stdin=subprocess.DEVNULL)
+                            pass_fds=(theirs.fileno(),), stdin=subprocess.DEVNULL, env=env)
     theirs.close()
     conn = Connection(os.dup(ours.fileno()))
     results: queue.Queue = queue.Queue()

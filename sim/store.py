@@ -421,6 +421,12 @@ class SequenceWriter:
         if CHUNK_MANIFEST not in self.group or old.get("chunk_manifest") != sorted(self.specs):
             raise StoreError(f"{self.path}: store format {old.get('format_version', 1)} has no chunk manifest "
                              f"(made by an older gmapd); use --force to simulate it again")
+        for name, spec in self.specs.items():  # e.g. a histogram stored as uint16 before it became uint8
+            a = self.group[name]
+            if (np.dtype(a.dtype), tuple(a.shape[1:])) != (np.dtype(spec.dtype), tuple(spec.shape)):
+                raise StoreError(f"{self.path}: array {name!r} is stored as {np.dtype(a.dtype)} {tuple(a.shape[1:])}, this "
+                                 f"gmapd writes {np.dtype(spec.dtype)} {tuple(spec.shape)} (made by an older gmapd); "
+                                 f"use --force to simulate it again")
         for tmp in directory.rglob("*.partial"):  # zarr's temporary chunk files of a killed run
             tmp.unlink(missing_ok=True)
         self._open_arrays()

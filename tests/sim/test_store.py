@@ -138,3 +138,15 @@ def test_encoded_frames_write_the_bytes_zarr_writes(tmp_path):
         other.write_frame(0, enc.encode(0, kinds_frame(0)))
     with pytest.raises(ValueError, match="not 1"):
         w.write_frame(1, enc.encode(0, kinds_frame(0)))
+
+
+def test_resume_refuses_a_store_whose_arrays_have_another_dtype(tmp_path):
+    """A partial store written with a uint16 histogram (before histograms of M <= 255 became
+    uint8) is not resumed with uint8 chunks, which its codecs would misread."""
+    w = SequenceWriter(tmp_path / "s", SPECS, 3, {"fingerprint": "x"})
+    w.write_frame(0, frame(0))
+    w.close()
+    narrow = [SPECS[0], ArraySpec("h", (4, 5, 3), "u1", 0)]
+    with pytest.raises(StoreError, match=r"array 'h' is stored as uint16 .* writes uint8 .*--force"):
+        SequenceWriter(tmp_path / "s", narrow, 3, {"fingerprint": "x"}, resume=True)
+    SequenceWriter(tmp_path / "s", SPECS, 3, {"fingerprint": "x"}, resume=True).close()  # same layout: resumed
