@@ -12,9 +12,7 @@ arrays), so the driver only writes bytes (measured: 2 ms of driver CPU per frame
 15-22 ms for zarr's ``array[i] = value`` of the arrays).
 
 In-process, the render of the next frame overlaps the finish (detector, reconstruction,
-encoding) of this one (:func:`pipelined`): in a second process for a long enough
-sequence (:data:`PROCESS_MIN_FRAMES`; the finish then has its own interpreter, so the
-renderer's Python tracing, which holds the GIL, does not stall it), else in a thread.
+encoding) of this one, in a thread (:func:`pipelined`).
 """
 from __future__ import annotations
 
@@ -23,12 +21,8 @@ import json
 import os
 from collections.abc import Iterable, Iterator
 
-from .pipeline import FrameFinisher, FrameSimulator
+from .pipeline import FrameSimulator
 from .scenario import scenario_from_dict
-
-PROCESS_MIN_FRAMES = 24
-"""From this many frames :func:`pipelined` finishes them in a second process (its start,
-~1-2 s of imports, is then paid back); fewer frames, or a single usable core: a thread."""
 
 _CACHE: dict[str, object] = {}
 
@@ -75,164 +69,30 @@ def usable_cores() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def pipelined(sim, indices: Iterable[int], *, threads: int | None = None, encoder=None,
-              process: bool | None = None) -> Iterator[tuple[int, object, dict | None]]:
-    """Yield (index, arrays, events) of each frame, in order, rendering frame i + 1 while
-    frame i is finished (detector, reconstruction: NumPy) and handed to the caller (who
-    writes it). At most two rendered frames wait, so memory stays flat; the bytes are
-    those of ``sim.frame(i)``, frame by frame (Dr.Jit's results do not depend on its
-    thread count, nor the finish on where it runs).
-
-    ``encoder`` (:class:`sim.store.FrameEncoder`): yield (index, EncodedFrame, None), the
-    frame compressed and hashed where it was finished.
-
-    ``process``: finish in a second process (:class:`sim.pipeline.FrameFinisher`, spawned
-    once; this process renders and writes), True / False, or None (default): when there
-    are at least :data:`PROCESS_MIN_FRAMES` frames and two usable cores. Otherwise the
-    render runs in a background thread and the finish in this one; they share the GIL,
-    which the renderer's Python tracing holds about half of its time.
+def pipelined(sim, indices: Iterable[int], *, threads: int | None = None) -> Iterator[tuple[int, dict, dict | None]]:
+    """Yield (index, arrays, events) of each frame, in order, rendering frame i + 1 (Mitsuba,
+    in a background thread) while frame i is finished (detector, reconstruction: NumPy)
+    and handed to the caller (who writes it). At most two rendered frames wait, so memory
+    stays flat; the bytes are those of ``sim.frame(i)``, frame by frame (Dr.Jit's results
+    do not depend on its thread count).
 
     ``threads``: Dr.Jit worker threads while the frames run, default one fewer than the
     usable cores (at least 1), so that the NumPy stages have a core of their own rather
     than preempting the render's parallel kernels (measured on 2 cores: the render then
     costs 46 instead of 70 ms of CPU per frame); restored afterwards.
     """
+    import queue
+    import threading
+
     indices = [int(i) for i in indices]
-
-    def encoded(i, data, events):
-        return (i, encoder.encode(i, data, events), None) if encoder is not None else (i, data, events)
-
     if len(indices) <= 1:
         for i in indices:
-            yield encoded(i, *sim.frame(i))
+            yield (i, *sim.frame(i))
         return
     import drjit as dr
 
-    if process is None:
-        process = len(indices) >= PROCESS_MIN_FRAMES and usable_cores() >= 2
     before = dr.thread_count()
     dr.set_thread_count(max(1, usable_cores() - 1) if threads is None else max(1, int(threads)))
-    try:
-        if process:
-            yield from _pipelined_process(sim, indices, encoder)
-        else:
-            yield from (encoded(i, d, e) for i, d, e in _pipelined_thread(sim, indices))
-    finally:
-        dr.set_thread_count(before)
-
-
-def _finish_server(fd: int) -> None:
-    """The finishing process (``python -c``, started by :func:`_pipelined_process`): on
-    the connection ``fd``, first (scenario JSON, seed, encoder), then rendered frames;
-    answers each with ("ok", (index, arrays or EncodedFrame, events)) or ("error",
-    exception); exits at end of input."""
-    import pickle
-    import signal
-    from multiprocessing.connection import Connection
-
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the parent's: it ends our input
-    conn = Connection(fd)
-    try:
-        scenario_json, seed, encoder = pickle.loads(conn.recv_bytes())
-        fin = FrameFinisher(scenario_from_dict(json.loads(scenario_json)), seed=seed)
-        while True:
-            try:
-                rendered = pickle.loads(conn.recv_bytes())
-            except EOFError:
-                return
-            try:
-                data, events = fin.finish(rendered.index, rendered)
-                out = (rendered.index, encoder.encode(rendered.index, data, events), None) if encoder is not None \
-                    else (rendered.index, data, events)
-                msg = ("ok", out)
-            except Exception as exc:  # handed to the parent, raised there
-                msg = ("error", exc)
-            conn.send_bytes(pickle.dumps(msg, protocol=pickle.HIGHEST_PROTOCOL))
-    finally:
-        conn.close()
-
-
-def _pipelined_process(sim, indices: list[int], encoder) -> Iterator[tuple[int, object, dict | None]]:
-    """:func:`pipelined` with the finish in a second process (:func:`_finish_server`): this
-    process renders frame i + 1 (and the caller writes frame i - 1) while that one finishes
-    frame i. The child is a fresh interpreter (``python -c``, not multiprocessing's spawn,
-    which would import the caller's ``__main__`` again); frames go over a socket pair,
-    pickled; a thread here receives the results, so neither side can block the other."""
-    import pickle
-    import queue
-    import socket
-    import subprocess
-    import sys
-    import threading
-    from multiprocessing.connection import Connection
-    from pathlib import Path
-
-    ours, theirs = socket.socketpair()
-    env = dict(os.environ)  # this package importable there, however it was found here
-    root = str(Path(__file__).resolve().parents[1])
-    env["PYTHONPATH"] = root + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
-    proc = subprocess.Popen([sys.executable, "-c", f"from sim.execution import _finish_server; _finish_server({theirs.fileno()})"],
-                            pass_fds=(theirs.fileno(),), stdin=subprocess.DEVNULL, env=env)
-    theirs.close()
-    conn = Connection(os.dup(ours.fileno()))
-    results: queue.Queue = queue.Queue()
-
-    def receive() -> None:
-        try:
-            for _ in indices:
-                results.put(pickle.loads(conn.recv_bytes()))
-        except Exception as exc:  # EOF, a reset, or our side closed (see below)
-            results.put(("died", exc))
-
-    reader = threading.Thread(target=receive, name="gmapd-finish-results", daemon=True)
-    reader.start()
-
-    def take():
-        kind, value = results.get()
-        if kind == "ok":
-            return value
-        if kind == "error":
-            raise value
-        raise RuntimeError(f"the finishing process died (exit status {proc.wait()}): {value}")
-
-    sent = got = 0
-    try:
-        conn.send_bytes(pickle.dumps((json.dumps(sim.scn.model_dump(mode="json")), sim.seed, encoder),
-                                     protocol=pickle.HIGHEST_PROTOCOL))
-        for i in indices:
-            rendered = sim.render(i)
-            while got < sent and not results.empty():
-                got += 1
-                yield take()
-            try:
-                conn.send_bytes(pickle.dumps(rendered, protocol=pickle.HIGHEST_PROTOCOL))
-            except OSError:  # the child is gone: its reason comes through the results
-                break
-            sent += 1
-            del rendered
-        while got < sent:
-            got += 1
-            yield take()
-        if sent < len(indices):
-            take()
-    finally:
-        with contextlib.suppress(OSError):
-            ours.shutdown(socket.SHUT_RDWR)  # wakes the receiving thread; the child sees the end of its input
-        ours.close()
-        reader.join(timeout=5)
-        conn.close()
-        try:
-            proc.wait(timeout=30)
-        except subprocess.TimeoutExpired:  # pragma: no cover - a hung child
-            proc.kill()
-            proc.wait()
-
-
-def _pipelined_thread(sim, indices: list[int]) -> Iterator[tuple[int, dict, dict | None]]:
-    """:func:`pipelined` with the render in a background thread and the finish in this one."""
-    import queue
-    import threading
-
     q: queue.Queue = queue.Queue(maxsize=1)
     stop = threading.Event()
 
@@ -268,6 +128,7 @@ def _pipelined_thread(sim, indices: list[int]) -> Iterator[tuple[int, dict, dict
     finally:
         stop.set()
         worker.join()
+        dr.set_thread_count(before)
 
 
 def chunks(indices: Iterable[int], size: int) -> list[list[int]]:
@@ -336,7 +197,12 @@ def run(scenario_json: str, seed: int, indices: list[int], *, client=None,
     if not indices:
         return
     if client is None:
-        yield from pipelined(_cached_simulator(scenario_json, seed), indices, encoder=encoder)
+        sim = _cached_simulator(scenario_json, seed)
+        if encoder is not None:
+            for i, data, events in pipelined(sim, indices):
+                yield i, encoder.encode(i, data, events), None
+        else:
+            yield from pipelined(sim, indices)
         return
     from distributed import as_completed
 

@@ -29,7 +29,9 @@ def array_specs(scn: Scenario) -> list[ArraySpec]:
     ``signal_photons`` expected signal photoelectrons per pulse (truth); ``background_pe``
     expected background + dark primary events per gate (truth); ``histogram`` TDC counts
     (H, W, K); ``coverage`` pixel fraction covered by the target; ``range_map_m`` true
-    range per pixel; ``center_px``, ``corners_px`` projected centre and rotated box;
+    range per pixel; ``center_px``, ``corners_px`` projected centre and rotated box
+    (the ``deployed`` truth box); ``corners_body_px``, ``corners_imaged_px`` the ``body``
+    and ``imaged`` truth boxes (:mod:`sim.truth_boxes`);
     ``true_range_m``; ``size_body_m``, ``size_deployed_m`` (W, H) [m]; ``visible``;
     ``time_s`` frame mid-time; ``gate_start_m`` the gate used for the frame. Scenes with
     ``[[objects]]`` (distractors, clutter; the arrays above are the primary target's) add
@@ -53,6 +55,8 @@ def array_specs(scn: Scenario) -> list[ArraySpec]:
         ArraySpec("range_map_m", (n, n), "f4", NAN),
         ArraySpec("center_px", (2,), "f8", NAN),
         ArraySpec("corners_px", (4, 2), "f8", NAN),
+        ArraySpec("corners_body_px", (4, 2), "f8", NAN),
+        ArraySpec("corners_imaged_px", (4, 2), "f8", NAN),
         ArraySpec("true_range_m", (), "f8", NAN),
         ArraySpec("size_body_m", (2,), "f8", NAN),
         ArraySpec("size_deployed_m", (2,), "f8", NAN),
@@ -145,83 +149,7 @@ class RenderedFrame:
         return self.gate.start_m
 
 
-class FrameFinisher:
-    """The NumPy half of a frame: Gm-APD detector -> reconstruction -> stored arrays, from
-    a :class:`RenderedFrame` (:meth:`finish`). Holds no Mitsuba scene, so it is cheap to
-    build anywhere (a process beside the renderer: :func:`sim.execution.pipelined`);
-    :class:`FrameSimulator` is one, with the renderer added.
-    """
-
-    def __init__(self, scn: Scenario, *, seed: int | None = None):
-        self.scn = scn
-        self.seed = scn.run.seed if seed is None else int(seed)
-        self.detector = Detector(scn.detector, scn.sensor.pixels, seed=self.seed)
-        self._detectors = {self.detector.n_bins: self.detector}
-
-    def detector_for(self, n_bins: int):
-        """The detector with a gate of ``n_bins`` TDC bins (the same defect map: it is
-        drawn from the seed alone); its background per gate is ``n_bins`` bins' worth."""
-        d = self._detectors.get(int(n_bins))
-        if d is None:
-            cfg = self.scn.detector.model_copy(update={"gate_width_m": int(n_bins) * self.scn.detector.bin_width_m})
-            d = self._detectors[int(n_bins)] = Detector(cfg, self.scn.sensor.pixels, seed=self.seed)
-        return d
-
-    def finish(self, index: int, rendered: RenderedFrame) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray] | None]:
-        """Second stage of :meth:`FrameSimulator.frame` (NumPy only, no Mitsuba): the
-        detector, the reconstruction and the truth of a :meth:`FrameSimulator.render` result."""
-        if rendered.index != int(index):
-            raise ValueError(f"rendered: holds frame {rendered.index}, not frame {index}")
-        scn, det = self.scn, self.scn.detector
-        t, gate, res = rendered.time_s, rendered.gate_start_m, rendered.result
-        k_gate, k_store = rendered.gate.n_bins, det.store_bins
-        detector = self.detector_for(k_gate)
-        signal = res.signal_photons[..., :k_gate]  # the frame's gate: its first k_gate bins of the rendered ones
-        bs = getattr(res, "backscatter", None)
-        bs_dense = None if bs is None else bs.dense()[..., :k_gate]
-        flux = signal if bs is None else signal + bs_dense
-        states = res.states
-        if states is not None and states.signal_photons.shape[-1] != k_gate:  # the frame's gate only
-            states = dataclasses.replace(states, signal_photons=states.signal_photons[..., :k_gate])
-        out = detector.sample(flux, res.background_rate_hz, frame_rng(self.seed, index), states=states)
-        hist = out.histogram
-        gate_start_s = 2 * gate / C_M_PER_S
-        rng_img = reconstruct.range_image(hist, pulses=det.pulses_per_frame, bin_width_s=det.tdc_bin_s,
-                                          gate_start_s=gate_start_s, pulse_sigma_s=scn.laser.pulse_sigma_s,
-                                          jitter_sigma_s=det.timing_jitter_ps * 1e-12)
-        tr = res.truth
-        data = {
-            "intensity": reconstruct.intensity(hist),
-            "range_m": rng_img.astype(np.float32),
-            "signal_photons": detector.expected_signal_pe(signal),
-            "background_pe": detector.expected_background_pe(res.background_rate_hz),
-            "histogram": hist if k_gate == k_store else np.pad(hist, ((0, 0), (0, 0), (0, k_store - k_gate))),
-            "coverage": tr.coverage.astype(np.float32),
-            "range_map_m": tr.range_map_m.astype(np.float32),
-            "center_px": np.asarray(tr.center_px, float),
-            "corners_px": np.asarray(tr.corners_px, float),
-            "true_range_m": np.asarray(tr.range_m, float),
-            "size_body_m": np.asarray(tr.size_body_m, float),
-            "size_deployed_m": np.asarray(tr.size_deployed_m, float),
-            "visible": np.asarray(tr.visible, np.uint8),
-            "time_s": np.asarray(t, float),
-            "gate_start_m": np.asarray(gate, float),
-        }
-        if bs is not None:
-            data["backscatter_pe"] = detector.expected_signal_pe(bs_dense)
-        if det.gate_mode == "tracker":
-            data["gate_width_m"] = np.asarray(rendered.gate.width_m, float)
-        if res.objects_center_px is not None:
-            data["objects_center_px"] = np.asarray(res.objects_center_px, float)
-            data["objects_range_m"] = np.asarray(res.objects_range_m, float)
-        events = None
-        if out.events is not None:
-            ev = out.events
-            events = {"pulse": ev.pulse, "row": ev.row, "col": ev.col, "tdc_bin": ev.tdc_bin}
-        return data, events
-
-
-class FrameSimulator(FrameFinisher):
+class FrameSimulator:
     """Computes frames of one scenario: pose at the frame's mid-time -> render one pulse's
     photon budget -> Gm-APD histogram (or events) over M pulses -> intensity and range
     images, and the truth.
@@ -243,7 +171,8 @@ class FrameSimulator(FrameFinisher):
     """
 
     def __init__(self, scn: Scenario, *, seed: int | None = None):
-        super().__init__(scn, seed=seed)
+        self.scn = scn
+        self.seed = scn.run.seed if seed is None else int(seed)
         self.target = targets.from_config(scn.target)
         self.trajectory = flight.trajectory(scn, seed=self.seed)
         self.object_trajectories = object_trajectories(scn, self.seed)
@@ -254,7 +183,18 @@ class FrameSimulator(FrameFinisher):
             if self.blade_period_s is not None:
                 self.target = blades
         self.renderer = Renderer(scn, self.target)
+        self.detector = Detector(scn.detector, scn.sensor.pixels, seed=self.seed)
+        self._detectors = {self.detector.n_bins: self.detector}
         self.times = None
+
+    def detector_for(self, n_bins: int):
+        """The detector with a gate of ``n_bins`` TDC bins (the same defect map: it is
+        drawn from the seed alone); its background per gate is ``n_bins`` bins' worth."""
+        d = self._detectors.get(int(n_bins))
+        if d is None:
+            cfg = self.scn.detector.model_copy(update={"gate_width_m": int(n_bins) * self.scn.detector.bin_width_m})
+            d = self._detectors[int(n_bins)] = Detector(cfg, self.scn.sensor.pixels, seed=self.seed)
+        return d
 
     def gate(self, true_range_m: float):
         """The gate of an open-loop frame (:class:`sim.range_gate.Gate`): fixed, or the
@@ -308,3 +248,58 @@ class FrameSimulator(FrameFinisher):
             res = self.renderer.render(m, t_s=t, seed=render_seed(self.seed, index), gate_start_m=gate.start_m,
                                        object_poses=objs)
         return RenderedFrame(int(index), t, gate, res)
+
+    def finish(self, index: int, rendered: RenderedFrame) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray] | None]:
+        """Second stage of :meth:`frame` (NumPy only, no Mitsuba): the detector, the
+        reconstruction and the truth of a :meth:`render` result."""
+        if rendered.index != int(index):
+            raise ValueError(f"rendered: holds frame {rendered.index}, not frame {index}")
+        scn, det = self.scn, self.scn.detector
+        t, gate, res = rendered.time_s, rendered.gate_start_m, rendered.result
+        k_gate, k_store = rendered.gate.n_bins, det.store_bins
+        detector = self.detector_for(k_gate)
+        signal = res.signal_photons[..., :k_gate]  # the frame's gate: its first k_gate bins of the rendered ones
+        bs = getattr(res, "backscatter", None)
+        bs_dense = None if bs is None else bs.dense()[..., :k_gate]
+        flux = signal if bs is None else signal + bs_dense
+        states = res.states
+        if states is not None and states.signal_photons.shape[-1] != k_gate:  # the frame's gate only
+            states = dataclasses.replace(states, signal_photons=states.signal_photons[..., :k_gate])
+        out = detector.sample(flux, res.background_rate_hz, frame_rng(self.seed, index), states=states)
+        hist = out.histogram
+        gate_start_s = 2 * gate / C_M_PER_S
+        rng_img = reconstruct.range_image(hist, pulses=det.pulses_per_frame, bin_width_s=det.tdc_bin_s,
+                                          gate_start_s=gate_start_s, pulse_sigma_s=scn.laser.pulse_sigma_s,
+                                          jitter_sigma_s=det.timing_jitter_ps * 1e-12)
+        tr = res.truth
+        data = {
+            "intensity": reconstruct.intensity(hist),
+            "range_m": rng_img.astype(np.float32),
+            "signal_photons": detector.expected_signal_pe(signal),
+            "background_pe": detector.expected_background_pe(res.background_rate_hz),
+            "histogram": hist if k_gate == k_store else np.pad(hist, ((0, 0), (0, 0), (0, k_store - k_gate))),
+            "coverage": tr.coverage.astype(np.float32),
+            "range_map_m": tr.range_map_m.astype(np.float32),
+            "center_px": np.asarray(tr.center_px, float),
+            "corners_px": np.asarray(tr.corners_px, float),
+            "corners_body_px": np.asarray(tr.corners_body_px, float),
+            "corners_imaged_px": np.asarray(tr.corners_imaged_px, float),
+            "true_range_m": np.asarray(tr.range_m, float),
+            "size_body_m": np.asarray(tr.size_body_m, float),
+            "size_deployed_m": np.asarray(tr.size_deployed_m, float),
+            "visible": np.asarray(tr.visible, np.uint8),
+            "time_s": np.asarray(t, float),
+            "gate_start_m": np.asarray(gate, float),
+        }
+        if bs is not None:
+            data["backscatter_pe"] = detector.expected_signal_pe(bs_dense)
+        if det.gate_mode == "tracker":
+            data["gate_width_m"] = np.asarray(rendered.gate.width_m, float)
+        if res.objects_center_px is not None:
+            data["objects_center_px"] = np.asarray(res.objects_center_px, float)
+            data["objects_range_m"] = np.asarray(res.objects_range_m, float)
+        events = None
+        if out.events is not None:
+            ev = out.events
+            events = {"pulse": ev.pulse, "row": ev.row, "col": ev.col, "tdc_bin": ev.tdc_bin}
+        return data, events

@@ -190,34 +190,3 @@ def test_dataset_spec_draws_validates_and_writes_a_card(tmp_path, cli):
     bad.write_text('sequences = 2\nframes = 2\nscenes = ["elf4_hover_100m"]\n[draw]\n"atmosphere.visibility_km" = { uniform = [-3.0, -1.0] }\n')
     r = cli("dataset", bad, "--out", tmp_path / "bad")
     assert r.returncode == 2 and "atmosphere.visibility_km: must be > 0" in r.stderr and not (tmp_path / "bad").exists()
-
-
-def test_finishing_in_a_second_process_gives_the_same_frames(tmp_path):
-    """sim.execution.pipelined: the finish in a second process (as long sequences run) and
-    in this one (a thread renders) give byte-identical encoded frames; an error raised in
-    the finishing process is raised here, naming the problem."""
-    import dataclasses
-
-    from sim import execution
-    from sim.pipeline import FrameSimulator, array_specs
-    from sim.simulate import store_record
-    from sim.store import SequenceWriter
-
-    scn = sim.with_overrides(hover(), **{"run.frames": 3})
-    fs = FrameSimulator(scn)
-    enc = SequenceWriter(tmp_path / "w", array_specs(scn), 3, store_record(scn)).encoder()
-    thread = list(execution.pipelined(fs, [0, 1, 2], encoder=enc, process=False))
-    process = list(execution.pipelined(fs, [0, 1, 2], encoder=enc, process=True))
-    assert [i for i, _, _ in process] == [0, 1, 2]
-    assert [e.digest for _, e, _ in process] == [e.digest for _, e, _ in thread]
-    assert [e.chunks for _, e, _ in process] == [e.chunks for _, e, _ in thread]
-
-    class Broken:  # renders frames whose photon cube has the wrong number of bins
-        scn, seed = fs.scn, fs.seed
-
-        def render(self, i):
-            r = fs.render(i)
-            return dataclasses.replace(r, result=dataclasses.replace(r.result, signal_photons=r.result.signal_photons[:, :, :3]))
-
-    with pytest.raises(ValueError, match="signal_photons"):
-        list(execution.pipelined(Broken(), [0, 1], encoder=enc, process=True))
