@@ -40,11 +40,17 @@ Two sampling modes, exact and equal in distribution when ``p = 0``:
   fixed point ``T_v = min(X_v, min_{u -> v coin} T_u)`` (X = own first primary), i.e. the
   earliest own-primary time over the pixels that reach v through successful coins.
 * **histogram**: per-pixel counts drawn without per-pulse work: detections per pixel
-  ``Binomial(M, 1 - P_none)``, then each detection's bin by inverse CDF. Background-only
-  pixels (N_k = n constant) use the closed-form truncated geometric
-  ``k = floor(ln(1 - U (1 - e^{-nK})) / -n)``; signal-bearing pixels (any S_k > 0) get
-  a K-length CDF and a vectorised bisection; jitter is one offset per detection. Cost
-  grows with detections and signal-bearing pixels, not with M K.
+  ``Binomial(M, 1 - P_none)``, then each detection's bin. Background-only pixels
+  (N_k = n constant: the bulk of a frame) are drawn from their exact *recorded* law,
+  jitter and gate edges included, without a jitter draw: in the gate's interior
+  (L <= k < K - L, L the jitter kernel's reach) that law is again geometric, so
+  ``Binomial(c, m_int)`` of a pixel's c detections land there, at
+  ``L + floor(E / n) mod (K - 2L)`` with E ~ Exp(1) (E mod nK' is exactly an exponential
+  truncated to K' bins: memorylessness), and the rest in the 2L edge bins or lost, by
+  their law (:meth:`Detector._edge_law`). Signal-bearing pixels (any S_k > 0) get a
+  K-length CDF and a vectorised bisection, plus one jitter offset per detection. Cost
+  grows with detections and signal-bearing pixels, not with M K (measured on 64 x 64 x
+  400 frames: ~35 ns per detection, 4.3e5 detections at M = 200, 2.8e6 at M = 1000).
   Crosstalk, *tree (Bethe) approximation*: the coins are drawn as in events mode, but a
   coin u -> v in a pulse brings v an independent draw of u's firing time excluding v,
   ``T_u = min(X_u, T_w over coins w -> u, w != v)``, X_w an independent draw of w's own
@@ -76,6 +82,8 @@ from .scenario import DetectorConfig
 
 DEFECT_STREAM = 0x44454645  # "DEFE": spawn key of the defect-map stream (> any frame index)
 _PULSE_CHUNK_ELEMS = 1 << 21  # events mode: pulses x pixels processed at once
+_EXP_MIN_RATE = 1e-6  # histogram mode: background rates per bin [events] for which bins are drawn as
+_EXP_MAX_RATE = 50.0  # floor(E / n) mod K (below: E / n loses precision; above: e^(n L) overflows)
 
 
 # --------------------------------------------------------------------------------------
@@ -118,8 +126,14 @@ class Events:
 
 
 def histogram_dtype(pulses: int) -> np.dtype:
-    """Count dtype of a frame histogram: uint16 if M <= 65535, else uint32."""
-    return np.dtype(np.uint16) if pulses <= np.iinfo(np.uint16).max else np.dtype(np.uint32)
+    """Count dtype of a frame histogram, the narrowest that holds M in every bin: uint8 if
+    M <= 255, uint16 if M <= 65535, else uint32 (a bin holds at most M detections). The
+    narrow type halves what is hashed, compressed, stored and read of a 200-pulse frame
+    (measured on elf4_hover_100m: Blosc 2.4 -> 1.3 ms, SHA-256 2.9 -> 1.5 ms)."""
+    for dt in (np.uint8, np.uint16):
+        if pulses <= np.iinfo(dt).max:
+            return np.dtype(dt)
+    return np.dtype(np.uint32)
 
 
 def events_to_histogram(events: Events) -> np.ndarray:
@@ -131,7 +145,7 @@ def events_to_histogram(events: Events) -> np.ndarray:
 
     Returns
     -------
-    (H, W, K) uint16 (uint32 if M > 65535)
+    (H, W, K) :func:`histogram_dtype` (uint8 for M <= 255, uint16, uint32)
         First detections per pixel and TDC bin, summed over the M pulses.
     """
     h, w = events.shape
@@ -217,9 +231,9 @@ class _DiscreteSampler:
     def draw(self, rng: np.random.Generator, n: int) -> np.ndarray:
         """n independent draws. The cell is drawn as an integer; only in cells holding a
         CDF step is the position within the cell drawn (uniform), so the law is exact."""
-        cell = rng.integers(0, self.g, size=n)
+        cell = rng.integers(0, self.g, size=n, dtype=np.uint16 if self.g <= 1 << 16 else np.int64)
         if self._small is not None:
-            out = self._small[cell]
+            out = self._small.take(cell)
             amb = np.flatnonzero(out == 127)
         else:
             out = self.table[cell]
@@ -242,6 +256,23 @@ class _Law:
     cdf: np.ndarray  # (n_sig, K) inclusive CDF F_k = 1 - exp(-sum_{j<=k} N_j)
     neg_inv_n: np.ndarray  # (P,) -1 / n_const on background-only pixels with n > 0, else -1
     pf_bg: np.ndarray  # (P,) p_fire on background-only pixels, else 0
+    inv_n: np.ndarray  # (P,) 1 / n_const on background-only pixels with _EXP_MIN_RATE <= n <= _EXP_MAX_RATE, else 0
+
+
+def _row_search(cdf: np.ndarray, rows: np.ndarray, u: np.ndarray) -> np.ndarray:
+    """Smallest j with ``cdf[row, j] > u`` for each (row, u) (vectorised bisection;
+    ``cdf`` (R, J) non-decreasing rows ending at 1, ``u`` in [0, 1))."""
+    j = cdf.shape[1]
+    flat = cdf.ravel()
+    base = rows * j
+    lo = np.zeros(rows.size, np.int64)
+    hi = np.full(rows.size, j - 1, np.int64)
+    for _ in range(max(1, int(math.ceil(math.log2(j))) + 1) if j > 1 else 0):
+        mid = (lo + hi) >> 1
+        go = flat[base + mid] > u
+        hi = np.where(go, mid, hi)
+        lo = np.where(go, lo, mid + 1)
+    return hi
 
 
 def _validate_rng(rng) -> np.random.Generator:
@@ -292,13 +323,21 @@ def crosstalk_neighbours(dead: np.ndarray) -> np.ndarray:
 
 def bernoulli_positions(n_slots: int, p: float, rng) -> np.ndarray:
     """Sorted positions of the successes of n_slots Bernoulli(p) trials, drawn by
-    geometric skipping (cost ~ n_slots p)."""
+    geometric skipping (cost ~ n_slots p): the gaps are ``1 + floor(E / -ln(1 - p))``,
+    E ~ Exp(1), exactly geometric (no logarithm per draw, unlike ``Generator.geometric``).
+    Requires n_slots p well below 2^62."""
     pos = []
     last = -1  # position of the last success drawn so far
+    inv_rate = -1.0 / math.log1p(-p) if p < 1 else 0.0  # gap = 1 + floor(E / -ln(1 - p)), E ~ Exp(1)
     while last < n_slots:
         rest = (n_slots - last - 1) * p  # expected successes still to come
         size = int(rest + 6 * math.sqrt(rest) + 64)
-        g = np.cumsum(rng.geometric(p, size=size), dtype=np.int64) + last
+        e = rng.standard_exponential(size)
+        e *= inv_rate
+        g = e.astype(np.int64)
+        g += 1
+        np.cumsum(g, out=g)
+        g += last
         pos.append(g)
         last = int(g[-1])
     idx = np.concatenate(pos)
@@ -364,6 +403,13 @@ class Detector:
         self._jitter_sampler = (_DiscreteSampler(self.jitter_weights, self.jitter_offsets)
                                 if self.jitter_offsets.size > 1 else None)
         self._jitter_half = int(self.jitter_offsets[-1])
+        # recorded edge bins from the pre-jitter bins feeding them (:meth:`_edge_law`):
+        # W[i, c] = w_(j_c - i) for pre-jitter i = 0 .. 2L (low edge j = 0 .. L-1, and, for
+        # the bins K-1-2L+i, the high edge j = L+1 .. 2L of that frame)
+        lj = self._jitter_half
+        dmat = np.arange(2 * lj + 1)[None, :] - np.arange(2 * lj + 1)[:, None]  # j - i
+        wfull = np.where(np.abs(dmat) <= lj, self.jitter_weights[np.clip(dmat + lj, 0, 2 * lj)], 0.0)
+        self._edge_weights = (wfull[:, :lj], wfull[:, lj + 1:])
         self._nbr = crosstalk_neighbours(self.dead)
         self._hist_dtype = histogram_dtype(self.pulses)
 
@@ -418,7 +464,9 @@ class Detector:
         with np.errstate(divide="ignore"):
             neg_inv_n = np.where(bg, -1.0 / n_const, -1.0)
         pf_bg = np.where(bg, p_fire, 0.0)
-        return _Law(n_const, p_fire, sig_row, sig_pix, cdf, neg_inv_n, pf_bg)
+        with np.errstate(divide="ignore"):
+            inv_n = np.where(bg & (n_const >= _EXP_MIN_RATE) & (n_const <= _EXP_MAX_RATE), 1.0 / n_const, 0.0)
+        return _Law(n_const, p_fire, sig_row, sig_pix, cdf, neg_inv_n, pf_bg, inv_n)
 
     def mean_events(self, signal_photons, background_rate_hz) -> np.ndarray:
         """Mean primary events per bin ``N_k = pde fill (S_k + B dt) + DCR dt``.
@@ -509,19 +557,35 @@ class Detector:
         return e.astype(np.float32)
 
     # ---------------------------------------------------------------- sampling primitives
-    def _sample_bins(self, law: _Law, pix: np.ndarray, u: np.ndarray) -> np.ndarray:
+    def _sample_bins(self, law: _Law, pix: np.ndarray, rng) -> np.ndarray:
         """Pre-jitter first-detection bin of one detection of each pixel ``pix`` (given it
-        fired), from uniforms ``u``; any pixel order."""
-        # background-only: F(k) = 1 - exp(-n (k+1)), so k = floor(ln(1 - U F(K-1)) / -n)
-        x = np.log1p(-u * law.pf_bg[pix])
-        x *= law.neg_inv_n[pix]
-        bins = x.astype(np.int64)  # x >= 0: truncation is floor
-        np.minimum(bins, self.n_bins - 1, out=bins)
-        if law.sig_pix.size:
-            rows = law.sig_row[pix]
-            sel = np.flatnonzero(rows >= 0)
-            if sel.size:
-                bins[sel] = self._bisect(law, rows[sel], u[sel])
+        fired), any pixel order: background-only pixels with ``law.inv_n > 0`` as
+        ``floor(E / n) mod K`` (E ~ Exp(1), see :meth:`_histogram`), other background-only
+        ones by the inverse CDF ``floor(ln(1 - U F(K-1)) / -n)`` of
+        ``F(k) = 1 - exp(-n (k+1))``, signal-bearing ones by bisection in their CDF."""
+        pix = np.asarray(pix)
+        bins = np.empty(pix.size, np.int64)
+        inv = law.inv_n[pix]
+        geo = inv > 0
+        g = np.flatnonzero(geo)
+        if g.size:
+            e = rng.standard_exponential(g.size)
+            e *= inv[g]
+            bins[g] = np.remainder(e.astype(np.int64), self.n_bins)
+        o = np.flatnonzero(~geo)
+        if o.size:
+            po = pix[o]
+            u = rng.random(o.size)
+            x = np.log1p(-u * law.pf_bg[po])
+            x *= law.neg_inv_n[po]
+            b = x.astype(np.int64)  # x >= 0: truncation is floor
+            np.minimum(b, self.n_bins - 1, out=b)
+            if law.sig_pix.size:
+                rows = law.sig_row[po]
+                sel = np.flatnonzero(rows >= 0)
+                if sel.size:
+                    b[sel] = self._bisect(law, rows[sel], u[sel])
+            bins[o] = b
         return bins
 
     def _bisect(self, law: _Law, rows: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -582,14 +646,28 @@ class Detector:
 
         Returns
         -------
-        (H, W, K) uint16 (uint32 if M > 65535)
+        (H, W, K) :func:`histogram_dtype` (uint8 for M <= 255, uint16, uint32)
             First detections per bin summed over the M pulses.
         """
         rng = _validate_rng(rng)
         return self._histogram(self._law(signal_photons, background_rate_hz), self.pulses, rng)
 
     def _histogram(self, law: _Law, m: int, rng) -> np.ndarray:
-        """(H, W, K) histogram of ``m`` pulses of the law ``law`` (see :meth:`sample_histogram`)."""
+        """(H, W, K) histogram of ``m`` pulses of the law ``law`` (see :meth:`sample_histogram`).
+
+        The bulk of a frame, the background-only pixels (rate n per bin, :meth:`_edge_law`),
+        takes no jitter draw: their recorded law (jitter included) is, in the gate's
+        interior ``L <= j < K - L`` (L: the jitter's reach), the geometric ``r^j`` again
+        (r = e^-n), of mass ``m_int``; a pixel's c detections split as
+        ``Binomial(c, m_int)`` interior ones, drawn as ``L + floor(E / n) mod (K - 2L)``
+        with E ~ Exp(1) (E mod nK' is exactly the exponential truncated to K' bins, by
+        memorylessness: no logarithm), and the rest, drawn one by one from the pixel's
+        2L edge bins and "lost" (jittered out of the gate). Signal-bearing pixels, and
+        background-only ones outside ``_EXP_MIN_RATE .. _EXP_MAX_RATE``, are drawn by
+        :meth:`_sample_bins` plus a jitter offset, as are crosstalk-fired detections.
+        Pixel block by pixel block (cache-sized work arrays), one ``bincount`` makes the
+        block's histogram.
+        """
         npx, k = self.n_pixels, self.n_bins
         xt_pix = xt_bins = None
         w_xt = 0
@@ -598,53 +676,79 @@ class Detector:
             w_xt = np.bincount(xt_pix, minlength=npx)
         counts = rng.binomial(m - w_xt, law.p_fire)
         half = self._jitter_half
-        width = k + 2 * half  # local histogram with room for jitter outside the gate
+        k_int = k - 2 * half
+        geo = law.inv_n > 0
+        if k_int < 1:
+            geo[:] = False  # a gate no wider than the jitter: every detection by inverse CDF
+        geo_pix = np.flatnonzero(geo)
+        m_int, edge_cdf = self._edge_law(law.n_const[geo_pix])
+        c_int = np.zeros(npx, np.int64)
+        c_int[geo_pix] = rng.binomial(counts[geo_pix], m_int)
+        # (pixel, bin) of every other detection, sorted by pixel: edge bins of the
+        # background-only pixels, then the other pixels, then crosstalk
+        c_edge = counts[geo_pix] - c_int[geo_pix]
+        e_pix = np.repeat(geo_pix, c_edge)
+        e_row = np.repeat(np.arange(geo_pix.size), c_edge)
+        cat = _row_search(edge_cdf, e_row, rng.random(e_pix.size))  # category 0 .. 2L (lost)
+        e_bin = np.where(cat < half, cat, cat + k_int)  # 0 .. L-1, K-L .. K-1; 2L -> K (lost)
+        rare = np.flatnonzero(~geo & (counts > 0))
+        r_pix = np.repeat(rare, counts[rare])
+        r_bin = self._jitter(self._sample_bins(law, r_pix, rng), rng)
+        parts = [(e_pix, e_bin), (r_pix, r_bin)]
+        if xt_pix is not None and xt_pix.size:
+            parts.append((xt_pix, self._jitter(xt_bins, rng)))
+        parts = [(p[b < k], b[b < k]) for p, b in parts]
         out = np.empty((npx, k), self._hist_dtype)
-        chunk = max(1, (1 << 17) // width)  # pixel blocks: cache-sized work arrays
-        offsets = np.arange(chunk, dtype=np.float64) * width + half  # row of each pixel in the block
-        starts = np.concatenate([[0], np.cumsum(counts)])
-        # signal-bearing pixels, all at once: bisection in their CDF
-        c_sig = counts[law.sig_pix]
-        sig_starts = np.concatenate([[0], np.cumsum(c_sig)])
-        sig_bins = self._bisect(law, np.repeat(np.arange(law.sig_pix.size), c_sig), rng.random(int(sig_starts[-1])))
+        chunk = max(1, (1 << 17) // k)  # pixel blocks: cache-sized work arrays
+        offsets = np.arange(half, chunk * k, k, dtype=np.int64)  # bin L of each pixel of a block
+        starts = np.concatenate([[0], np.cumsum(c_int)])
         for p0 in range(0, npx, chunk):
             p1 = min(npx, p0 + chunk)
-            x = self._block_bins(law, p0, p1, counts, starts, c_sig, sig_starts, sig_bins, rng)
-            x += np.repeat(offsets[:p1 - p0], counts[p0:p1])
-            local = np.bincount(x.astype(np.intp), minlength=(p1 - p0) * width)
-            out[p0:p1] = local.reshape(p1 - p0, width)[:, half:half + k]
-        if xt_pix is not None and xt_pix.size:
-            b = self._jitter(xt_bins, rng)
-            keep = b < k
-            uniq, cnt = np.unique(xt_pix[keep] * k + b[keep], return_counts=True)
-            flat = out.reshape(-1)
-            flat[uniq] += cnt.astype(out.dtype)
+            c = c_int[p0:p1]
+            e = rng.standard_exponential(int(starts[p1] - starts[p0]))
+            e *= np.repeat(law.inv_n[p0:p1], c)
+            x = e.astype(np.int64)
+            np.remainder(x, max(k_int, 1), out=x)
+            x += np.repeat(offsets[:p1 - p0], c)
+            idx = [x]
+            for pix, b in parts:
+                j0, j1 = np.searchsorted(pix, [p0, p1])
+                idx.append((pix[j0:j1] - p0) * k + b[j0:j1])
+            local = np.bincount(np.concatenate(idx), minlength=(p1 - p0) * k)
+            out[p0:p1] = local.reshape(p1 - p0, k)
         return out.reshape(*self.shape, k)
 
-    def _block_bins(self, law: _Law, p0: int, p1: int, counts: np.ndarray, starts: np.ndarray,
-                    c_sig: np.ndarray, sig_starts: np.ndarray, sig_bins: np.ndarray, rng) -> np.ndarray:
-        """Jittered bins (float64, in ``-L .. K - 0.5 + L``) of the ``counts[p0:p1]``
-        primary detections of pixels ``p0 .. p1 - 1``, pixel by pixel: background-only
-        pixels by the inverse CDF of their truncated geometric law, signal-bearing pixels
-        from their pre-drawn ``sig_bins`` (``c_sig`` per pixel of ``law.sig_pix``, from
-        ``sig_starts``); ``starts`` are the cumulative ``counts``."""
-        k = self.n_bins
-        c = counts[p0:p1]
-        n = int(starts[p1] - starts[p0])
-        # background-only pixels: truncated geometric by inverse CDF
-        x = rng.random(n)
-        x *= np.repeat(-law.pf_bg[p0:p1], c)
-        np.log1p(x, out=x)
-        x *= np.repeat(law.neg_inv_n[p0:p1], c)
-        np.minimum(x, k - 0.5, out=x)
-        j0, j1 = np.searchsorted(law.sig_pix, [p0, p1])
-        if sig_starts[j1] > sig_starts[j0]:
-            cs = c_sig[j0:j1]
-            first = np.repeat(starts[law.sig_pix[j0:j1]] - starts[p0] - (sig_starts[j0:j1] - sig_starts[j0]), cs)
-            x[first + np.arange(int(cs.sum()))] = sig_bins[sig_starts[j0]:sig_starts[j1]]
-        if self._jitter_sampler is not None:
-            x += self._jitter_sampler.draw(rng, n)
-        return x
+    def _edge_law(self, n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Recorded law of one detection of background-only pixels of rate ``n`` (G,) per
+        bin, split as in :meth:`_histogram`: ``m_int`` (G,), the probability of the
+        interior ``L <= j < K - L``, and (G, 2L + 1) the CDF, given "not interior", of
+        the categories bins 0 .. L-1, bins K-L .. K-1, lost.
+
+        Pre-jitter, ``p_i = (1 - r) r^i / (1 - r^K)`` (r = e^-n); recorded
+        ``q_j = sum_d w_d p_{j-d}`` (jitter w, offsets -L..L), which inside the interior is
+        ``r^j (1 - r) C / (1 - r^K)`` with ``C = sum_d w_d r^-d``, so
+        ``m_int = C r^L (1 - r^(K-2L)) / (1 - r^K)``; the 2L edge bins by the sum itself.
+        """
+        k, half = self.n_bins, self._jitter_half
+        n = np.asarray(n, np.float64)
+        if half == 0:
+            return np.ones(n.size), np.ones((n.size, 1))
+        w = self.jitter_weights
+        g = -np.expm1(-n * k)  # 1 - r^K
+        i = np.arange(2 * half + 1)  # pre-jitter bins 0 .. 2L, and K-1-2L .. K-1
+        r_i = np.exp(-n[:, None] * i)  # r^i
+        c_sum = (r_i[:, ::-1] * w).sum(1) / r_i[:, half]  # C = sum_d w_d r^-d = r^-L sum_d w_d r^(L-d)
+        m_int = c_sum * np.exp(-n * half) * -np.expm1(-n * (k - 2 * half)) / g
+        p_lo = r_i * (-np.expm1(-n) / g)[:, None]  # p_i, i = 0 .. 2L
+        p_hi = p_lo * np.exp(-n * (k - 1 - 2 * half))[:, None]  # p_i, i = K-1-2L .. K-1
+        q = np.concatenate([p_lo @ self._edge_weights[0], p_hi @ self._edge_weights[1]], 1)
+        rest = 1.0 - m_int
+        lost = np.maximum(rest - q.sum(1), 0.0)
+        cdf = np.cumsum(np.concatenate([q, lost[:, None]], 1), 1)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            cdf /= cdf[:, -1:]
+        cdf[:, -1] = 1.0
+        return np.clip(m_int, 0.0, 1.0), np.nan_to_num(cdf, nan=1.0)
 
     def _crosstalk_pairs(self, law: _Law, rng, m_: int) -> tuple[np.ndarray, np.ndarray]:
         """(pixel, pre-jitter bin) of each (pixel, pulse) that receives a crosstalk candidate.
@@ -656,14 +760,14 @@ class Detector:
         Sorted by pixel; each entry is one detection (the pixel surely fires in that pulse);
         ``m_`` pulses.
         """
-        npx, k = self.n_pixels, self.n_bins
+        k = self.n_bins
         m, src, dst = self._coin_edges(m_, rng)
         levels = []  # per tree level: (firing time of the node's source, index of its parent node)
         cur, excl, parent = src, dst, None
         while cur.size:
             t_node = np.full(cur.size, k, np.int64)
             fire = np.flatnonzero(rng.random(cur.size) < law.p_fire[cur])  # own primary
-            t_node[fire] = self._sample_bins(law, cur[fire], rng.random(fire.size))
+            t_node[fire] = self._sample_bins(law, cur[fire], rng)
             levels.append((t_node, parent))
             pos = bernoulli_positions(cur.size * 4, self.crosstalk, rng)  # coins w -> cur
             node = pos >> 2
@@ -686,7 +790,7 @@ class Detector:
         tmin = key[first] - pair * k
         v = pair // m_
         own = np.flatnonzero(rng.random(v.size) < law.p_fire[v])  # v's own primary, same pulse
-        t_own = self._sample_bins(law, v[own], rng.random(own.size))
+        t_own = self._sample_bins(law, v[own], rng)
         tmin[own] = np.minimum(tmin[own], t_own)
         return v, tmin
 
@@ -728,7 +832,7 @@ class Detector:
         npx, k = self.n_pixels, self.n_bins
         fired = np.flatnonzero(rng.random((c, npx)) < law.p_fire)  # own primary, per pulse
         t = np.full(c * npx, k, np.int32)
-        t[fired] = self._sample_bins(law, fired % npx, rng.random(fired.size))
+        t[fired] = self._sample_bins(law, fired % npx, rng)
         if self.crosstalk > 0:
             pm, src, dst = self._coin_edges(c, rng)
             src = pm * npx + src
