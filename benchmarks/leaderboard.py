@@ -106,7 +106,8 @@ def ranking_rule(rank_by: str | None = None) -> str:
             if rank_by is None else f"Ranked by {cols[0]} (--rank-by), then ")
     return (head + " > ".join(words) + f"; trackers whose {cols[0]} is not worse than the "
             f"best of their tier beyond chance (paired over sequences: the {TIE_CONFIDENCE:.0%} "
-            "bootstrap interval of the mean difference includes 0) share a tier and are ordered "
+            f"bootstrap interval of the mean difference includes 0) or by less than "
+            f"{practical_difference(cols[0]):g} share a tier and are ordered "
             f"within it by {' > '.join(cols[1:])}; means over sequences; a tracker without a value "
             "(no size estimate) ranks after those with one; a tracker that crashed on (or, "
             "imported, lacks) a sequence ranks after those that completed every one.")
@@ -114,6 +115,16 @@ def ranking_rule(rank_by: str | None = None) -> str:
 
 TIE_CONFIDENCE = 0.95
 """Confidence of the paired test that separates ranking tiers (:func:`rank_in_tiers`)."""
+PRACTICAL_DIFFERENCE = {"cle_mean_px": 0.1, "cle_median_px": 0.1, "lock_range_m": 10.0, "fps": 0.0, "io_ms": 0.0}
+"""The smallest mean difference that separates tiers, per column (:func:`rank_in_tiers`):
+0.1 px of centre error, 10 m of lock range, 1 mm of size error (``*_mm``) and 0.01 for the
+fractions (P@2px, AUC, AO, ...; one frame in a hundred); a smaller difference is a tie
+however consistent (as VOT's practical difference)."""
+
+
+def practical_difference(col: str) -> float:
+    """:data:`PRACTICAL_DIFFERENCE` of column ``col``."""
+    return PRACTICAL_DIFFERENCE.get(col, 1.0 if col.endswith("_mm") else 0.01)
 
 
 def _sort_value(e: dict, col: str) -> float:
@@ -123,9 +134,10 @@ def _sort_value(e: dict, col: str) -> float:
 
 
 def _significantly_worse(lead: str, other: str, col: str, per_seq: list[dict]) -> bool:
-    """Whether tracker ``other`` is worse than ``lead`` on ``col`` beyond chance: the
-    :data:`TIE_CONFIDENCE` percentile-bootstrap interval of the mean per-sequence paired
-    difference (over the sequences both scored) lies wholly on ``lead``'s side. With one
+    """Whether tracker ``other`` is worse than ``lead`` on ``col`` beyond chance and by
+    more than :func:`practical_difference`: the :data:`TIE_CONFIDENCE` percentile-bootstrap
+    interval of the mean per-sequence paired difference (over the sequences both scored)
+    lies wholly on ``lead``'s side and its mean exceeds the practical difference. With one
     common sequence the interval is that sequence's difference; with none they are not
     comparable (True)."""
     vals = {(r["tracker"], r["sequence"]): r.get(col) for r in per_seq if r["status"] == "ok"}
@@ -136,7 +148,8 @@ def _significantly_worse(lead: str, other: str, col: str, per_seq: list[dict]) -
          and math.isfinite(vals[(lead, s)]) and math.isfinite(vals[(other, s)])]
     if not d:
         return True
-    return bootstrap_mean_ci(d, confidence=TIE_CONFIDENCE).low > 0.0
+    ci = bootstrap_mean_ci(d, confidence=TIE_CONFIDENCE)
+    return ci.low > 0.0 and ci.mean > practical_difference(col)
 
 
 def rank_in_tiers(overall: list[dict], per_seq: list[dict], ranked_by: tuple[str, ...]) -> list[dict]:

@@ -295,3 +295,7 @@ def test_ranking_tiers_are_differences_beyond_chance():
     overall, per_seq = _rows({"A": [(1.0, 2.0)], "B": [(0.9, 0.5)], "C": [(1.0, 1.0)]})
     ranked = leaderboard.rank_in_tiers(overall, per_seq, leaderboard.DEFAULT_RANKING)
     assert [(e["tracker"], e["tier"]) for e in ranked] == [("C", 1), ("A", 1), ("B", 2)]
+    # a difference on every sequence but below the practical difference (0.01) is a tie
+    overall, per_seq = _rows({"A": [(1.0, 2.0)] * 4, "B": [(0.995, 0.5)] * 4, "C": [(0.98, 0.1)] * 4})
+    ranked = leaderboard.rank_in_tiers(overall, per_seq, leaderboard.DEFAULT_RANKING)
+    assert [(e["tracker"], e["tier"]) for e in ranked] == [("B", 1), ("A", 1), ("C", 2)]
