@@ -167,6 +167,21 @@ class FrameView:
                 f"gate_start_m={self.gate_start_m!r}, bin_width_m={self.bin_width_m!r})")
 
 
+def _missing_attributes(frame) -> list[str]:
+    """The :data:`CONTRACT_ATTRIBUTES` that ``frame`` lacks, as :func:`inspect.getattr_static`
+    sees them (no property or ``__getattr__`` is run). An attribute in the instance's
+    ``__dict__`` or in a class ``__dict__`` of its MRO is present (which is where
+    ``getattr_static`` finds it); only the others are asked of ``getattr_static`` (slots,
+    metaclasses): the same answer, at a fraction of the cost per frame."""
+    own = getattr(frame, "__dict__", None)
+    if not isinstance(own, dict):
+        own = {}
+    mro = type(frame).__mro__
+    return [a for a in CONTRACT_ATTRIBUTES
+            if a not in own and not any(a in vars(k) for k in mro)
+            and inspect.getattr_static(frame, a, _MISSING) is _MISSING]
+
+
 def as_frame(frame, range_m=None, ifov_deg: float | None = None, pulses: int | None = None) -> FrameView:
     """A :class:`FrameView` from a :class:`SensorFrame` or from a plain intensity array.
 
@@ -195,7 +210,7 @@ def as_frame(frame, range_m=None, ifov_deg: float | None = None, pulses: int | N
     if isinstance(frame, (np.ndarray, list, tuple)):
         intensity = frame
     else:
-        missing = [a for a in CONTRACT_ATTRIBUTES if inspect.getattr_static(frame, a, _MISSING) is _MISSING]
+        missing = _missing_attributes(frame)
         if missing:
             raise TypeError(f"frame: {type(frame).__name__} lacks {', '.join(missing)} "
                             f"(a tracker frame has {', '.join(CONTRACT_ATTRIBUTES)}; tracker.base.SensorFrame)")

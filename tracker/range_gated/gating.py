@@ -43,7 +43,7 @@ def _cum(profile, K: int) -> np.ndarray:
 
 def background_profile(h: np.ndarray, pulses: int, exclude: np.ndarray | None = None, *,
                        smooth: int = 1, prior_counts: float = 100.0,
-                       totals: np.ndarray | None = None) -> np.ndarray:
+                       totals: np.ndarray | None = None, bin_sums: np.ndarray | None = None) -> np.ndarray:
     """Relative background hazard per bin (K,), common to all pixels, mean ~1.
 
     ``r_k = (H_k + tau) / (E_k + tau / h_mean) / h_mean`` with ``H_k``, ``E_k`` the counts
@@ -55,7 +55,13 @@ def background_profile(h: np.ndarray, pulses: int, exclude: np.ndarray | None = 
     edges are not: at 1 event per gate the hazard falls by ~5 % across a 400-bin gate, and
     a flat model then sees "excess" at the gate's start. Only the level differs between
     pixels (``h_b`` of :func:`gate_maps`). ``totals``: the counts per pixel, when known
-    (the intensity image).
+    (the intensity image). ``bin_sums``: the counts per bin summed over every pixel (K,),
+    when known (:meth:`GatedHistogram.from_frame` has them); integer histograms only.
+
+    An integer histogram's sums are exact in any order, so they are taken in integers
+    over the smaller of the kept and the left-out pixels (one pass over the histogram
+    when ``bin_sums`` is not given, a fraction of one when it is): the result is the
+    same, bit for bit, as summing every pixel in float64.
     """
     K = h.shape[-1]
     h2 = h.reshape(-1, K)
@@ -68,8 +74,17 @@ def background_profile(h: np.ndarray, pulses: int, exclude: np.ndarray | None = 
         keep &= n <= np.percentile(n[keep], 95)
     if not keep.any():
         return np.ones(K)
-    H = h2.sum(0, dtype=np.float64) - h2[~keep].sum(0, dtype=np.float64)
-    E = keep.sum() * float(pulses) - (np.cumsum(H) - H)
+    n_keep = int(np.count_nonzero(keep))
+    if h2.dtype.kind in "ui":  # exact integer sums: the same numbers as the float64 sums below
+        if bin_sums is not None and n_keep > h2.shape[0] // 2:
+            H = (np.asarray(bin_sums) - h2[~keep].sum(0)).astype(np.float64)
+        elif n_keep > h2.shape[0] // 2:
+            H = (h2.sum(0) - h2[~keep].sum(0)).astype(np.float64)
+        else:
+            H = h2[keep].sum(0).astype(np.float64)
+    else:
+        H = h2.sum(0, dtype=np.float64) - h2[~keep].sum(0, dtype=np.float64)
+    E = n_keep * float(pulses) - (np.cumsum(H) - H)
     if smooth > 0:
         ker = np.ones(2 * smooth + 1)
         norm = np.convolve(np.ones(K), ker, mode="same")
@@ -129,9 +144,10 @@ class GatedHistogram:
 
     def __init__(self, h: np.ndarray, pulses: int, gate_start_m: float, bin_width_m: float,
                  exclude: np.ndarray | None = None, smooth: int = 1,
-                 totals: np.ndarray | None = None):
+                 totals: np.ndarray | None = None, bin_sums: np.ndarray | None = None):
         self.h = h
         self._totals = totals
+        self._bin_sums = bin_sums
         self.pulses = int(pulses)
         self.gate_start_m = float(gate_start_m)
         self.bin_width_m = float(bin_width_m)
@@ -145,7 +161,7 @@ class GatedHistogram:
         pixels with a range return (``exclude``) left out."""
         if self._profile is None:
             self._profile = background_profile(self.h, self.pulses, self._exclude, smooth=self._smooth,
-                                               totals=self._totals)
+                                               totals=self._totals, bin_sums=self._bin_sums)
         return self._profile
 
     @property
@@ -186,13 +202,18 @@ class GatedHistogram:
             return None
         if h.dtype.kind != "u" and h.min() < 0:
             return None
-        total = float(h.sum(dtype=np.float64))
+        bin_sums = None
+        if h.dtype.kind in "ui":  # one integer pass: the counts per bin, and their exact total
+            bin_sums = h.reshape(-1, h.shape[-1]).sum(0)
+            total = float(bin_sums.sum())
+        else:
+            total = float(h.sum(dtype=np.float64))
         if abs(total - float(intensity.sum(dtype=np.float64))) > 0.5 + 1e-6 * total:
             return None  # not this frame's histogram
         if float(intensity.max()) > m:
             return None  # more detections than pulses: exposure undefined
         exclude = None if frame.range_m is None else np.isfinite(frame.range_m)
-        return cls(h, int(round(m)), g0, bw, exclude, smooth, intensity)
+        return cls(h, int(round(m)), g0, bw, exclude, smooth, intensity, bin_sums)
 
 
 def range_search(gh: GatedHistogram, aperture, k_lo: int, k_hi: int, g: int, guard: int,
