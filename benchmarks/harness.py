@@ -15,11 +15,14 @@ Protocol (got-10k / OTB one-pass evaluation, OPE)
 * Frames before ``f0`` are recorded as "no target" without calling the tracker. The
   initialisation frame is recorded but **not scored** (GOT-10k skips it too: a tracker
   given the true box would score it for free). Scores are over frames ``f0 + 1 .. N-1``.
+* One pass per sequence: the trackers to run on it run side by side, frame by frame
+  (:func:`track_sequences`), so each frame is read and decoded once for all of them.
 * Timing: a tracker's FPS is its own work on a frame already in memory. Before each
-  ``init`` / ``update`` the harness reads what the tracker sees (a store frame's TDC
-  histogram for a tracker whose ``sees`` holds ``"histogram"``) and calls the tracker's
-  ``prepare(frame)`` if it has one (the 8-bit image of OpenCV and outside trackers);
-  that time is the frame's ``io_s`` (reported as "I/O ms" per frame, apart from FPS).
+  frame's ``init`` / ``update`` calls the harness reads what the trackers see (a store
+  frame's TDC histogram, once, when a tracker whose ``sees`` holds ``"histogram"`` is
+  running; handed to each of them read-only) and calls each tracker's ``prepare(frame)``
+  if it has one (the 8-bit image of OpenCV and outside trackers); that time is the
+  frame's ``io_s`` of the tracker (reported as "I/O ms" per frame, apart from FPS).
   Then ``update`` is timed per frame with ``time.perf_counter`` (``time_s``); ``init`` is
   timed and stored but does not count towards FPS. The whole-array read of a store's
   intensity, range and truth (once per sequence, for every tracker) is in neither.
@@ -386,96 +389,158 @@ def _empty_frames(n: int) -> dict:
 
 def _in_memory(frame):
     """``frame`` with its TDC histogram read into memory (a store frame reads it from the
-    store on access); other objects unchanged."""
+    store on access), made read-only: one array handed to every tracker of the pass, which
+    none may change; other objects unchanged."""
     import dataclasses
 
     if not isinstance(frame, Frame):
         return frame
     vals = {f.name: getattr(frame, f.name) for f in dataclasses.fields(Frame)}
-    vals["histogram"] = np.asarray(vals["histogram"])
+    h = np.asarray(vals["histogram"])
+    if h.flags.writeable:
+        h = h.view()
+        h.flags.writeable = False
+    vals["histogram"] = h
     return Frame(**vals)
 
 
-def _frame_input(frame, reads_histogram: bool, prepare) -> tuple[Any, float]:
-    """What the tracker is handed for ``frame`` and the seconds it took to make it (I/O
-    and decoding, not the tracker's own work; see the module docstring)."""
-    t0 = time.perf_counter()
-    if reads_histogram:
-        frame = _in_memory(frame)
-    if prepare is not None:
-        frame = prepare(frame)
-    return frame, time.perf_counter() - t0
+class _Run:
+    """One tracker's pass over a sequence inside :func:`track_sequences`: the tracker,
+    what it sees, and its per-frame record as it fills."""
+
+    def __init__(self, spec: TrackerSpec, data: SequenceData):
+        self.spec = spec
+        self.fr = _empty_frames(data.n_frames)
+        self.error = None
+        self.init_kind = "none"
+        self.init_time = None
+        self.frame_i = -1
+        self.sees = None
+        self.trk = None
+        self.reads_hist = False
+        self.prepare = None
+        self.needs_box = False
+        self.active = False  # tracking: init done, not crashed
+
+    def start(self, data: SequenceData) -> None:
+        """Build the tracker and decide how it starts (never raises: a failure is recorded)."""
+        try:
+            self.trk = trk = self.spec.factory()
+            self.sees = [str(v) for v in getattr(trk, "sees", ("intensity",))]
+            self.reads_hist = "histogram" in self.sees
+            self.prepare = getattr(trk, "prepare", None)
+            self.needs_box = bool(getattr(trk, "needs_box", False))
+            if isinstance(trk, OracleTracker):
+                trk.truth = data.truth
+                self.init_kind = "truth"
+            elif self.needs_box:
+                self.init_kind = "true-box"
+            elif data.designated:
+                self.init_kind, self.needs_box = "designated", True
+            # a tracker needing a box on a sequence where the target is never present
+            # cannot start: every frame "no target"
+            self.active = not (self.needs_box and not data.present[data.init_frame])
+        except Exception as exc:  # noqa: BLE001 - isolate the tracker
+            self.fail(exc, data.n_frames)
+
+    def step(self, i: int, frame, io_s: float, data: SequenceData) -> None:
+        """Frame ``i``: ``init`` on the initialisation frame, ``update`` after; ``frame`` is
+        already read (``io_s`` the seconds it took, for a tracker that reads what was read)."""
+        self.frame_i = i
+        try:
+            x = frame
+            if self.prepare is not None:
+                t0 = time.perf_counter()
+                x = self.prepare(frame)
+                io_s += time.perf_counter() - t0
+            if i == data.init_frame:
+                box = data.corners_px[i].copy() if self.needs_box else None
+                t0 = time.perf_counter()
+                state = self.trk.init(x, box=box) if self.needs_box else self.trk.init(x)
+                dt = self.init_time = time.perf_counter() - t0
+            else:
+                t0 = time.perf_counter()
+                state = self.trk.update(x)
+                dt = time.perf_counter() - t0
+            _store(self.fr, i, _check_state(state, data.shape), dt, io_s)
+        except Exception as exc:  # noqa: BLE001 - isolate the tracker: record and go on
+            self.fail(exc, data.n_frames)
+
+    def fail(self, exc: BaseException, n: int) -> None:
+        self.active = False
+        self.error = {"type": type(exc).__name__, "message": str(exc), "frame": self.frame_i,
+                      "traceback": traceback.format_exc()}  # frame -1: the constructor failed
+        for i in range(max(self.frame_i, 0), n):
+            for k in self.fr:
+                self.fr[k][i] = None
+
+    def record(self, data: SequenceData) -> dict:
+        spec = self.spec
+        rec = {
+            "format": FORMAT, "format_version": FORMAT_VERSION, "tracker": spec.name,
+            "params": spec.params, "params_hash": _params_hash(spec.params), "init": self.init_kind,
+            "sees": self.sees,
+            "sequence": {"id": data.id, "path": str(data.path), "scenario": data.scenario,
+                         "seed": data.seed, "n_frames": data.n_frames, "fingerprint": data.fingerprint},
+            "status": "crashed" if self.error else "ok", "error": self.error, "truth": data.truth,
+            "init_frame": data.init_frame, "scored_from": data.init_frame + 1, "frames": self.fr,
+            "init_time_s": self.init_time, "software": _software(), "created_unix": time.time(),
+        }
+        rec["summary"] = None if self.error else score(rec, data)
+        return rec
+
+
+def track_sequences(specs: Iterable[TrackerSpec], data: SequenceData, *, progress: bool = False,
+                    label: str | None = None) -> list[dict]:
+    """Run several trackers over one loaded sequence in one pass and return their result
+    records, in the order of ``specs``; ``progress``: a bar over the frames on stderr
+    (drawn outside the timed calls, text ``label``).
+
+    The pass reads each frame once for all trackers: a store frame's TDC histogram is
+    read and decoded once, when a tracker that sees it is still running, and the same
+    read-only array is handed to each of them; the read's seconds are the frame's
+    ``io_s`` of each of those trackers (a tracker's ``prepare`` adds its own). Then each
+    tracker's ``init`` / ``update`` is timed on its own (``time_s``), one after the other,
+    frame by frame, as in a run of that tracker alone.
+
+    Never raises because of a tracker: its exception (or an invalid state) ends its pass,
+    recorded with ``status = "crashed"``; the others go on. A frame of the store that fails
+    verification (a histogram read) raises :class:`sim.store.StoreError`.
+    """
+    runs = [_Run(spec, data) for spec in specs]
+    for r in runs:
+        r.start(data)
+    n, f0 = data.n_frames, data.init_frame
+    text = label or (f"track {runs[0].spec.name}" if len(runs) == 1 else f"track {len(runs)} trackers")
+    with track(range(f0, n), label=text, total=n, completed=f0, enabled=progress) as todo:
+        for i in todo:
+            live = [r for r in runs if r.active]
+            if not live:
+                break
+            frame, read_s = data.frames[i], 0.0
+            shared = frame
+            if any(r.reads_hist for r in live):
+                t0 = time.perf_counter()
+                shared = _in_memory(frame)  # StoreError propagates: the caller isolates the sequence
+                read_s = time.perf_counter() - t0
+            for r in live:
+                if r.reads_hist:
+                    r.step(i, shared, read_s, data)
+                else:
+                    r.step(i, frame, 0.0, data)
+    return [r.record(data) for r in runs]
 
 
 def track_sequence(spec: TrackerSpec, data: SequenceData, *, progress: bool = False) -> dict:
-    """Run one tracker over one loaded sequence (one pass) and return the result record;
-    ``progress``: a bar over the frames on stderr (drawn outside the timed calls).
+    """Run one tracker over one loaded sequence (one pass) and return the result record
+    (:func:`track_sequences` with one tracker); ``progress``: a bar over the frames on
+    stderr (drawn outside the timed calls).
 
     Never raises because of the tracker: an exception (or an invalid state) ends the pass
     and is recorded with ``status = "crashed"``. A frame of the store that fails
     verification (a histogram read lazily) raises :class:`sim.store.StoreError`.
     """
-    n = data.n_frames
-    f0 = data.init_frame
-    fr = _empty_frames(n)
-    error = None
-    init_kind = "none"
-    init_time = None
-    frame_i = None
-    sees = None
-    try:
-        frame_i = -1
-        trk = spec.factory()
-        sees = [str(v) for v in getattr(trk, "sees", ("intensity",))]
-        reads_hist = "histogram" in sees
-        prepare = getattr(trk, "prepare", None)
-        needs_box = bool(getattr(trk, "needs_box", False))
-        if isinstance(trk, OracleTracker):
-            trk.truth = data.truth
-            init_kind = "truth"
-        elif needs_box:
-            init_kind = "true-box"
-        elif data.designated:
-            init_kind, needs_box = "designated", True
-        if needs_box and not data.present[f0]:
-            pass  # never present: a tracker needing a box cannot start; all "no target"
-        else:
-            frame_i = f0
-            box = data.corners_px[f0].copy() if needs_box else None
-            x, io = _frame_input(data.frames[f0], reads_hist, prepare)
-            t0 = time.perf_counter()
-            state = trk.init(x, box=box) if needs_box else trk.init(x)
-            init_time = time.perf_counter() - t0
-            _store(fr, f0, _check_state(state, data.shape), init_time, io)
-            with track(range(f0 + 1, n), label=f"track {spec.name}", total=n, completed=f0 + 1,
-                       enabled=progress) as todo:
-                for i in todo:
-                    frame_i = i
-                    x, io = _frame_input(data.frames[i], reads_hist, prepare)
-                    t0 = time.perf_counter()
-                    state = trk.update(x)
-                    dt = time.perf_counter() - t0
-                    _store(fr, i, _check_state(state, data.shape), dt, io)
-    except StoreError:  # a corrupt frame of the store, not the tracker's fault: the caller isolates the sequence
-        raise
-    except Exception as exc:  # isolate the tracker: record and go on
-        error = {"type": type(exc).__name__, "message": str(exc), "frame": frame_i,
-                 "traceback": traceback.format_exc()}
-        for i in range(max(frame_i if frame_i is not None else 0, 0), n):
-            for k in fr:
-                fr[k][i] = None
-    rec = {
-        "format": FORMAT, "format_version": FORMAT_VERSION, "tracker": spec.name,
-        "params": spec.params, "params_hash": _params_hash(spec.params), "init": init_kind,
-        "sees": sees,
-        "sequence": {"id": data.id, "path": str(data.path), "scenario": data.scenario,
-                     "seed": data.seed, "n_frames": n, "fingerprint": data.fingerprint},
-        "status": "crashed" if error else "ok", "error": error, "truth": data.truth,
-        "init_frame": f0, "scored_from": f0 + 1, "frames": fr, "init_time_s": init_time,
-        "software": _software(), "created_unix": time.time(),
-    }
-    rec["summary"] = None if error else score(rec, data)
-    return rec
+    return track_sequences([spec], data, progress=progress)[0]
 
 
 def _store(fr: dict, i: int, st: tuple, dt: float, io: float) -> None:
@@ -686,6 +751,9 @@ def evaluate(sequences: Iterable[SequenceData], trackers, results_dir, *, force:
     force : rerun pairs that are already finished
     progress : one line per pair on stderr
 
+    The trackers that must run on a sequence run in one pass over it
+    (:func:`track_sequences`): each frame is read once for all of them.
+
     Returns
     -------
     RunLog
@@ -694,26 +762,38 @@ def evaluate(sequences: Iterable[SequenceData], trackers, results_dir, *, force:
     specs = resolve_trackers(trackers)
     log = log or RunLog()
     for data in sequences:
+        done: dict[str, dict] = {}  # finished earlier, by tracker name
+        todo = []
         for spec in specs:
             path = result_path(results_dir, spec.name, data.id)
-            pair = (spec.name, data.id)
             if not force and is_finished(path, spec, data):
+                done[spec.name] = read_result(path)
+            else:
+                todo.append(spec)
+        wall = 0.0
+        if todo:
+            t0 = time.perf_counter()
+            for rec in track_sequences(todo, data):  # one pass: each frame read once for every tracker
+                write_result(rec, results_dir)
+                done[rec["tracker"]] = rec
+            wall = time.perf_counter() - t0
+        ran = {s.name for s in todo}
+        for spec in specs:  # the log in the order of the trackers
+            rec, pair = done[spec.name], (spec.name, data.id)
+            log.results.append(rec)
+            if spec.name not in ran:
                 log.skipped.append(pair)
-                log.results.append(read_result(path))
                 if progress:
                     print(f"bench: {spec.name} on {data.id}: finished earlier, skipped", file=sys.stderr)
                 continue
-            t0 = time.perf_counter()
-            rec = track_sequence(spec, data)
-            write_result(rec, results_dir)
             log.ran.append(pair)
-            log.results.append(rec)
             if rec["status"] == "crashed":
                 log.crashed.append(pair)
             if progress:
                 what = (f"CRASHED at frame {rec['error']['frame']}: {rec['error']['type']}: "
                         f"{rec['error']['message']}" if rec["status"] == "crashed"
                         else f"AO {rec['summary']['average_overlap']:.3f}")
+                own = sum(t for t in rec["frames"]["time_s"] if t is not None)
                 print(f"bench: {spec.name} on {data.id}: {what} "
-                      f"({time.perf_counter() - t0:.1f} s)", file=sys.stderr)
+                      f"({own:.2f} s its own, in a {wall:.1f} s pass of {len(todo)} trackers)", file=sys.stderr)
     return log

@@ -286,3 +286,64 @@ def test_end_to_end_on_a_simulated_sequence(tmp_path):
     for name, r in by.items():
         if r["status"] == "ok":
             assert imported[name]["summary"]["n_reported"] == r["summary"]["n_reported"]
+
+
+class _SeesHistogram:
+    """Reads the frame's TDC histogram: its centre is the pixel with the most detections in
+    the histogram; ``writes`` tries to change the array it was handed."""
+
+    needs_box = True
+    sees = ("intensity", "histogram")
+
+    def __init__(self, writes=False):
+        self.writes = writes
+
+    def init(self, frame, box=None):
+        return self.update(frame)
+
+    def update(self, frame):
+        h = frame.histogram
+        if self.writes:
+            h[0, 0, 0] = 1
+        y, x = np.unravel_index(np.argmax(h.sum(-1)), h.shape[:2])
+        return harness.TrackState(np.array([float(x), float(y)]), None, None, False, 1.0)
+
+
+def test_one_pass_reads_each_histogram_once_for_every_tracker(drawn, tk, tmp_path, monkeypatch):
+    from sim.sequence import Sequence
+
+    store = drawn("drawn-s0", n_frames=9)
+    data = harness.load_sequence(store)
+    reads = []
+    real = Sequence._frame_array
+
+    def counting(self, name, i):
+        if name == "histogram":
+            reads.append(i)
+        return real(self, name, i)
+
+    monkeypatch.setattr(Sequence, "_frame_array", counting)
+    specs = [("hist-a", _SeesHistogram), ("hist-b", _SeesHistogram), ("centroid", tk.CentroidBox)]
+    log = harness.evaluate([data], specs, tmp_path / "res")
+    assert sorted(reads) == list(range(9))  # frame by frame, once, for both histogram trackers
+    a, b, c = (_summary(log, n, "drawn-s0") for n in ("hist-a", "hist-b", "centroid"))
+    assert a["status"] == b["status"] == c["status"] == "ok"
+    # the read is the I/O of the trackers that see the histogram, none of the others'
+    assert all(t is not None and t > 0 for t in a["frames"]["io_s"])
+    assert a["frames"]["io_s"] == b["frames"]["io_s"]
+    assert c["frames"]["io_s"] == [0.0] * 9
+    # side by side or alone: the same tracks
+    alone = harness.track_sequence(harness.resolve_trackers([("hist-a", _SeesHistogram)])[0], data)
+    for k in ("center_px", "corners_px", "lost", "score"):
+        assert alone["frames"][k] == a["frames"][k]
+
+
+def test_shared_histogram_is_read_only_a_writer_crashes_alone(drawn, tmp_path):
+    store = drawn("drawn-s0", n_frames=6)
+    log = harness.evaluate([harness.load_sequence(store)],
+                           [("writer", lambda: _SeesHistogram(writes=True)), ("reader", _SeesHistogram)],
+                           tmp_path / "res")
+    w, r = _summary(log, "writer", "drawn-s0"), _summary(log, "reader", "drawn-s0")
+    assert w["status"] == "crashed" and w["error"]["frame"] == 0 and w["error"]["type"] == "ValueError"
+    assert r["status"] == "ok" and r["summary"]["n_frames"] == 5
+    assert log.crashed == [("writer", "drawn-s0")]
