@@ -462,13 +462,14 @@ def figures(out: Path = typer.Option(Path("gmapd-out"), "--out", help="output di
 
 
 @app.command()
-def perf(out: Optional[Path] = typer.Option(None, "--out", help="write every benchmark row as JSON to this file"),
+def perf(out: Optional[Path] = typer.Option(None, "--json", "--out", help="write the goals table and every benchmark row as JSON to this file"),
          quick: bool = typer.Option(False, "--quick", help="fewer frames and repeats (a smoke run)"),
          memory: Optional[str] = typer.Option(None, "--memory", help="N1,N2: recede-sequence frame counts for peak memory (default 100,400)"),
          no_scale: bool = typer.Option(False, "--no-scale", help="skip 1 against 2 Dask workers"),
          memory_spp: Optional[int] = typer.Option(None, "--memory-spp", help="render.spp of the memory rows (cheaper long runs)"),
-         no_harness: bool = typer.Option(False, "--no-harness", help="skip the harness end to end / on cached sequences")):
-    """Run every performance benchmark (benchmarks/perf) and print one table of the goals."""
+         no_harness: bool = typer.Option(False, "--no-harness", help="skip the harness end to end / on cached sequences"),
+         harness_data: Optional[Path] = typer.Option(None, "--harness-data", help="keep the harness suite's stores in this directory (simulated when missing)")):
+    """Run every performance benchmark (benchmarks/perf) and print the issue's goals as one table."""
     from benchmarks.perf import suite
 
     _out_path(out)
@@ -477,9 +478,9 @@ def perf(out: Optional[Path] = typer.Option(None, "--out", help="write every ben
         raise InputError(f"--memory: expected two positive frame counts N1,N2, got {memory!r}")
     res = suite.run_all(quick=quick, memory=tuple(counts) if counts else None, scale=not no_scale,
                         harness=not no_harness, memory_overrides={"render.spp": memory_spp} if memory_spp else None,
-                        progress=lambda line: print(line, file=sys.stderr))
-    rows = suite.summary_rows(res)
-    print(suite.format_table(rows, res["meta"][0]))
+                        progress=lambda line: print(line, file=sys.stderr), harness_data=harness_data)
+    rows = suite.goal_table(res)
+    suite.print_table(rows, res["meta"][0])
     if out is not None:
         suite.write_json(out, res, rows)
         print(f"wrote {out}")

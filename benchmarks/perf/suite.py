@@ -1,11 +1,17 @@
-"""Every performance benchmark in one run: ``gmapd perf [--out FILE.json]``.
+"""Every performance benchmark in one run, and the issue's goals as one table:
+``gmapd perf [--json FILE.json]``.
 
-:func:`run_all` runs the modules of :mod:`benchmarks.perf` (detector, trackers, render,
-pipeline with Dask scaling and memory, harness) and returns their rows; :func:`summary_rows` keeps
-the figure that each goal of the performance issue is about, with its goal and whether
-it is met here; :func:`format_table` prints those as one plain table. Every ratio is
-measured side by side in one process (or one parent process), so it holds on a shared
-machine; absolute times depend on the machine and its load.
+:func:`run_all` runs the modules of :mod:`benchmarks.perf` (detector, trackers on drawn
+and on simulated frames, render, pipeline with Dask scaling and memory, harness) and
+returns their rows, ``{result key: rows}``. :func:`goal_table` turns them into the rows
+of :data:`benchmarks.perf.goals.GOALS` (measure, goal, before, after, met): a module
+that defines ``goals(rows)`` fills its own rows (:mod:`benchmarks.perf.goals`), and
+:func:`fallback_goals` reads the rows of those that do not. :func:`print_table` prints
+that one table (rich) with a numbered note per row saying how it was measured;
+:func:`write_json` writes the goals and every row. Every ratio is measured side by side
+in one process (or one parent process), so it holds on a shared machine; absolute times
+depend on the machine and its load, so the CPU time (``time.process_time``) is given
+beside wall times, and the load average with the table.
 """
 from __future__ import annotations
 
@@ -14,22 +20,21 @@ import os
 import time
 from pathlib import Path
 
-from . import detector, pipeline, render, trackers
+from . import detector, goals, pipeline, render, trackers
 from . import harness as harness_mod
 
-GOALS = {  # name: (goal, "min" = at least / "max" = at most)
-    "detector_speedup": (100.0, "min"),
-    "pipeline_over_render": (1.3, "max"),
-    "pipeline_fps": (25.0, "min"),
-    "improved_meanshift_fps": (2000.0, "min"),
-    "dask_2_over_1": (1.7, "min"),
-    "memory_peak_ratio": (1.10, "max"),
-}
+__all__ = ["MODULES", "run_all", "goal_table", "fallback_goals", "print_table", "format_table", "write_json",
+           "main"]
+
+MODULES = {"detector": detector, "trackers": trackers, "trackers_stored": trackers, "render": render,
+           "pipeline": pipeline, "scale": pipeline, "memory": pipeline, "harness": harness_mod}
+"""Which module of :mod:`benchmarks.perf` made the rows under each result key."""
 
 
 def run_all(*, quick: bool = False, memory: tuple[int, int] | None = None, scale: bool = True,
-            harness: bool = True, memory_overrides: dict | None = None, progress=None) -> dict[str, list[dict]]:
-    """Run every benchmark module; ``{module: rows}``.
+            harness: bool = True, memory_overrides: dict | None = None, progress=None,
+            harness_data=None) -> dict[str, list[dict]]:
+    """Run every benchmark module; ``{result key: rows}``.
 
     Parameters
     ----------
@@ -42,20 +47,25 @@ def run_all(*, quick: bool = False, memory: tuple[int, int] | None = None, scale
     scale : bool
         Also 1 against 2 local Dask workers.
     harness : bool
-        Also the benchmark harness end to end and on cached sequences (default suite;
-        the smoke suite when quick).
+        Also the benchmark harness end to end, on cached sequences, and the paper suite's
+        bench extrapolated (default suite; the smoke suite when quick).
     memory_overrides : dict, optional
         Scenario overrides of the memory rows' recede sequence.
     progress : callable, optional
         Called with a line of text before each module.
+    harness_data : path, optional
+        Directory of the harness suite's stores, kept between runs (simulated when missing).
     """
     say = progress or (lambda line: None)
     out: dict[str, list[dict]] = {}
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
+    load0 = _load()
     say("detector: histogram mode against the per-pulse reference")
     out["detector"] = detector.run(frames=3 if quick else 10, reference_pulses=20 if quick else 50)
-    say("trackers: microseconds per frame")
+    say("trackers: microseconds per drawn frame")
     out["trackers"] = trackers.run(n_frames=60 if quick else 200, repeats=2 if quick else 5)
+    say("trackers: simulated frames in memory (elf4_hover_100m)")
+    out["trackers_stored"] = trackers.stored_rows(n_frames=12 if quick else 40, repeats=2 if quick else 3)
     say("render: scene build, first frame, steady state")
     out["render"] = render.run(frames=3 if quick else 10)
     say("pipeline: whole chain against the render alone")
@@ -68,10 +78,11 @@ def run_all(*, quick: bool = False, memory: tuple[int, int] | None = None, scale
     out["memory"] = pipeline.memory_rows(tuple(counts), overrides=memory_overrides)
     if harness:
         suite = "smoke" if quick else "default"
-        say(f"harness: suite {suite} end to end, then on cached sequences")
-        out["harness"] = harness_mod.run(suite)
-    out["meta"] = [{"cpu_count": os.cpu_count(), "load_avg_1min": _load(), "quick": quick,
-                    "seconds": time.perf_counter() - t0}]
+        say(f"harness: suite {suite} end to end, on cached sequences, paper suite extrapolated")
+        out["harness"] = harness_mod.run(suite, data=harness_data)
+    out["meta"] = [{"cpu_count": os.cpu_count(), "load_avg_1min_start": load0, "load_avg_1min": _load(),
+                    "quick": quick, "seconds": time.perf_counter() - t0,
+                    "cpu_seconds": time.process_time() - c0}]
     return out
 
 
@@ -82,105 +93,134 @@ def _load() -> float | None:
         return None
 
 
-def summary_rows(results: dict[str, list[dict]]) -> list[dict]:
-    """One row per headline figure: ``name``, ``value``, ``unit``, ``goal``, ``met``
-    (None where the issue sets no goal), ``detail``."""
-    rows = []
-
-    def add(name, value, unit, detail=""):
-        goal, kind = GOALS.get(name, (None, None))
-        met = None if goal is None else (value >= goal if kind == "min" else value <= goal)
-        rows.append({"name": name, "value": value, "unit": unit,
-                     "goal": None if goal is None else f"{'>=' if kind == 'min' else '<='} {goal:g}",
-                     "met": met, "detail": detail})
-
-    det = {(r["case"], r["crosstalk"]): r for r in results.get("detector", [])}
-    if ("histogram", 0.0) in det:
-        r = det[("histogram", 0.0)]
-        add("detector_speedup", r["speedup"], "x", f"histogram {r['frame_ms']:.1f} ms vs per-pulse "
-            f"{det[('reference', 0.0)]['frame_ms']:.0f} ms per frame (64x64, M=200, K=1000)")
-    for r in results.get("pipeline", []):
-        add("pipeline_over_render", r["pipeline_over_render"], "x",
-            f"wall, render at {r['drjit_threads']} Dr.Jit threads; serial chain {r['serial_over_render']:.2f} x; "
-            f"against the render at the pipeline's {r['pipeline_drjit_threads']} thread(s): wall "
-            f"{r['pipeline_over_render_pipeline_threads']:.2f} x, CPU time {r['cpu_over_render_pipeline_threads']:.2f} x; "
-            f"helper process (opt-in) {r['process_over_render']:.2f} x wall, {r['process_cpu_over_render']:.2f} x CPU")
-        add("pipeline_fps", r["pipeline_fps"], "frames/s", f"render alone {r['render_alone_fps']:.1f} frames/s; "
-            f"per frame: render {r['render_ms_per_frame']:.0f} ms, detector {r['detector_ms_per_frame']:.0f}, "
-            f"reconstruct {r['reconstruct_ms_per_frame']:.0f}, store {r['store_ms_per_frame']:.0f} "
-            f"(encode {r['encode_ms_per_frame']:.0f} + write {r['write_ms_per_frame']:.0f}; zarr setitem "
-            f"{r['store_zarr_ms_per_frame']:.0f})")
-    tr = {r["tracker"]: r for r in results.get("trackers", [])}
-    if "improved-meanshift" in tr:
-        r = tr["improved-meanshift"]
-        extra = ""
-        if "camshift-kalman" in tr:
-            extra = f"; {r['us_per_frame'] / tr['camshift-kalman']['us_per_frame']:.2f} x the time of camshift-kalman"
-        add("improved_meanshift_fps", r["frames_per_s"], "frames/s", f"{r['us_per_frame']:.0f} us/frame{extra}")
-    for r in results.get("scale", []):
-        add("dask_2_over_1", r["speedup_2_over_1"], "x",
-            f"wall, {r['frames']} frames: {r['wall_1_worker_s']:.1f} s vs {r['wall_2_workers_s']:.1f} s; steady "
-            f"{r['steady_speedup_2_over_1']:.2f} x; CPU share per worker {r['cpu_share_per_worker_1']:.2f} / "
-            f"{r['cpu_share_per_worker_2']:.2f}; peak RSS per worker {r['peak_rss_mib_per_worker_2']:.0f} MiB")
-        add("dask_2_over_1_cpu_bound", r["cpu_speedup_bound_2_over_1"], "x",
-            f"on 2 free cores, from CPU per frame, workers {r['worker_cpu_ms_per_frame_1']:.0f} / "
-            f"{r['worker_cpu_ms_per_frame_2']:.0f} ms, driver {r['driver_cpu_ms_per_frame_1']:.0f} / "
-            f"{r['driver_cpu_ms_per_frame_2']:.0f} ms (1 / 2 workers)")
-    for r in results.get("memory", []):
-        peaks = {k: v for k, v in r.items() if k.startswith("peak_rss_mib_")}
-        add("memory_peak_ratio", r["peak_ratio"], "x",
-            ", ".join(f"{k[len('peak_rss_mib_'):].replace('_', ' ')}: {v:.0f} MiB" for k, v in peaks.items()))
-    for r in results.get("harness", []):
-        add("harness_end_to_end", r["end_to_end_s"], "s",
-            f"suite {r['suite']}: {r['sequences']} sequences, {r['pairs']} (tracker, sequence) pairs; simulate "
-            f"{r['simulate_s']:.0f} s, track + leaderboard {r['track_board_s']:.0f} s")
-        add("harness_cached", r["leaderboard_cached_s"], "s",
-            f"stores and results cached: leaderboard, plots, report; without plots/report "
-            f"{r['leaderboard_only_s']:.1f} s; every tracker rerun on cached stores {r['track_cached_s']:.0f} s")
-    for r in results.get("render", []):
-        if r["mode"] == "crop":
-            add(f"render_{r['target']}_steady", 1e3 * r["steady_frame_s"], "ms",
-                f"{r['window_px']} px window at {r['spp']} spp; first frame {r['first_frame_s']:.2f} s")
-    return rows
+def fallback_goals(key: str, rows: list[dict]) -> dict[str, dict]:
+    """The goals rows read from the rows of result ``key`` whose module defines no
+    ``goals()`` (the row formats of render, pipeline, scale and memory as they are)."""
+    out: dict[str, dict] = {}
+    if key == "render":
+        for r in rows:
+            if r.get("mode") == "crop" and r.get("target") == "elf4":
+                out["render_steady_ms"] = {
+                    "after": 1e3 * r["steady_frame_s"],
+                    "detail": f"elf4 at 51 m, {r['window_px']} px window at {r['spp']} spp, median of "
+                              f"{r['frames']} moved frames (min {1e3 * r['steady_min_s']:.1f} ms); first frame "
+                              f"{r['first_frame_s']:.2f} s"}
+    elif key == "pipeline":
+        for r in rows:
+            scene = r.get("scene", "elf4_hover_100m")
+            if scene == "elf4_hover_100m":
+                out["pipeline_over_render"] = {
+                    "after": r["pipeline_over_render"],
+                    "detail": f"wall, render at {r['drjit_threads']} Dr.Jit threads; serial chain "
+                              f"{r['serial_over_render']:.2f} x; CPU time {r['cpu_over_render']:.2f} x"}
+            fps_key = {"elf4_hover_100m": "pipeline_fps_hover", "elf4_long_range": "pipeline_fps_long_range"}.get(scene)
+            if fps_key:
+                out[fps_key] = {
+                    "after": r["pipeline_fps"],
+                    "detail": f"{scene}, {r['frames']} frames; render alone {r['render_alone_fps']:.1f} frames/s; "
+                              f"per frame: render {r['render_ms_per_frame']:.0f} ms, detector "
+                              f"{r['detector_ms_per_frame']:.0f}, reconstruct {r['reconstruct_ms_per_frame']:.0f}, "
+                              f"store {r['store_ms_per_frame']:.0f}; CPU {r['pipeline_cpu_ms_per_frame']:.0f} ms"}
+        est = _simulate_estimate(out)
+        if est is not None:
+            out["simulate_paper_s"] = est
+    elif key == "scale":
+        for r in rows:
+            out["dask_2_over_1"] = {
+                "after": r["speedup_2_over_1"],
+                "detail": f"wall, {r['frames']} frames: {r['wall_1_worker_s']:.1f} s vs {r['wall_2_workers_s']:.1f} s; "
+                          f"steady {r['steady_speedup_2_over_1']:.2f} x; on 2 free cores from CPU per frame "
+                          f"{r['cpu_speedup_bound_2_over_1']:.2f} x"}
+    elif key == "memory":
+        for r in rows:
+            peaks = {k[len("peak_rss_mib_"):].replace("_", " "): v for k, v in r.items() if k.startswith("peak_rss_mib_")}
+            out["memory_peak_ratio"] = {
+                "after": r["peak_ratio"],
+                "detail": f"{r.get('scene', 'recede')}, peak RSS " + ", ".join(f"{k}: {v:.0f} MiB" for k, v in peaks.items())}
+    return out
 
 
-def format_table(rows: list[dict], meta: dict | None = None) -> str:
-    """The summary rows as a plain text table."""
-    head = f"{'benchmark':<24} {'value':>10} {'unit':<9} {'goal':<9} {'met':<4} detail"
-    lines = [head, "-" * len(head)]
-    for r in rows:
-        met = "" if r["met"] is None else ("yes" if r["met"] else "NO")
-        lines.append(f"{r['name']:<24} {r['value']:>10.4g} {r['unit']:<9} {r['goal'] or '':<9} {met:<4} {r['detail']}")
+def _simulate_estimate(pipe: dict[str, dict]) -> dict | None:
+    """The paper suite's ``gmapd simulate`` wall time estimated from the pipeline's
+    frames/s: long-range frames at the long-range rate (the hover rate when that was not
+    measured: a lower bound), the others at the hover rate."""
+    hover = pipe.get("pipeline_fps_hover", {}).get("after")
+    if not hover:
+        return None
+    lr = pipe.get("pipeline_fps_long_range", {}).get("after")
+    frames = harness_mod.paper_frames("paper")
+    n_lr = sum(n for s, n in frames.items() if "long_range" in s)
+    n_other = sum(frames.values()) - n_lr
+    est = n_other / hover + n_lr / (lr or hover)
+    how = "" if lr else "; long-range frames at the hover rate (not measured): a lower bound"
+    return {"after": est, "detail": f"estimated: {n_other} frames at {hover:.1f} frames/s + {n_lr} long-range "
+                                    f"frames at {(lr or hover):.1f} frames/s, one process{how}"}
+
+
+def goal_table(results: dict[str, list[dict]]) -> list[goals.GoalRow]:
+    """The issue's goals table from :func:`run_all`'s results (see the module docstring)."""
+    measured: dict[str, tuple[str, dict]] = {}
+    by_module: dict[object, list[str]] = {}
+    for key in results:
+        if key in MODULES:
+            by_module.setdefault(MODULES[key], []).append(key)
+    for mod, keys in by_module.items():
+        name = mod.__name__.rsplit(".", 1)[-1]
+        if hasattr(mod, "goals"):
+            rows = [r for k in keys for r in results[k]]
+            for gk, v in mod.goals(rows).items():
+                measured[gk] = (name, v)
+        else:
+            for k in keys:
+                for gk, v in fallback_goals(k, results[k]).items():
+                    measured.setdefault(gk, (name, v))
+    return goals.goal_rows(measured)
+
+
+def print_table(rows: list[goals.GoalRow], meta: dict | None = None, console=None) -> None:
+    """The goals table (rich), a note per measured row and the machine's load."""
+    from rich.console import Console
+    from rich.table import Table
+
+    con = console or Console()
+    t = Table(title="Performance goals (issue 16)", show_lines=False)
+    for col, kw in (("#", {"justify": "right"}), ("measure", {}), ("goal", {}), ("before", {}), ("after", {}),
+                    ("met?", {})):
+        t.add_column(col, **kw)
+    for i, r in enumerate(rows, 1):
+        met = {"yes": "[green]yes[/green]", "NO": "[red]NO[/red]"}.get(r.met_text, r.met_text)
+        t.add_row(str(i), r.measure, r.goal, r.before_text, r.after_text, met)
+    con.print(t)
+    for i, r in enumerate(rows, 1):
+        if r.detail:
+            con.print(f"{i}. {r.detail}", highlight=False, soft_wrap=True)
     if meta:
-        lines.append(f"({meta['cpu_count']} CPU cores, 1-min load average {meta['load_avg_1min']}, "
-                     f"{meta['seconds']:.0f} s)")
-    return "\n".join(lines)
+        con.print(_meta_line(meta), highlight=False)
 
 
-def main(argv=None) -> int:
-    import argparse
+def format_table(rows: list[goals.GoalRow], meta: dict | None = None) -> str:
+    """:func:`print_table` as plain text (no colours)."""
+    import io
 
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--out", default=None, help="write every row as JSON to this file")
-    ap.add_argument("--quick", action="store_true")
-    ap.add_argument("--memory", default=None, help="N1,N2 frames of the recede sequence")
-    ap.add_argument("--memory-spp", type=int, default=None, help="render.spp of the memory rows (cheaper long runs)")
-    ap.add_argument("--no-scale", action="store_true")
-    ap.add_argument("--no-harness", action="store_true")
-    a = ap.parse_args(argv)
-    mem = tuple(int(x) for x in a.memory.split(",")) if a.memory else None
-    res = run_all(quick=a.quick, memory=mem, scale=not a.no_scale, harness=not a.no_harness,
-                  memory_overrides={"render.spp": a.memory_spp} if a.memory_spp else None, progress=print)
-    rows = summary_rows(res)
-    print(format_table(rows, res["meta"][0]))
-    if a.out:
-        write_json(a.out, res, rows)
-    return 0
+    from rich.console import Console
+
+    buf = io.StringIO()
+    print_table(rows, meta, console=Console(file=buf, width=160, color_system=None, force_terminal=False))
+    return buf.getvalue()
 
 
-def write_json(path, results: dict, rows: list[dict]) -> None:
+def _meta_line(meta: dict) -> str:
+    return (f"({meta['cpu_count']} CPU cores; 1-min load average {meta.get('load_avg_1min_start')} at the start, "
+            f"{meta['load_avg_1min']} at the end; {meta['seconds']:.0f} s wall, {meta.get('cpu_seconds', 0):.0f} s "
+            f"CPU of this process. 'quoted': the issue's figure, the old path not being measurable here; "
+            f"'CPU' beside a wall time: time.process_time)")
+
+
+def write_json(path, results: dict, rows: list[goals.GoalRow]) -> None:
+    """``{"goals": [row, ...], "results": {key: rows}}`` as JSON (machine-readable)."""
     Path(path).parent.mkdir(parents=True, exist_ok=True)
-    Path(path).write_text(json.dumps({"summary": rows, "results": results}, indent=1, default=_jsonable))
+    Path(path).write_text(json.dumps({"goals": [r.as_dict() for r in rows], "results": results}, indent=1,
+                                     default=_jsonable))
 
 
 def _jsonable(v):
@@ -191,6 +231,27 @@ def _jsonable(v):
     if isinstance(v, np.ndarray):
         return v.tolist()
     return str(v)
+
+
+def main(argv=None) -> int:
+    import argparse
+
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--json", default=None, help="write the goals and every row as JSON to this file")
+    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--memory", default=None, help="N1,N2 frames of the recede sequence")
+    ap.add_argument("--memory-spp", type=int, default=None, help="render.spp of the memory rows (cheaper long runs)")
+    ap.add_argument("--no-scale", action="store_true")
+    ap.add_argument("--no-harness", action="store_true")
+    a = ap.parse_args(argv)
+    mem = tuple(int(x) for x in a.memory.split(",")) if a.memory else None
+    res = run_all(quick=a.quick, memory=mem, scale=not a.no_scale, harness=not a.no_harness,
+                  memory_overrides={"render.spp": a.memory_spp} if a.memory_spp else None, progress=print)
+    rows = goal_table(res)
+    print_table(rows, res["meta"][0])
+    if a.json:
+        write_json(a.json, res, rows)
+    return 0
 
 
 if __name__ == "__main__":

@@ -9,6 +9,7 @@ digest is SHA-256 over every frame's centre, corners, size (float64 bytes), lost
 score and predicted range; the pinned values are those of the trackers before the
 speed-ups of issue 16 (commit c665251), on this machine's numpy.
 """
+import functools
 import hashlib
 
 import numpy as np
@@ -34,6 +35,7 @@ PINNED = {
 }
 
 
+@functools.lru_cache(maxsize=1)
 def _frames(seed=0, n=36):
     rng = np.random.default_rng(seed)
     edges = np.arange(K + 1) - 150.5
