@@ -39,7 +39,6 @@ the margin's edge, so a region is never cut by the search window.
 """
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import dataclass
 
@@ -201,11 +200,8 @@ def _clip_histogram(h: np.ndarray, clip: float, iterations: int) -> tuple[float,
     return b, s
 
 
-@functools.lru_cache(maxsize=1024)
 def _tail_level(mean: float, sigma: float, counts: bool, a: float) -> float:
-    """Smallest level that background of ``mean`` (std ``sigma``) reaches with probability <= a
-    (a pure function of its arguments, kept for the last 1024: a tracker asks it again
-    for the same background, frame after frame)."""
+    """Smallest level that background of ``mean`` (std ``sigma``) reaches with probability <= a."""
     z = float(ndtri(1.0 - a))
     level = mean + z * sigma
     if counts and mean > 0:
