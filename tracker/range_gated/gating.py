@@ -236,24 +236,33 @@ def range_search(gh: GatedHistogram, aperture, k_lo: int, k_hi: int, g: int, gua
     if k_lo > k_hi:
         return None
     rs, cs = aperture
-    sub = np.asarray(gh.h[rs, cs], dtype=np.float64).reshape(-1, K)
-    before = np.cumsum(sub, axis=1) - sub
-    armed = np.maximum(M - before, 0.0) * gh.profile  # profile-weighted exposure
+    hs = np.asarray(gh.h[rs, cs]).reshape(-1, K)
     lo, hi = max(k_lo - g - guard, 0), min(k_hi + g + guard + 1, K)
-    if K - (hi - lo) >= max(K // 4, 1):
-        n_out = sub[:, :lo].sum(1) + sub[:, hi:].sum(1)
-        a_out = armed[:, :lo].sum(1) + armed[:, hi:].sum(1)
+    outside = K - (hi - lo) >= max(K // 4, 1)
+    if hs.dtype.kind in "ui":
+        # counts: their sums are exact integers in any order, taken from one integer
+        # cumulative sum (the same numbers as the float64 sums of the other branch)
+        ci = np.cumsum(hs, axis=1, dtype=np.int64)
+        before = (ci - hs).astype(np.float64)
+        tot = ci[:, -1]
+        n_out = ((ci[:, lo - 1] if lo > 0 else 0) + (tot - ci[:, hi - 1]) if outside else tot).astype(np.float64)
+        c_k = hs.sum(0, dtype=np.int64).astype(np.float64)
     else:
-        n_out, a_out = sub.sum(1), armed.sum(1)
+        sub = np.asarray(hs, dtype=np.float64)
+        before = np.cumsum(sub, axis=1) - sub
+        n_out = sub[:, :lo].sum(1) + sub[:, hi:].sum(1) if outside else sub.sum(1)
+        c_k = sub.sum(0)
+    armed = np.maximum(M - before, 0.0) * gh.profile  # profile-weighted exposure
+    a_out = armed[:, :lo].sum(1) + armed[:, hi:].sum(1) if outside else armed.sum(1)
     haz = (n_out + 1.0) / (a_out + 1.0)
-    c_k = sub.sum(0)
     mu_k = np.einsum("p,pk->k", haz, armed)
     cc = np.concatenate(([0.0], np.cumsum(c_k)))
-    ca = np.concatenate((np.zeros((armed.shape[0], 1)), np.cumsum(armed, axis=1)), axis=1)
+    ca = np.cumsum(armed, axis=1)  # ca[:, j - 1]: the exposure of bins [0, j)
     ks = np.arange(k_lo, k_hi + 1)
     a = np.maximum(ks - g, 0)
     b = np.minimum(ks + g + 1, K)
-    mu_px = haz[:, None] * (ca[:, b] - ca[:, a])  # (pixels, windows)
+    ca_a = np.where(a > 0, ca[:, a - 1], 0.0)
+    mu_px = haz[:, None] * (ca[:, b - 1] - ca_a)  # (pixels, windows)
     cw, mw = cc[b] - cc[a], mu_px.sum(0)
     vw = (mu_px * mu_px / (n_out + 1.0)[:, None]).sum(0)
     fw = np.divide(mw, mw + vw, out=np.zeros_like(mw), where=mw + vw > 0)
