@@ -46,16 +46,22 @@ def best_cell(n, mu, mask=None, *, z_floor: float = 2.5):
     mean, and a cell below 2.5 has p > 1e-3, never significant after any look-elsewhere
     factor; a noise cube has ~0.5 % of its cells above.
     """
-    n = np.asarray(n, dtype=np.float64).ravel()
-    mu = np.asarray(mu, dtype=np.float64).ravel()
-    d = n - mu
-    cand = (mu > 0) & (d > 0)
-    cand &= d * d >= (z_floor * z_floor) * mu
+    n, mu = np.asarray(n).ravel(), np.asarray(mu).ravel()
+    # cells above the mean, compared in the maps' own (float) type: the same cells as in
+    # float64 (a conversion to float64 is exact); the score is then taken in float64 on them
+    if n.dtype.kind == "f" and mu.dtype.kind == "f":
+        pre = (mu > 0) & (n > mu)
+    else:
+        pre = (np.asarray(mu, np.float64) > 0) & (np.asarray(n, np.float64) > np.asarray(mu, np.float64))
     if mask is not None:
-        cand &= np.asarray(mask, bool).ravel()
-    idx = np.flatnonzero(cand)
+        pre &= np.asarray(mask, bool).ravel()
+    idx = np.flatnonzero(pre)
+    nc, mc = n[idx].astype(np.float64), mu[idx].astype(np.float64)
+    d = nc - mc
+    keep = d * d >= (z_floor * z_floor) * mc
+    idx, nc, mc = idx[keep], nc[keep], mc[keep]
     if idx.size == 0:
         return None
-    p = gammainc(n[idx], mu[idx])
+    p = gammainc(nc, mc)
     i = int(np.argmin(p))
     return int(idx[i]), float(p[i])

@@ -55,8 +55,10 @@ def search_cubes(gh: GatedHistogram, g: int, guard: int):
     ends = np.repeat(np.arange(1, nb + 1) * s, s)
     omega = (rcp[ends] - rcp[1:]).reshape(nb, s)
     rho = rcp[np.arange(1, nb + 1) * s] - rcp[np.arange(nb) * s]
-    h4 = hp.reshape(H * W, nb, s).astype(np.float32)
-    hb = h4.sum(-1).reshape(H, W, nb)
+    h4 = hp.reshape(H * W, nb, s).astype(np.float32, copy=False)
+    # counts per block: sums of whole counts below 2^24, exact in float32 in any order
+    # (einsum's, a fraction of the cost of a reduction over a 10-long last axis)
+    hb = np.einsum("pbs->pb", h4).reshape(H, W, nb)
     inner = np.einsum("pbs,bs->pb", h4, omega.astype(np.float32)).reshape(H, W, nb)
     before = np.cumsum(hb, axis=-1) - hb
     M = np.float32(gh.pulses)
