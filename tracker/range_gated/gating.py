@@ -255,12 +255,13 @@ def range_search(gh: GatedHistogram, aperture, k_lo: int, k_hi: int, g: int, gua
     armed = np.maximum(M - before, 0.0) * gh.profile  # profile-weighted exposure
     a_out = armed[:, :lo].sum(1) + armed[:, hi:].sum(1) if outside else armed.sum(1)
     haz = (n_out + 1.0) / (a_out + 1.0)
-    mu_k = np.einsum("p,pk->k", haz, armed)
     cc = np.concatenate(([0.0], np.cumsum(c_k)))
-    ca = np.cumsum(armed, axis=1)  # ca[:, j - 1]: the exposure of bins [0, j)
     ks = np.arange(k_lo, k_hi + 1)
     a = np.maximum(ks - g, 0)
     b = np.minimum(ks + g + 1, K)
+    # ca[:, j - 1]: the exposure of bins [0, j), up to the last window's end (a cumulative
+    # sum runs in order: its first columns do not depend on the later ones)
+    ca = np.cumsum(armed[:, :int(b[-1])], axis=1)
     ca_a = np.where(a > 0, ca[:, a - 1], 0.0)
     mu_px = haz[:, None] * (ca[:, b - 1] - ca_a)  # (pixels, windows)
     cw, mw = cc[b] - cc[a], mu_px.sum(0)
@@ -271,7 +272,10 @@ def range_search(gh: GatedHistogram, aperture, k_lo: int, k_hi: int, g: int, gua
     kb = int(ks[i])
     p = float(poisson_sf(fw[i] * cw[i], fw[i] * mw[i]))
     significant = bool(cw[i] > mw[i] and p * len(ks) < alpha)
-    e = c_k[a[i]:b[i]] - mu_k[a[i]:b[i]]
+    # the background per bin of the best window, summed over the pixels (einsum sums
+    # each bin's column over the pixels in order: the same numbers as over every bin)
+    mu_k = np.einsum("p,pk->k", haz, armed[:, a[i]:b[i]])
+    e = c_k[a[i]:b[i]] - mu_k
     se = float(e.sum())
     kf = float(kb)
     if se > 0:
