@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import os
+import subprocess
 import time
 from pathlib import Path
 
@@ -60,26 +61,37 @@ def run_all(*, quick: bool = False, memory: tuple[int, int] | None = None, scale
     out: dict[str, list[dict]] = {}
     t0, c0 = time.perf_counter(), time.process_time()
     load0 = _load()
-    say("detector: histogram mode against the per-pulse reference")
-    out["detector"] = detector.run(frames=3 if quick else 10, reference_pulses=20 if quick else 50)
-    say("trackers: microseconds per drawn frame")
-    out["trackers"] = trackers.run(n_frames=60 if quick else 200, repeats=2 if quick else 5)
-    say("trackers: simulated frames in memory (elf4_hover_100m)")
-    out["trackers_stored"] = trackers.stored_rows(n_frames=12 if quick else 40, repeats=2 if quick else 3)
-    say("render: scene build, first frame, steady state")
-    out["render"] = render.run(frames=3 if quick else 10)
-    say("pipeline: whole chain against the render alone")
-    out["pipeline"] = pipeline.pipeline_rows(8 if quick else 20, repeats=2 if quick else 3)
+    def step(key: str, label: str, fn) -> None:
+        """Run one module; a failure is kept as that module's row (the others go on)."""
+        say(label)
+        try:
+            out[key] = fn()
+        except Exception as exc:  # noqa: BLE001 - one failing module must not lose the run
+            msg = f"{type(exc).__name__}: {exc}"
+            if isinstance(exc, subprocess.CalledProcessError):  # the child's last words, not its script
+                tail = (exc.stderr or "").strip().splitlines()
+                msg = f"child process exit {exc.returncode}" + (f": {tail[-1]}" if tail else "")
+            out[key] = [{"benchmark": key, "error": msg[:300]}]
+            say(f"{key}: FAILED: {msg[:300]}")
+
+    step("detector", "detector: histogram mode against the per-pulse reference",
+         lambda: detector.run(frames=3 if quick else 10, reference_pulses=20 if quick else 50))
+    step("trackers", "trackers: microseconds per drawn frame",
+         lambda: trackers.run(n_frames=60 if quick else 200, repeats=2 if quick else 5))
+    step("trackers_stored", "trackers: simulated frames in memory (elf4_hover_100m)",
+         lambda: trackers.stored_rows(n_frames=12 if quick else 40, repeats=2 if quick else 3))
+    step("render", "render: scene build, first frame, steady state", lambda: render.run(frames=3 if quick else 10))
+    step("pipeline", "pipeline: whole chain against the render alone",
+         lambda: pipeline.pipeline_rows(8 if quick else 20, repeats=2 if quick else 3))
     if scale:
-        say("scale: 1 against 2 Dask workers")
-        out["scale"] = pipeline.scale_rows(frames=8 if quick else 24)
+        step("scale", "scale: 1 against 2 Dask workers", lambda: pipeline.scale_rows(frames=8 if quick else 24))
     counts = memory or ((20, 80) if quick else (100, 400))
-    say(f"memory: recede sequence, {counts[0]} against {counts[1]} frames")
-    out["memory"] = pipeline.memory_rows(tuple(counts), overrides=memory_overrides)
+    step("memory", f"memory: recede sequence, {counts[0]} against {counts[1]} frames",
+         lambda: pipeline.memory_rows(tuple(counts), overrides=memory_overrides))
     if harness:
         suite = "smoke" if quick else "default"
-        say(f"harness: suite {suite} end to end, on cached sequences, paper suite extrapolated")
-        out["harness"] = harness_mod.run(suite, data=harness_data)
+        step("harness", f"harness: suite {suite} end to end, on cached sequences, paper suite extrapolated",
+             lambda: harness_mod.run(suite, data=harness_data))
     out["meta"] = [{"cpu_count": os.cpu_count(), "load_avg_1min_start": load0, "load_avg_1min": _load(),
                     "quick": quick, "seconds": time.perf_counter() - t0,
                     "cpu_seconds": time.process_time() - c0}]
@@ -164,8 +176,11 @@ def goal_table(results: dict[str, list[dict]]) -> list[goals.GoalRow]:
     for key in results:
         if key in MODULES:
             by_module.setdefault(MODULES[key], []).append(key)
+    failed = {k: rows[0]["error"] for k, rows in results.items()
+              if k in MODULES and rows and isinstance(rows[0], dict) and "error" in rows[0]}
     for mod, keys in by_module.items():
         name = mod.__name__.rsplit(".", 1)[-1]
+        keys = [k for k in keys if k not in failed]
         if hasattr(mod, "goals"):
             rows = [r for k in keys for r in results[k]]
             for gk, v in mod.goals(rows).items():
@@ -174,7 +189,20 @@ def goal_table(results: dict[str, list[dict]]) -> list[goals.GoalRow]:
             for k in keys:
                 for gk, v in fallback_goals(k, results[k]).items():
                     measured.setdefault(gk, (name, v))
-    return goals.goal_rows(measured)
+    rows = goals.goal_rows(measured)
+    for r in rows:  # a row of a module that failed says so
+        for k in FAILED_ROWS.get(r.key, ()):
+            if r.after is None and k in failed:
+                r.detail = f"{k} failed: {failed[k]}"
+    return rows
+
+
+FAILED_ROWS = {"render_steady_ms": ("render",), "pipeline_over_render": ("pipeline",),
+               "pipeline_fps_hover": ("pipeline",), "pipeline_fps_long_range": ("pipeline",),
+               "simulate_paper_s": ("pipeline",), "tracker_range_gated_ms": ("trackers_stored",),
+               "tracker_improved_meanshift_ms": ("trackers_stored",), "bench_paper_s": ("harness",),
+               "dask_2_over_1": ("scale",), "memory_peak_ratio": ("memory",)}
+"""The result keys whose failure leaves each goals row unmeasured."""
 
 
 def print_table(rows: list[goals.GoalRow], meta: dict | None = None, console=None) -> None:
@@ -183,6 +211,8 @@ def print_table(rows: list[goals.GoalRow], meta: dict | None = None, console=Non
     from rich.table import Table
 
     con = console or Console()
+    if console is None and not con.is_terminal:
+        con = Console(width=160)  # a pipe or a log file: the table's width, not 80 columns
     t = Table(title="Performance goals (issue 16)", show_lines=False)
     for col, kw in (("#", {"justify": "right"}), ("measure", {}), ("goal", {}), ("before", {}), ("after", {}),
                     ("met?", {})):
@@ -193,7 +223,7 @@ def print_table(rows: list[goals.GoalRow], meta: dict | None = None, console=Non
     con.print(t)
     for i, r in enumerate(rows, 1):
         if r.detail:
-            con.print(f"{i}. {r.detail}", highlight=False, soft_wrap=True)
+            con.print(f"{i}. {r.detail}", highlight=False, soft_wrap=True, markup=False)
     if meta:
         con.print(_meta_line(meta), highlight=False)
 
@@ -210,8 +240,11 @@ def format_table(rows: list[goals.GoalRow], meta: dict | None = None) -> str:
 
 
 def _meta_line(meta: dict) -> str:
-    return (f"({meta['cpu_count']} CPU cores; 1-min load average {meta.get('load_avg_1min_start')} at the start, "
-            f"{meta['load_avg_1min']} at the end; {meta['seconds']:.0f} s wall, {meta.get('cpu_seconds', 0):.0f} s "
+    def load(v):
+        return "?" if v is None else f"{v:.1f}"
+
+    return (f"({meta['cpu_count']} CPU cores; 1-min load average {load(meta.get('load_avg_1min_start'))} at the "
+            f"start, {load(meta.get('load_avg_1min'))} at the end; {meta['seconds']:.0f} s wall, {meta.get('cpu_seconds', 0):.0f} s "
             f"CPU of this process. 'quoted': the issue's figure, the old path not being measurable here; "
             f"'CPU' beside a wall time: time.process_time)")
 

@@ -62,3 +62,9 @@ def test_table_text_and_json(tmp_path):
     d = json.loads((tmp_path / "p.json").read_text())
     assert [g["key"] for g in d["goals"]] == [g.key for g in goals.GOALS]
     assert d["goals"][5]["after"] == 3.0 and d["results"]["memory"][0]["peak_ratio"] == 1.15
+
+
+def test_a_failed_module_is_a_row_that_says_so():
+    res = dict(RESULTS, memory=[{"benchmark": "memory", "error": "ValueError: closed loop"}])
+    r = {x.key: x for x in suite.goal_table(res)}["memory_peak_ratio"]
+    assert r.after is None and r.met is None and r.detail == "memory failed: ValueError: closed loop"
