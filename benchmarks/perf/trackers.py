@@ -32,7 +32,10 @@ import time
 import cv2
 import numpy as np
 
+import sim
 import tracker
+from benchmarks.harness import _in_memory, load_sequence
+from sim import catalog
 from tracker import synthetic
 
 __all__ = ["run", "stored_rows", "goals", "summary", "format_table", "format_stored", "main", "GOAL_FPS"]
@@ -86,8 +89,6 @@ def run(*, n_frames: int = 200, repeats: int = 5, seed: int = 0,
 def _in_memory_frames(store):
     """The store's frames with their histograms read and decoded (the harness's read, once
     per frame) and the seconds of that read per frame (wall, CPU)."""
-    from benchmarks.harness import _in_memory, load_sequence
-
     data = load_sequence(store)
     c0, t0 = time.process_time(), time.perf_counter()
     frames = [_in_memory(f) for f in data.frames]
@@ -124,9 +125,6 @@ def stored_rows(store=None, *, scene: str = "elf4_hover_100m", n_frames: int = 4
     cv2.setNumThreads(1)
     with tempfile.TemporaryDirectory() as tmp:
         if store is None:
-            import sim
-            from sim import catalog
-
             store = Path(tmp) / scene
             sim.simulate(catalog.load(scene), out=store, frames=n_frames, seed=0, progress=False)
         data, frames, read_s, read_cpu_s = _in_memory_frames(store)
