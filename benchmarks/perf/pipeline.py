@@ -275,12 +275,14 @@ def format_table(rows: list[dict]) -> str:
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=40)
+    ap.add_argument("--scene", default="elf4_hover_100m",
+                    help="catalog scene (an open-loop one: e.g. elf4_long_range_oracle_gate for 1000 pulses)")
     ap.add_argument("--repeats", type=int, default=3, help="side-by-side repeats (medians reported)")
     ap.add_argument("--scale", action="store_true", help="also 1 vs 2 Dask workers")
     ap.add_argument("--memory", default=None, help="N1,N2: peak memory for two frame counts of the recede sequence")
     ap.add_argument("--json", default=None, help="write rows to this JSON file")
     a = ap.parse_args(argv)
-    rows = pipeline_rows(a.frames, repeats=a.repeats)
+    rows = pipeline_rows(a.frames, scene=a.scene, repeats=a.repeats)
     if a.scale:
         rows += scale_rows()
     if a.memory:

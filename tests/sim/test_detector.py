@@ -411,7 +411,7 @@ def test_same_seed_same_bytes(mode):
         assert np.array_equal(a.events.to_histogram(), a.histogram)
     else:
         assert a.events is None
-    assert a.histogram.dtype == np.uint16
+    assert a.histogram.dtype == np.uint8  # M = 200 <= 255: the narrowest dtype that holds M (histogram_dtype)
     # inputs are not modified
     s2, b2 = inputs(det, (16, 16), np.linspace(0, 2, 256).reshape(16, 16), 0.7, centre=200.0, sigma=4.2)
     assert np.array_equal(s, s2) and np.array_equal(b, b2)
@@ -597,3 +597,59 @@ def test_blade_states_bad_input_names_the_field():
         det.sample_states(SignalStates(s[None], b[None], np.zeros(9, np.int64)), np.random.default_rng(0))
     with pytest.raises(ValueError, match="states"):
         det.sample_states(SignalStates(s[None], b[None], np.full(10, 1)), np.random.default_rng(0))
+
+
+def test_histogram_dtype_is_the_narrowest_that_holds_m():
+    from sim.detector import histogram_dtype
+
+    assert [histogram_dtype(m) for m in (1, 255, 256, 65535, 65536)] == [np.uint8, np.uint8, np.uint16, np.uint16,
+                                                                           np.uint32]
+    # every pulse detected in one bin: M counts, no wrap-around at the dtype's edge
+    for m in (255, 256):
+        cfg = config(n_bins=4, pulses_per_frame=m, timing_jitter_ps=0.0, dark_count_rate_hz=0.0)
+        det = Detector(cfg, 1, seed=0)
+        s = np.zeros((1, 1, 4), np.float32)
+        s[..., 1] = 1e3  # certain detection in bin 1
+        h = det.sample(s, np.zeros((1, 1), np.float32), np.random.default_rng(0)).histogram
+        assert h.dtype == histogram_dtype(m) and h[0, 0].tolist() == [0, m, 0, 0]
+
+
+@pytest.mark.parametrize("jitter_ps", [0.0, 300.0, 1000.0, 3000.0])  # 3 ns: a gate narrower than 2 x the jitter reach
+def test_background_only_pixels_follow_the_first_photon_law(jitter_ps):
+    """Pixels without signal (the bulk of a frame, drawn by the background-only sampler:
+    a truncated geometric, jitter, gate edges) against the exact jittered first-photon law
+    (:meth:`Detector.first_detection_law`): chi-square per pixel over the bins and "none",
+    at rates from 0.01 to 6 events per gate (incl. a hot pixel's)."""
+    pulses, k = 100000, 40  # a 3 % error in the rate gives p < 1e-6
+    cfg = config(n_bins=k, pulses_per_frame=pulses, timing_jitter_ps=jitter_ps, hot_pixel_fraction=0.2,
+                 hot_pixel_rate_hz=5e7)
+    det = Detector(cfg, (3, 4), seed=6)
+    assert det.hot.any()
+    s, b = inputs(det, (3, 4), 0.0, np.geomspace(0.01, 6.0, 12).reshape(3, 4))
+    hist = det.sample_histogram(s, b, np.random.default_rng(60)).astype(np.int64)
+    prob, none = det.first_detection_law(s, b)
+    pvals = [gof_p(with_none(hist[i, j], pulses), np.append(prob[i, j], none[i, j]))
+             for i in range(3) for j in range(4)]
+    # 12 independent tests: the smallest p-value of 12 uniform ones is < 1e-3 with probability 1.2 %
+    assert min(pvals) > 1e-3, pvals
+
+
+def test_edge_law_is_the_jittered_first_photon_law_split_at_the_interior():
+    """Detector._edge_law (the background-only sampler's closed form) against the jittered
+    law computed by convolution (first_detection_law): interior mass, each edge bin and
+    the lost mass, per detection, to rounding."""
+    k = 40
+    cfg = config(n_bins=k, timing_jitter_ps=600.0, dark_count_rate_hz=0.0)
+    det = Detector(cfg, (1, 5), seed=0)
+    half = det._jitter_half
+    rates = np.array([1e-5, 0.003, 0.05, 0.4, 3.0])  # events per bin
+    s = np.zeros((1, 5, k), np.float32)
+    b = (rates / (cfg.pde * cfg.fill_factor * cfg.tdc_bin_ps * 1e-12)).reshape(1, 5)
+    prob, none = det.first_detection_law(s, b)
+    n = det._law(s, b).n_const
+    m_int, cdf = det._edge_law(n)
+    p_fire = -np.expm1(-n * k)
+    prob = prob[0] / p_fire[:, None]
+    np.testing.assert_allclose(m_int, prob[:, half:k - half].sum(1), rtol=1e-9, atol=1e-13)
+    edges = np.concatenate([prob[:, :half], prob[:, k - half:], (1 - prob.sum(1))[:, None]], 1)
+    np.testing.assert_allclose(np.diff(cdf, prepend=0, axis=1) * (1 - m_int)[:, None], edges, rtol=1e-7, atol=1e-12)
