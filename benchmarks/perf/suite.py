@@ -127,12 +127,14 @@ def fallback_goals(key: str, rows: list[dict]) -> dict[str, dict]:
                               f"{r['serial_over_render']:.2f} x; CPU time {r['cpu_over_render']:.2f} x"}
             fps_key = {"elf4_hover_100m": "pipeline_fps_hover", "elf4_long_range": "pipeline_fps_long_range"}.get(scene)
             if fps_key:
+                stages = ", ".join(f"{k} {r[f'{k}_ms_per_frame']:.0f} ms" for k in
+                                   ("render", "detector", "reconstruct", "store") if f"{k}_ms_per_frame" in r)
                 out[fps_key] = {
                     "after": r["pipeline_fps"],
-                    "detail": f"{scene}, {r['frames']} frames; render alone {r['render_alone_fps']:.1f} frames/s; "
-                              f"per frame: render {r['render_ms_per_frame']:.0f} ms, detector "
-                              f"{r['detector_ms_per_frame']:.0f}, reconstruct {r['reconstruct_ms_per_frame']:.0f}, "
-                              f"store {r['store_ms_per_frame']:.0f}; CPU {r['pipeline_cpu_ms_per_frame']:.0f} ms"}
+                    "detail": f"{scene}, {r['frames']} frames; render alone {r['render_alone_fps']:.1f} frames/s"
+                              + (f"; per frame: {stages}" if stages else "")
+                              + (f"; CPU {r['pipeline_cpu_ms_per_frame']:.0f} ms per frame"
+                                 if "pipeline_cpu_ms_per_frame" in r else "")}
         est = _simulate_estimate(out)
         if est is not None:
             out["simulate_paper_s"] = est

@@ -68,3 +68,13 @@ def test_a_failed_module_is_a_row_that_says_so():
     res = dict(RESULTS, memory=[{"benchmark": "memory", "error": "ValueError: closed loop"}])
     r = {x.key: x for x in suite.goal_table(res)}["memory_peak_ratio"]
     assert r.after is None and r.met is None and r.detail == "memory failed: ValueError: closed loop"
+
+
+def test_pipeline_rows_as_the_pipeline_module_writes_them():
+    row = {"benchmark": "pipeline", "scene": "elf4_hover_100m", "frames": 20, "pipeline_fps": 31.0,
+           "render_alone_fps": 40.0, "pipeline_over_render": 1.29, "serial_over_render": 1.6, "cpu_over_render": 1.4,
+           "drjit_threads": 2, "pipeline_cpu_ms_per_frame": 50.0}
+    by = {x.key: x for x in suite.goal_table(dict(RESULTS, pipeline=[row]))}
+    assert by["pipeline_fps_hover"].met and by["pipeline_over_render"].met
+    assert by["simulate_paper_s"].after == pytest.approx(10050 / 31.0)  # long range at the hover rate
+    assert "lower bound" in by["simulate_paper_s"].detail
