@@ -247,8 +247,9 @@ print(json.dumps({"peak_kib": peak, "wall_s": wall}))
 """
 
 
-def memory_rows(counts=(100, 400), scene: str = "elf4_recede_100m_1500m", overrides: dict | None = None) -> list[dict]:
-    """Peak RSS [MiB] of a fresh process simulating N frames, for each N, as ``sim.simulate``
+def memory_rows(counts=(100, 400), scene: str = "elf4_recede_100m_1500m_oracle_gate", overrides: dict | None = None) -> list[dict]:
+    """Peak RSS [MiB] of a fresh process simulating N frames (the open-loop, oracle-gated twin
+    of the recede flight: ``sim.simulate`` runs open loop only), for each N, as ``sim.simulate``
     runs it in-process. ``overrides``: scenario overrides (e.g. ``{"render.spp": 4}`` for a
     cheaper render of a long sequence; the arrays per frame are the same)."""
     peaks, walls = {}, {}
