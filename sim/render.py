@@ -77,8 +77,9 @@ Film and kernels
     same sampler dimensions without the second intersection that the generic loop traces
     and discards: the film is bit for bit mitransient's (tests/sim/test_render.py). The
     signal and truth rays of a window launch together, and on the JIT variants that work
-    is a ``dr.freeze`` function per window size (:meth:`Renderer._window_kernels`): traced
-    once, replayed with the scene and the frame's seeds, gate, camera and sun as inputs.
+    can be a ``dr.freeze`` function per window size (:meth:`Renderer._window_kernels`;
+    opt-in, ``GMAPD_DR_FREEZE=1``): traced once, replayed with the scene and the frame's
+    seeds, gate, camera and sun as inputs.
     A frame that writes vertices (an acceleration-structure rebuild, which a recording
     does not follow) is traced instead.
 
@@ -114,6 +115,7 @@ rays per pixel, ``g = max(coverage_grid, sqrt(sample_budget) / w)``: 16 for the 
 from __future__ import annotations
 
 import math
+import os
 import time
 from dataclasses import dataclass
 
@@ -337,7 +339,12 @@ class Renderer:
 
         self._windows = [w for w in WINDOW_SIZES_PX if w < self.pixels] + [self.pixels]
         self._kernels = {}  # window size -> frozen window kernels (_window_kernels)
-        self._freeze = True  # False: trace the window kernels every frame (tests compare the two)
+        # dr.freeze of the window kernels: opt-in (GMAPD_DR_FREEZE=1). Replays are bit-equal to
+        # tracing (tests/sim/test_render.py), but Dr.Jit once refused a replay in the full suite
+        # after another renderer was built in the process ("registry entries ... did not match");
+        # the trace-on-refusal fallback (_run_window_kernels) is not reproducible on its own, hence off
+        # by default. It gains 1.10-1.32x of the render (benchmarks/perf/render.py).
+        self._freeze = os.environ.get("GMAPD_DR_FREEZE", "") == "1"
         self._geometry_version = 0  # vertex writes so far (an acceleration-structure rebuild each)
         self._kernels_version = -1  # the geometry the frozen kernels were recorded on
         self._build_scene()

@@ -112,6 +112,7 @@ def scene_rows(scene: str = DEFAULT_SCENE, *, frames: int = 20, warmup: int = 3)
     sims = {"old": FrameSimulator(scn), "traced": FrameSimulator(scn), "new": FrameSimulator(scn)}
     sims["old"].renderer = LegacyRenderer(scn, sims["old"].target)
     sims["traced"].renderer._freeze = False
+    sims["new"].renderer._freeze = True  # the opt-in frozen path (GMAPD_DR_FREEZE=1), measured beside the default
     for i in range(warmup):
         for fs in sims.values():
             fs.render(i)
