@@ -141,6 +141,20 @@ def scene_rows(scene: str = DEFAULT_SCENE, *, frames: int = 20, warmup: int = 3)
              "recordings": {w: f.n_recordings for w, f in sims["new"].renderer._kernels.items()}}]
 
 
+def _scenario(target: str, spp: int | None):
+    """A static scene of built-in ``target`` at 51 m (elf4 side-on; sphere and plate
+    0.3 m), with ``render.spp`` = ``spp`` when given."""
+    tgt = {"model": target, "position_m": [0.0, 51.0, 50.0]}
+    if target in ("sphere", "plate"):
+        tgt["size_m"] = 0.3
+    if target == "elf4":
+        tgt["orientation_deg"] = [-90.0, 0.0, 0.0]  # side view, nose east
+    data = {"sensor": {}, "laser": {}, "detector": {}, "atmosphere": {}, "target": tgt}
+    if spp is not None:
+        data["render"] = {"spp": spp}
+    return scenario_from_dict(data, source=f"perf:{target}")
+
+
 def run(*, frames: int = 10, targets=DEFAULT_TARGETS, spp: int | None = None,
         scene: str | None = DEFAULT_SCENE) -> list[dict]:
     """Time the renderer; one row per (target, mode), then :func:`scene_rows` of ``scene``
