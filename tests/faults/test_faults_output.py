@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import os
 import shutil
+import signal
 import subprocess
 import time
 
@@ -103,7 +104,11 @@ def test_two_concurrent_force_writers_one_is_refused(intact, copy_of):
     while not (s / ".gmapd.lock").read_text().startswith(f'{{"pid": {a.pid},'):
         assert a.poll() is None and time.monotonic() - t0 < 120, a.communicate()
         time.sleep(0.02)
-    b = gmapd("simulate", TINY, "--out", s, "--force", "--quiet", "--frames", "40")
+    os.kill(a.pid, signal.SIGSTOP)  # A holds the lock and cannot finish before B asks for it
+    try:
+        b = gmapd("simulate", TINY, "--out", s, "--force", "--quiet", "--frames", "40")
+    finally:
+        os.kill(a.pid, signal.SIGCONT)
     out_a, err_a = a.communicate(timeout=600)
     assert a.returncode == 0, err_a
     one_error_line(b, str(s), "another gmapd run is writing it", f"pid {a.pid}")
