@@ -82,6 +82,7 @@ def render(board: dict, *, plots=(), figures=(), claims=None) -> str:
         f"<b>{html.escape(board.get('truth_label', board.get('truth', 'body')))}</b>.</p>",
         _table(*overall_rows(board), "overall"),
         f"<p id=\"ranking\">{html.escape(board.get('ranking', ''))}</p>",
+        f"<p id=\"tiers\">{html.escape(board.get('tiers', ''))}</p>",
         "<h2>By scenario</h2><p>Mean over seeds with 95 % bootstrap interval.</p>",
         _table(*scenario_rows(board), "scenario"),
         *([f"<p class=\"note\" id=\"oracle-gate\">{html.escape(oracle_note(board))}</p>"] if oracle_note(board) else []),
