@@ -537,18 +537,36 @@ class SequenceWriter:
             raise ValueError(f"index: the encoded frame is frame {enc.index}, not {index}")
         if set(enc.chunks) != set(self.specs):
             raise ValueError("encoded frame: arrays differ from the store's")
+        put = self._put_chunks
+        put([(self._chunk_key(name, index), b) for name, b in enc.chunks.items()])
+        ev_rows = self._write_events(index, enc.events)
+        row = b"".join(hashlib.sha256(enc.chunks[name]).digest() for name in sorted(self.specs)) + ev_rows
+        put([(self._chunk_key(CHUNK_MANIFEST, index), row)])
+        put([(self._chunk_key("checksum", index), enc.digest)])  # last: marks the frame finished
+        return enc.digest
+
+    def _put_chunks(self, items) -> None:
+        """Write ``(key, bytes)`` chunk files of this store, in order, in this thread, with
+        zarr's own file writer (``LocalStore``'s: the parent directories made, a temporary
+        file renamed into place). Measured: 4.5 ms of CPU for a frame's 19 files against
+        8.5 ms through zarr's I/O loop (``store.set``: a thread hop per file), most of it
+        the file system's own cost of a file (0.2-0.3 ms each). Another store, or a zarr
+        without that writer: ``store.set`` (:func:`_set_all`)."""
         from zarr.core.buffer import default_buffer_prototype
 
         buf = default_buffer_prototype().buffer
         store = self.group.store
-        items = [(store, self._chunk_key(name, index), buf.from_bytes(b)) for name, b in enc.chunks.items()]
-        _set_all(items)
-        ev_rows = self._write_events(index, enc.events)
-        row = b"".join(hashlib.sha256(enc.chunks[name]).digest() for name in sorted(self.specs)) + ev_rows
-        _set_all([(store, self._chunk_key(CHUNK_MANIFEST, index), buf.from_bytes(row))])
-        key = self._chunk_key("checksum", index)
-        _set_all([(store, key, buf.from_bytes(enc.digest))])  # last: marks the frame finished
-        return enc.digest
+        root = getattr(store, "root", None)
+        try:
+            from zarr.storage import LocalStore
+            from zarr.storage._local import _put
+        except ImportError:  # pragma: no cover - zarr internals moved
+            root = None
+        if root is None or not isinstance(store, LocalStore):  # pragma: no cover - gmapd's stores are local
+            _set_all([(store, key, buf.from_bytes(b)) for key, b in items])
+            return
+        for key, b in items:
+            _put(Path(root) / key, buf.from_bytes(b))
 
     def _chunk_key(self, name: str, index: int) -> str:
         a = {"checksum": self._checksum, CHUNK_MANIFEST: self._chunk_manifest}.get(name) or self._arrays[name]
