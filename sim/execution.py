@@ -147,6 +147,24 @@ WORKER_MALLOC_ENV = {
 }
 
 
+# Dask's background work on a local cluster, set before it starts. With the defaults an idle
+# cluster of 2 workers costs 65 ms of CPU per second in this process (scheduler, nannies and
+# client share its event loop) and 50 ms per second in each worker: the 10 ms statistical
+# profiler of each worker, a 20 ms event-loop tick, 100 ms memory polls, 500 ms system
+# monitor, work stealing. That is 8 % of a 2-core machine, taken from the frames (measured:
+# 17 ms of a worker's CPU per frame when the machine is busy). Quieted: 14 and 5 ms per
+# second. None of it is needed here: no dashboard, and the memory limits are still enforced
+# (polled each second; a frame's memory is flat).
+LOCAL_CLUSTER_CONFIG = {
+    "distributed.worker.profile.enabled": False,
+    "distributed.admin.tick.interval": "1s",
+    "distributed.admin.system-monitor.interval": "5s",
+    "distributed.admin.system-monitor.gil.enabled": False,
+    "distributed.worker.memory.monitor-interval": "1s",
+    "distributed.scheduler.work-stealing": False,
+}
+
+
 @contextlib.contextmanager
 def dask_client(*, workers: int | None = None, scheduler: str | None = None):
     """A Dask client on a new local cluster of ``workers`` single-threaded processes, or
@@ -171,12 +189,14 @@ def dask_client(*, workers: int | None = None, scheduler: str | None = None):
     import dask
 
     try:
-        with dask.config.set(WORKER_MALLOC_ENV):
+        with dask.config.set({**WORKER_MALLOC_ENV, **LOCAL_CLUSTER_CONFIG}):
             cluster = LocalCluster(n_workers=int(workers), threads_per_worker=1, processes=True,
                                    dashboard_address=None, silence_logs=40)
     except (RuntimeError, OSError) as exc:  # a worker that died while starting, no free port, ...
         raise ValueError(f"workers: the local Dask cluster of {workers} workers failed to start: {exc}") from None
-    client = Client(cluster)
+    # results fetched from the workers directly, not relayed by the scheduler (which runs in
+    # this process: each frame's bytes would cross this process's event loop twice)
+    client = Client(cluster, direct_to_workers=True)
     client.gmapd_threads = 1  # Dr.Jit threads per worker process
     try:
         yield client
