@@ -155,64 +155,119 @@ def pipeline_rows(frames: int = 40, scene: str = "elf4_hover_100m", repeats: int
     return [row]
 
 
-def scale_rows(frames: int = 24, scene: str = "elf4_hover_100m", chunk_size: int = 2, encoded: bool = True) -> list[dict]:
-    """Dataset generation with 1 and 2 local Dask workers.
+def scale_rows(frames: int = 96, scene: str = "elf4_hover_100m", chunk_size: int | None = None,
+               encoded: bool = True) -> list[dict]:
+    """Dataset generation with 1 and with 2 local Dask workers (one thread each): the
+    CPU-bound comparison, on this 2-core machine 2 workers x 1 thread against 1 x 1.
 
-    ``wall_*`` is what a user sees (cluster start and each worker's scene build and
-    first-frame JIT included); ``steady_*`` the frames per second once every worker has
-    built its scene and compiled (the rate of a long run, where start-up is amortised);
-    ``peak_rss_mib_per_worker`` the largest worker's peak RSS; ``cpu_share_per_worker``
-    the mean worker's CPU time over the wall time of its frames (1 = a core of its own;
-    well below 1 on a machine that other processes keep busy, where 2 workers cannot
-    scale: Linux shares the CPU between sessions, not processes, under autogroup
-    scheduling); ``worker_cpu_ms_per_frame`` / ``driver_cpu_ms_per_frame`` the CPU time per
-    frame of the workers (all together) and of the driver (receiving, writing the store,
-    as ``sim.simulate`` does), and ``cpu_speedup_bound_2_over_1`` the speed-up they allow
-    on 2 free cores, ``2 max(w1, d1) / (w2 + d2)``. ``encoded`` (default, as
-    ``sim.simulate``): workers return frames compressed and hashed
-    (:class:`sim.store.EncodedFrame`), so the driver only writes bytes: driver CPU 17 ms
-    per frame under load average 9 (28-39 ms before, arrays received and written), the
-    CPU bound 1.61 x; the wall ratio is set by the CPU share the machine leaves.
+    For each worker count, as ``sim.simulate`` runs it: the cluster starts
+    (``cluster_start_s_*``), each worker builds its scene and compiles its kernels on a
+    first frame (``warmup_s_*``: together the start-up, ``startup_s_*``), then ``frames``
+    frames are timed, received and written to a store (``steady_*``: the rate of a long
+    run, where the start-up is amortised). ``steady_speedup_2_over_1`` is the issue's
+    measure; ``wall_*`` and ``speedup_2_over_1`` include the start-up (what a run of
+    ``frames`` frames costs a user), and ``break_even_frames`` is the sequence length from
+    which 2 workers finish first, start-up included.
+
+    CPU: ``worker_cpu_ms_per_frame_*`` (all workers together) and
+    ``driver_cpu_ms_per_frame_*`` (this process: scheduler, client and nannies on their
+    event loop, receiving and writing the store) over the timed frames;
+    ``cpu_share_per_worker_*`` the mean worker's CPU time over the timed wall time (1 = a
+    core of its own; on a machine other processes keep busy, well below 1, and then 2
+    workers cannot scale: Linux shares the CPU between sessions, not processes, under
+    autogroup scheduling); ``cpu_speedup_bound_2_over_1`` the speed-up those CPU times
+    allow on 2 free cores, ``2 max(w1, d1) / (w2 + d2)`` (1 worker and the driver side by
+    side; 2 workers and the driver sharing the 2 cores). ``load_avg_1min`` the load
+    average before each count.
+
+    ``chunk_size``: frames per Dask task, default ``sim.simulate``'s 8, fewer when
+    ``frames`` is short (at least 4 tasks per worker, so that the last ones do not leave a
+    worker idle). ``encoded`` (default, as ``sim.simulate``): workers return frames
+    compressed and hashed (:class:`sim.store.EncodedFrame`).
+
+    Measured (2026-12-17, 96 frames, chunk 8, 2-core machine shared with other sessions,
+    load average 3-5): driver 9 ms of CPU per frame (28-31 ms before this session: Dask's
+    background work, results relayed by the scheduler, zarr's I/O loop), workers 95-110.
     """
+    import os
+
+    from distributed import wait
+
     scn = sim.with_overrides(sim.catalog.load(scene), **{"run.frames": frames})
     preflight(scn)
     scenario_json = json.dumps(scn.model_dump(mode="json"))
+    if chunk_size is None:
+        chunk_size = max(1, min(8, frames // 8))
+    idx = list(range(frames))
     out = {}
     with tempfile.TemporaryDirectory() as tmp:
         for n in (1, 2):
+            load = os.getloadavg()[0]
             t0 = time.perf_counter()
             with execution.dask_client(workers=n) as client:
+                t_up = time.perf_counter()
                 # each worker builds its scene and compiles on a first frame; then the timed run
-                from distributed import wait
-
                 wait([client.submit(execution.simulate_chunk, scenario_json, scn.run.seed, [0], client.gmapd_threads,
                                     pure=False, workers=[addr]) for addr in client.scheduler_info()["workers"]])
+                t_warm = time.perf_counter()
                 w = SequenceWriter(Path(tmp) / f"w{n}", array_specs(scn), frames, store_record(scn))
-                arrivals = []
                 cpu0, t1, d0 = client.run(time.process_time), time.perf_counter(), time.process_time()
-                for i, data, ev in execution.run(scenario_json, scn.run.seed, list(range(frames)), client=client,
+                for i, data, ev in execution.run(scenario_json, scn.run.seed, idx, client=client,
                                                  chunk_size=chunk_size, encoder=w.encoder() if encoded else None):
                     w.write_frame(i, data, ev)
-                    arrivals.append(time.perf_counter())
                 cpu1, t2, d1 = client.run(time.process_time), time.perf_counter(), time.process_time()
                 w.finish()
                 rss = client.run(peak_rss_kib)
-            wall = time.perf_counter() - t0
-            steady = frames / (t2 - t1)
             cpu = sum(cpu1[k] - cpu0[k] for k in cpu1)  # all workers' CPU time over the frames
-            out[n] = (wall, steady, max(rss.values()) / 1024, cpu / len(cpu1) / (t2 - t1), cpu / frames,
-                      (d1 - d0) / frames)
-    return [{"benchmark": "scale", "scene": scene, "frames": frames, "chunk_size": chunk_size, "encoded_on_workers": encoded,
-             "wall_1_worker_s": out[1][0], "wall_2_workers_s": out[2][0], "speedup_2_over_1": out[1][0] / out[2][0],
-             "steady_fps_1_worker": out[1][1], "steady_fps_2_workers": out[2][1],
-             "steady_speedup_2_over_1": out[2][1] / out[1][1],
-             "peak_rss_mib_per_worker_1": out[1][2], "peak_rss_mib_per_worker_2": out[2][2],
-             "cpu_share_per_worker_1": out[1][3], "cpu_share_per_worker_2": out[2][3],
-             "worker_cpu_ms_per_frame_1": 1e3 * out[1][4], "worker_cpu_ms_per_frame_2": 1e3 * out[2][4],
-             "driver_cpu_ms_per_frame_1": 1e3 * out[1][5], "driver_cpu_ms_per_frame_2": 1e3 * out[2][5],
-             # on 2 free cores: 1 worker and the driver run side by side; 2 workers and the
-             # driver share the 2 cores
-             "cpu_speedup_bound_2_over_1": 2 * max(out[1][4], out[1][5]) / (out[2][4] + out[2][5])}]
+            out[n] = {"cluster_start_s": t_up - t0, "warmup_s": t_warm - t_up, "startup_s": t_warm - t0,
+                      "steady_fps": frames / (t2 - t1), "wall_s": (t_warm - t0) + (t2 - t1),
+                      "peak_rss_mib_per_worker": max(rss.values()) / 1024,
+                      "cpu_share_per_worker": cpu / len(cpu1) / (t2 - t1),
+                      "worker_cpu_ms_per_frame": 1e3 * cpu / frames, "driver_cpu_ms_per_frame": 1e3 * (d1 - d0) / frames,
+                      "load_avg_1min": load}
+    row = {"benchmark": "scale", "scene": scene, "frames": frames, "chunk_size": chunk_size,
+           "encoded_on_workers": encoded,
+           "steady_fps_1_worker": out[1].pop("steady_fps"), "steady_fps_2_workers": out[2].pop("steady_fps"),
+           "wall_1_worker_s": out[1].pop("wall_s"), "wall_2_workers_s": out[2].pop("wall_s")}
+    row.update({f"{k}_{n}": v for n in (1, 2) for k, v in out[n].items()})
+    row["steady_speedup_2_over_1"] = row["steady_fps_2_workers"] / row["steady_fps_1_worker"]
+    row["speedup_2_over_1"] = row["wall_1_worker_s"] / row["wall_2_workers_s"]
+    per1, per2 = 1 / row["steady_fps_1_worker"], 1 / row["steady_fps_2_workers"]
+    row["break_even_frames"] = (max(0.0, row["startup_s_2"] - row["startup_s_1"]) / (per1 - per2)
+                                if per1 > per2 else float("inf"))
+    w1, w2, d1, d2 = (row[f"{k}_cpu_ms_per_frame_{n}"] for k, n in (("worker", 1), ("worker", 2), ("driver", 1),
+                                                                      ("driver", 2)))
+    row["cpu_speedup_bound_2_over_1"] = 2 * max(w1, d1) / (w2 + d2)
+    return [row]
+
+
+def goals(rows: list[dict]) -> dict[str, dict]:
+    """The issue's rows from this module's rows: ``dask_2_over_1`` from :func:`scale_rows`
+    (the steady-state ratio, start-up reported beside it); the pipeline and memory rows as
+    :func:`benchmarks.perf.suite.fallback_goals` reads them."""
+    from .suite import fallback_goals
+
+    out: dict[str, dict] = {}
+    for kind in ("pipeline", "memory"):
+        mine = [r for r in rows if r.get("benchmark") == kind]
+        if mine:
+            out.update(fallback_goals(kind, mine))
+    for r in rows:
+        if r.get("benchmark") != "scale" or "steady_speedup_2_over_1" not in r:
+            continue
+        out["dask_2_over_1"] = {
+            "after": r["steady_speedup_2_over_1"], "cpu": r["cpu_speedup_bound_2_over_1"],
+            "detail": f"steady state, {r['frames']} frames in chunks of {r['chunk_size']} after each worker's "
+                      f"scene build and first frame: {r['steady_fps_1_worker']:.2f} against "
+                      f"{r['steady_fps_2_workers']:.2f} frames/s; CPU = the bound on 2 free cores from CPU per "
+                      f"frame (workers {r['worker_cpu_ms_per_frame_1']:.0f} / {r['worker_cpu_ms_per_frame_2']:.0f} ms, "
+                      f"driver {r['driver_cpu_ms_per_frame_1']:.1f} / {r['driver_cpu_ms_per_frame_2']:.1f} ms); "
+                      f"CPU share per worker {r['cpu_share_per_worker_1']:.2f} / {r['cpu_share_per_worker_2']:.2f} at "
+                      f"load {r['load_avg_1min_1']:.1f} / {r['load_avg_1min_2']:.1f}; start-up (cluster, scene, "
+                      f"compile) {r['startup_s_1']:.1f} / {r['startup_s_2']:.1f} s: with it "
+                      f"{r['speedup_2_over_1']:.2f} x at {r['frames']} frames, 2 workers first from "
+                      f"{r['break_even_frames']:.0f} frames"}
+    return out
 
 
 def peak_rss_kib() -> int:
@@ -280,12 +335,13 @@ def main(argv=None) -> int:
                     help="catalog scene (an open-loop one: e.g. elf4_long_range_oracle_gate for 1000 pulses)")
     ap.add_argument("--repeats", type=int, default=3, help="side-by-side repeats (medians reported)")
     ap.add_argument("--scale", action="store_true", help="also 1 vs 2 Dask workers")
+    ap.add_argument("--scale-frames", type=int, default=96, help="timed frames of the 1 vs 2 workers rows")
     ap.add_argument("--memory", default=None, help="N1,N2: peak memory for two frame counts of the recede sequence")
     ap.add_argument("--json", default=None, help="write rows to this JSON file")
     a = ap.parse_args(argv)
     rows = pipeline_rows(a.frames, scene=a.scene, repeats=a.repeats)
     if a.scale:
-        rows += scale_rows()
+        rows += scale_rows(a.scale_frames)
     if a.memory:
         rows += memory_rows(tuple(int(x) for x in a.memory.split(",")))
     print(format_table(rows))
