@@ -78,3 +78,22 @@ def test_pipeline_rows_as_the_pipeline_module_writes_them():
     assert by["pipeline_fps_hover"].met and by["pipeline_over_render"].met
     assert by["simulate_paper_s"].after == pytest.approx(10050 / 31.0)  # long range at the hover rate
     assert "lower bound" in by["simulate_paper_s"].detail
+
+
+def test_scale_row_gives_the_steady_state_ratio_and_says_the_start_up():
+    """The Dask row is the steady-state ratio (start-up excluded), the CPU bound beside it,
+    the start-up and the ratio with it in the note; pipeline and memory rows still read."""
+    row = {"benchmark": "scale", "scene": "elf4_hover_100m", "frames": 96, "chunk_size": 8,
+           "steady_fps_1_worker": 4.0, "steady_fps_2_workers": 7.4, "steady_speedup_2_over_1": 1.85,
+           "cpu_speedup_bound_2_over_1": 1.9, "worker_cpu_ms_per_frame_1": 100.0, "worker_cpu_ms_per_frame_2": 100.0,
+           "driver_cpu_ms_per_frame_1": 9.0, "driver_cpu_ms_per_frame_2": 5.3, "cpu_share_per_worker_1": 0.9,
+           "cpu_share_per_worker_2": 0.85, "load_avg_1min_1": 2.0, "load_avg_1min_2": 2.5, "startup_s_1": 8.0,
+           "startup_s_2": 11.0, "speedup_2_over_1": 1.5, "break_even_frames": 26.0}
+    by = {x.key: x for x in suite.goal_table(dict(RESULTS, scale=[row]))}
+    d = by["dask_2_over_1"]
+    assert (d.after, d.cpu, d.met, d.source) == (1.85, 1.9, True, "pipeline")
+    assert "steady state" in d.detail and "8.0 / 11.0 s" in d.detail and "1.50 x at 96 frames" in d.detail
+    assert "from 26 frames" in d.detail
+    assert by["memory_peak_ratio"].after == pytest.approx(1.15)  # read as before, beside the module's goals()
+    slow = {x.key: x for x in suite.goal_table(dict(RESULTS, scale=[dict(row, steady_speedup_2_over_1=1.6)]))}
+    assert slow["dask_2_over_1"].met is False
