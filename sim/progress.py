@@ -19,6 +19,9 @@ if TYPE_CHECKING:  # the store reads under a bar too (sim.store imports this mod
 
 T = TypeVar("T")
 
+REFRESH_HZ = 2
+"""Redraws per second of a bar on a terminal."""
+
 
 @contextmanager
 def track(items: Iterable[T], *, label: str, total: int | None = None, completed: int = 0,
@@ -52,7 +55,9 @@ def track(items: Iterable[T], *, label: str, total: int | None = None, completed
 
     cols = (TextColumn(label, markup=False), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
             TimeRemainingColumn())
-    with Progress(*cols, console=Console(file=sys.stderr), transient=False) as bar:
+    # redrawn twice a second on a terminal (rich's default, 10, cost a simulation's driver 5 ms of
+    # CPU per frame in its refresh thread, as much as writing the frame)
+    with Progress(*cols, console=Console(file=sys.stderr), transient=False, refresh_per_second=REFRESH_HZ) as bar:
         task = bar.add_task("frames", total=total, completed=completed)
 
         def advancing() -> Iterator[T]:
