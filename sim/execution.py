@@ -8,8 +8,17 @@ memory stays flat however long the sequence. Workers return frames to the driver
 writes the store: no shared filesystem is needed. Given the store's encoder
 (:meth:`sim.store.SequenceWriter.encoder`, as ``sim.simulate`` passes it), a worker returns
 each frame compressed and hashed (:class:`sim.store.EncodedFrame`, ~0.3 MB against 3.5 MB of
-arrays), so the driver only writes bytes (measured: 2 ms of driver CPU per frame against
-15-22 ms for zarr's ``array[i] = value`` of the arrays).
+arrays), so the driver only writes bytes.
+
+The driver's CPU per frame (measured on 2 workers, chunks of 8, ``elf4_hover_100m``, a
+busy 2-core machine): 9-11 ms, against 26-31 ms before: the chunk files 4.8 ms (19 files
+of a frame, written in this thread: mostly the file system's cost per file), receiving
+3 ms (the event loop that the scheduler, the nannies and the client share in this
+process; unpickling 0.03 ms), the rest the loop and the progress bar. Before, Dask's
+background work took 65 ms of CPU a second here and 50 in each worker
+(:data:`LOCAL_CLUSTER_CONFIG`), results were relayed by the scheduler, and zarr's I/O loop
+cost 8.5 ms per frame's files. A worker's frame costs 95-120 ms of CPU, so 2 workers on 2
+free cores can give ``2 w / (w + d)`` = 1.8-1.85 x one worker.
 
 In-process, the render of the next frame overlaps the finish (detector, reconstruction,
 encoding) of this one, in a thread (:func:`pipelined`).
@@ -131,9 +140,24 @@ def pipelined(sim, indices: Iterable[int], *, threads: int | None = None) -> Ite
         dr.set_thread_count(before)
 
 
-def chunks(indices: Iterable[int], size: int) -> list[list[int]]:
+def chunks(indices: Iterable[int], size: int, workers: int = 1) -> list[list[int]]:
+    """``indices`` split, in order, into chunks of at most ``size`` frames (a Dask task each).
+
+    For several ``workers`` the chunks shrink towards the end (guided self-scheduling: at
+    most ``ceil(remaining / (2 workers))`` frames each), so that the last ones end close
+    together and no worker waits a whole chunk for the others: a sequence of 50 frames
+    on 2 workers in chunks of 8 would leave one worker idle for 8 frames at its end (a
+    third of a 2-worker run of it); the extra tasks cost the driver ~10 ms of CPU each."""
     idx = list(indices)
-    return [idx[k:k + size] for k in range(0, len(idx), size)]
+    size = max(1, int(size))
+    if workers <= 1:
+        return [idx[k:k + size] for k in range(0, len(idx), size)]
+    out, k = [], 0
+    while k < len(idx):
+        n = min(size, -(-(len(idx) - k) // (2 * int(workers))))
+        out.append(idx[k:k + n])
+        k += n
+    return out
 
 
 # glibc malloc settings of the local workers, set before they start. Dask's default
@@ -209,7 +233,8 @@ def run(scenario_json: str, seed: int, indices: list[int], *, client=None,
         chunk_size: int = 8, encoder=None) -> Iterator[tuple[int, object, dict | None]]:
     """Yield (index, arrays, events) for each frame in ``indices``, in completion order,
     in-process (``client`` None: :func:`pipelined`, the next frame rendering while this
-    one is finished) or on the Dask ``client`` (chunks of ``chunk_size`` frames).
+    one is finished) or on the Dask ``client`` (chunks of at most ``chunk_size`` frames,
+    smaller towards the end: :func:`chunks`).
 
     ``encoder`` (:meth:`sim.store.SequenceWriter.encoder`): yield (index, EncodedFrame,
     None) instead, compressed and hashed where the frame was finished (a Dask worker, or
@@ -228,7 +253,7 @@ def run(scenario_json: str, seed: int, indices: list[int], *, client=None,
 
     threads = getattr(client, "gmapd_threads", None)
     n_workers = max(1, len(client.scheduler_info().get("workers", {})))
-    pending = iter(chunks(indices, chunk_size))
+    pending = iter(chunks(indices, chunk_size, n_workers))
     ac = as_completed()
     for _ in range(2 * n_workers):
         part = next(pending, None)
