@@ -27,8 +27,13 @@ from . import harness as harness_mod
 __all__ = ["MODULES", "run_all", "goal_table", "fallback_goals", "print_table", "format_table", "write_json",
            "main"]
 
+LONG_RANGE_SCENE = "elf4_long_range_oracle_gate"
+"""The open-loop twin of the paper suite's ``elf4_long_range`` (the same photons, 1000
+pulses per frame; its gate centred on the true range instead of the range-gate servo's,
+which needs the closed loop) that the long-range pipeline row runs."""
+
 MODULES = {"detector": detector, "trackers": trackers, "trackers_stored": trackers, "render": render,
-           "pipeline": pipeline, "scale": pipeline, "memory": pipeline, "harness": harness_mod}
+           "pipeline": pipeline, "pipeline_long_range": pipeline, "scale": pipeline, "memory": pipeline, "harness": harness_mod}
 """Which module of :mod:`benchmarks.perf` made the rows under each result key."""
 
 
@@ -83,6 +88,8 @@ def run_all(*, quick: bool = False, memory: tuple[int, int] | None = None, scale
     step("render", "render: scene build, first frame, steady state", lambda: render.run(frames=3 if quick else 10))
     step("pipeline", "pipeline: whole chain against the render alone",
          lambda: pipeline.pipeline_rows(8 if quick else 20, repeats=2 if quick else 3))
+    step("pipeline_long_range", f"pipeline: {LONG_RANGE_SCENE} (1000 pulses), whole chain against the render alone",
+         lambda: pipeline.pipeline_rows(4 if quick else 10, scene=LONG_RANGE_SCENE, repeats=1 if quick else 2))
     if scale:
         step("scale", "scale: 1 against 2 Dask workers", lambda: pipeline.scale_rows(frames=8 if quick else 24))
     counts = memory or ((20, 80) if quick else (100, 400))
@@ -125,7 +132,7 @@ def fallback_goals(key: str, rows: list[dict]) -> dict[str, dict]:
                     "detail": f"elf4 at 51 m, {r['window_px']} px window at {r['spp']} spp, median of "
                               f"{r['frames']} moved frames (min {1e3 * r['steady_min_s']:.1f} ms); first frame "
                               f"{r['first_frame_s']:.2f} s"}
-    elif key == "pipeline":
+    elif key in ("pipeline", "pipeline_long_range"):
         for r in rows:
             scene = r.get("scene", "elf4_hover_100m")
             if scene == "elf4_hover_100m":
@@ -133,7 +140,8 @@ def fallback_goals(key: str, rows: list[dict]) -> dict[str, dict]:
                     "after": r["pipeline_over_render"],
                     "detail": f"wall, render at {r['drjit_threads']} Dr.Jit threads; serial chain "
                               f"{r['serial_over_render']:.2f} x; CPU time {r['cpu_over_render']:.2f} x"}
-            fps_key = {"elf4_hover_100m": "pipeline_fps_hover", "elf4_long_range": "pipeline_fps_long_range"}.get(scene)
+            fps_key = {"elf4_hover_100m": "pipeline_fps_hover", "elf4_long_range": "pipeline_fps_long_range",
+                       LONG_RANGE_SCENE: "pipeline_fps_long_range"}.get(scene)
             if fps_key:
                 stages = ", ".join(f"{k} {r[f'{k}_ms_per_frame']:.0f} ms" for k in
                                    ("render", "detector", "reconstruct", "store") if f"{k}_ms_per_frame" in r)
@@ -143,9 +151,6 @@ def fallback_goals(key: str, rows: list[dict]) -> dict[str, dict]:
                               + (f"; per frame: {stages}" if stages else "")
                               + (f"; CPU {r['pipeline_cpu_ms_per_frame']:.0f} ms per frame"
                                  if "pipeline_cpu_ms_per_frame" in r else "")}
-        est = _simulate_estimate(out)
-        if est is not None:
-            out["simulate_paper_s"] = est
     elif key == "scale":
         for r in rows:
             out["dask_2_over_1"] = {
@@ -175,6 +180,8 @@ def _simulate_estimate(pipe: dict[str, dict]) -> dict | None:
     n_other = sum(frames.values()) - n_lr
     est = n_other / hover + n_lr / (lr or hover)
     how = "" if lr else "; long-range frames at the hover rate (not measured): a lower bound"
+    how += ("; the suite's long-range frames run in the closed loop, whose range-gated tracker adds its own time "
+            "per frame (not included)")
     return {"after": est, "detail": f"estimated: {n_other} frames at {hover:.1f} frames/s + {n_lr} long-range "
                                     f"frames at {(lr or hover):.1f} frames/s, one process{how}"}
 
@@ -199,6 +206,10 @@ def goal_table(results: dict[str, list[dict]]) -> list[goals.GoalRow]:
             for k in keys:
                 for gk, v in fallback_goals(k, results[k]).items():
                     measured.setdefault(gk, (name, v))
+    if "simulate_paper_s" not in measured:  # from the pipeline rows, whichever module gave them
+        est = _simulate_estimate({k: v for k, (_, v) in measured.items()})
+        if est is not None:
+            measured["simulate_paper_s"] = ("suite", est)
     rows = goals.goal_rows(measured)
     for r in rows:  # a row of a module that failed says so
         for k in FAILED_ROWS.get(r.key, ()):
@@ -208,8 +219,8 @@ def goal_table(results: dict[str, list[dict]]) -> list[goals.GoalRow]:
 
 
 FAILED_ROWS = {"render_steady_ms": ("render",), "pipeline_over_render": ("pipeline",),
-               "pipeline_fps_hover": ("pipeline",), "pipeline_fps_long_range": ("pipeline",),
-               "simulate_paper_s": ("pipeline",), "tracker_range_gated_ms": ("trackers_stored",),
+               "pipeline_fps_hover": ("pipeline",), "pipeline_fps_long_range": ("pipeline_long_range",),
+               "simulate_paper_s": ("pipeline", "pipeline_long_range"), "tracker_range_gated_ms": ("trackers_stored",),
                "tracker_improved_meanshift_ms": ("trackers_stored",), "bench_paper_s": ("harness",),
                "dask_2_over_1": ("scale",), "memory_peak_ratio": ("memory",)}
 """The result keys whose failure leaves each goals row unmeasured."""

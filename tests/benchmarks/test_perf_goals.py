@@ -78,3 +78,17 @@ def test_pipeline_rows_as_the_pipeline_module_writes_them():
     assert by["pipeline_fps_hover"].met and by["pipeline_over_render"].met
     assert by["simulate_paper_s"].after == pytest.approx(10050 / 31.0)  # long range at the hover rate
     assert "lower bound" in by["simulate_paper_s"].detail
+
+
+def test_long_range_pipeline_row_fills_its_goal_and_the_simulate_estimate():
+    hover = {"benchmark": "pipeline", "scene": "elf4_hover_100m", "frames": 20, "pipeline_fps": 20.0,
+             "render_alone_fps": 25.0, "pipeline_over_render": 1.25, "serial_over_render": 1.6, "cpu_over_render": 1.4,
+             "drjit_threads": 2}
+    lr = dict(hover, scene=suite.LONG_RANGE_SCENE, pipeline_fps=8.0)
+    by = {x.key: x for x in suite.goal_table(dict(RESULTS, pipeline=[hover], pipeline_long_range=[lr]))}
+    assert by["pipeline_fps_long_range"].after == 8.0 and by["pipeline_fps_long_range"].met is False
+    assert by["simulate_paper_s"].after == pytest.approx(5250 / 20.0 + 4800 / 8.0)
+    assert "hover rate" not in by["simulate_paper_s"].detail and "closed loop" in by["simulate_paper_s"].detail
+    failed = dict(RESULTS, pipeline=[hover], pipeline_long_range=[{"benchmark": "pipeline", "error": "boom"}])
+    r = {x.key: x for x in suite.goal_table(failed)}["pipeline_fps_long_range"]
+    assert r.after is None and r.detail == "pipeline_long_range failed: boom"
