@@ -7,14 +7,15 @@ Rows (no asserts; ratios measured side by side in one process):
   in-process (the next frame renders while this one is finished), against Mitsuba's
   render alone on the same frames and renderer (the floor); also the strictly serial
   chain and the per-stage split. Goals: within 1.3 x of the render, 25 frames/s.
-* ``scale``: wall time of the same frames with 1 and with 2 local Dask workers, the
-  steady-state rate once every worker runs, and the peak memory per worker.
+* ``scale``: the steady-state rate of 1 and of 2 local Dask workers once every worker
+  has built its scene and compiled (the issue's ratio), their start-up beside it, the
+  CPU time per frame of the workers and of the driver, and the peak memory per worker.
 * ``memory``: peak RSS of a child process simulating N frames of the recede sequence,
   for two N (flat memory means the ratio stays near 1). Measured (2026-12-13,
   ``memory_rows((1000, 4000), overrides={"render.spp": 4})``, 2 busy cores): 323 MiB at
   1000 frames, 319 MiB at 4000 (ratio 0.99; goal <= 1.1), 520 s and 1019 s.
 
-``python -m benchmarks.perf.pipeline [--frames N] [--repeats R] [--scale] [--memory N1,N2]``.
+``python -m benchmarks.perf.pipeline [--frames N] [--repeats R] [--scale [--scale-frames N]] [--memory N1,N2]``.
 
 Profile (pyinstrument, elf4_hover_100m, 64 x 64 x 400, idle machine, ms per frame):
 render 37 wall / 72 CPU at 2 Dr.Jit threads, 45 at 1 (kernels in ``np.asarray`` of the
@@ -185,9 +186,19 @@ def scale_rows(frames: int = 96, scene: str = "elf4_hover_100m", chunk_size: int
     worker idle). ``encoded`` (default, as ``sim.simulate``): workers return frames
     compressed and hashed (:class:`sim.store.EncodedFrame`).
 
-    Measured (2026-12-17, 96 frames, chunk 8, 2-core machine shared with other sessions,
-    load average 3-5): driver 9 ms of CPU per frame (28-31 ms before this session: Dask's
-    background work, results relayed by the scheduler, zarr's I/O loop), workers 95-110.
+    Measured (2026-12-17, 96 frames, chunks of 8, 2-core machine shared with other
+    sessions; two runs, each with this session's changes undone in the same process
+    first): driver 26 / 29 and 23 / 22 ms of CPU per frame (1 / 2 workers) before, 11 / 10.5
+    and 9.7 / 9.8 after (:mod:`sim.execution`: Dask's background work, results relayed by
+    the scheduler, zarr's I/O loop); workers 128 / 152 and 110 / 123 ms before, 121 / 107
+    and 97 / 88 after (the background work of an idle Dask worker, 50 ms a second, lands
+    on each frame of a worker that gets a fraction of a core); the CPU bound 1.41 and 1.51
+    before, 2.06 and 1.99 after (about 1.83 with the 1-worker CPU per frame on both
+    sides: ``2 w1 / (w1 + d2)``). Wall, steady: 1.06 and 1.53 x before, 1.84 and 1.43 x
+    after at load average 4-8, where each worker got 0.25-0.5 of a core: on this shared
+    machine the wall ratio follows the CPU share the other sessions leave, not the code.
+    Start-up 6-11 s with 1 worker, 14-29 s with 2 (both import, build the scene and
+    compile at once on the 2 cores).
     """
     import os
 
