@@ -47,11 +47,12 @@ the few-number truth arrays raw.
 Writing: :class:`FrameEncoder` (from :meth:`SequenceWriter.encoder`, picklable) turns a
 frame's arrays into its chunk files' bytes, through the same numcodecs codecs and
 configuration as zarr (byte-identical files, tested), and its checksum; the writer then
-only stores bytes (``store.set``, all of a frame's chunks in one round trip to zarr's I/O
-loop, the checksum last). The encoding, most of a write's CPU time, can so run where the
-frame was made (a Dask worker, the in-process helper). Measured on elf4_hover_100m
-(64 x 64 x 400): encode 5 ms + write 2 ms per frame, against 15-22 ms for zarr's own
-``array[i] = value`` (still used for codecs the encoder does not reproduce).
+only stores bytes (with zarr's own file writer, file after file in the writing thread, the
+checksum last). The encoding, most of a write's CPU time, can so run where the frame was
+made (a Dask worker, the in-process helper). Measured on elf4_hover_100m (64 x 64 x 400):
+encode 5 ms + write 4.5-5 ms of CPU per frame (its 19 files: the file system's cost per
+file; 8.5 ms through zarr's I/O loop), against 15-22 ms for zarr's own ``array[i] =
+value`` (still used for codecs the encoder does not reproduce).
 """
 from __future__ import annotations
 
