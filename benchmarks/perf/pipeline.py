@@ -252,35 +252,6 @@ def scale_rows(frames: int = 96, scene: str = "elf4_hover_100m", chunk_size: int
     return [row]
 
 
-def goals(rows: list[dict]) -> dict[str, dict]:
-    """The issue's rows from this module's rows: ``dask_2_over_1`` from :func:`scale_rows`
-    (the steady-state ratio, start-up reported beside it); the pipeline and memory rows as
-    :func:`benchmarks.perf.suite.fallback_goals` reads them."""
-    from .suite import fallback_goals
-
-    out: dict[str, dict] = {}
-    for kind in ("pipeline", "memory"):
-        mine = [r for r in rows if r.get("benchmark") == kind]
-        if mine:
-            out.update(fallback_goals(kind, mine))
-    for r in rows:
-        if r.get("benchmark") != "scale" or "steady_speedup_2_over_1" not in r:
-            continue
-        out["dask_2_over_1"] = {
-            "after": r["steady_speedup_2_over_1"], "cpu": r["cpu_speedup_bound_2_over_1"],
-            "detail": f"steady state, {r['frames']} frames in chunks of {r['chunk_size']} after each worker's "
-                      f"scene build and first frame: {r['steady_fps_1_worker']:.2f} against "
-                      f"{r['steady_fps_2_workers']:.2f} frames/s; CPU = the bound on 2 free cores from CPU per "
-                      f"frame (workers {r['worker_cpu_ms_per_frame_1']:.0f} / {r['worker_cpu_ms_per_frame_2']:.0f} ms, "
-                      f"driver {r['driver_cpu_ms_per_frame_1']:.1f} / {r['driver_cpu_ms_per_frame_2']:.1f} ms); "
-                      f"CPU share per worker {r['cpu_share_per_worker_1']:.2f} / {r['cpu_share_per_worker_2']:.2f} at "
-                      f"load {r['load_avg_1min_1']:.1f} / {r['load_avg_1min_2']:.1f}; start-up (cluster, scene, "
-                      f"compile) {r['startup_s_1']:.1f} / {r['startup_s_2']:.1f} s: with it "
-                      f"{r['speedup_2_over_1']:.2f} x at {r['frames']} frames, 2 workers first from "
-                      f"{r['break_even_frames']:.0f} frames"}
-    return out
-
-
 def peak_rss_kib() -> int:
     """This process's peak resident set [KiB]: ``VmHWM`` (of this process image alone;
     ``ru_maxrss`` keeps the parent's high-water mark across fork and exec on Linux)."""

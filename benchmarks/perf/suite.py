@@ -151,13 +151,20 @@ def fallback_goals(key: str, rows: list[dict]) -> dict[str, dict]:
                               + (f"; per frame: {stages}" if stages else "")
                               + (f"; CPU {r['pipeline_cpu_ms_per_frame']:.0f} ms per frame"
                                  if "pipeline_cpu_ms_per_frame" in r else "")}
-    elif key == "scale":
+    elif key == "scale":  # the steady state (benchmarks.perf.pipeline.scale_rows), the start-up beside it
         for r in rows:
             out["dask_2_over_1"] = {
-                "after": r["speedup_2_over_1"],
-                "detail": f"wall, {r['frames']} frames: {r['wall_1_worker_s']:.1f} s vs {r['wall_2_workers_s']:.1f} s; "
-                          f"steady {r['steady_speedup_2_over_1']:.2f} x; on 2 free cores from CPU per frame "
-                          f"{r['cpu_speedup_bound_2_over_1']:.2f} x"}
+                "after": r["steady_speedup_2_over_1"], "cpu": r["cpu_speedup_bound_2_over_1"],
+                "detail": f"steady state, {r['frames']} frames in chunks of {r['chunk_size']} after each worker's "
+                          f"scene build and first frame: {r['steady_fps_1_worker']:.2f} against "
+                          f"{r['steady_fps_2_workers']:.2f} frames/s; CPU = the bound on 2 free cores from CPU per "
+                          f"frame (workers {r['worker_cpu_ms_per_frame_1']:.0f} / {r['worker_cpu_ms_per_frame_2']:.0f} "
+                          f"ms, driver {r['driver_cpu_ms_per_frame_1']:.1f} / {r['driver_cpu_ms_per_frame_2']:.1f} ms); "
+                          f"CPU share per worker {r['cpu_share_per_worker_1']:.2f} / {r['cpu_share_per_worker_2']:.2f} "
+                          f"at load {r['load_avg_1min_1']:.1f} / {r['load_avg_1min_2']:.1f}; start-up (cluster, scene, "
+                          f"compile) {r['startup_s_1']:.1f} / {r['startup_s_2']:.1f} s: with it "
+                          f"{r['speedup_2_over_1']:.2f} x at {r['frames']} frames, 2 workers first from "
+                          f"{r['break_even_frames']:.0f} frames"}
     elif key == "memory":
         for r in rows:
             peaks = {k[len("peak_rss_mib_"):].replace("_", " "): v for k, v in r.items() if k.startswith("peak_rss_mib_")}

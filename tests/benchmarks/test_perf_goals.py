@@ -96,7 +96,7 @@ def test_long_range_pipeline_row_fills_its_goal_and_the_simulate_estimate():
 
 def test_scale_row_gives_the_steady_state_ratio_and_says_the_start_up():
     """The Dask row is the steady-state ratio (start-up excluded), the CPU bound beside it,
-    the start-up and the ratio with it in the note; pipeline and memory rows still read."""
+    the start-up and the ratio with it in the note."""
     row = {"benchmark": "scale", "scene": "elf4_hover_100m", "frames": 96, "chunk_size": 8,
            "steady_fps_1_worker": 4.0, "steady_fps_2_workers": 7.4, "steady_speedup_2_over_1": 1.85,
            "cpu_speedup_bound_2_over_1": 1.9, "worker_cpu_ms_per_frame_1": 100.0, "worker_cpu_ms_per_frame_2": 100.0,
@@ -108,6 +108,6 @@ def test_scale_row_gives_the_steady_state_ratio_and_says_the_start_up():
     assert (d.after, d.cpu, d.met, d.source) == (1.85, 1.9, True, "pipeline")
     assert "steady state" in d.detail and "8.0 / 11.0 s" in d.detail and "1.50 x at 96 frames" in d.detail
     assert "from 26 frames" in d.detail
-    assert by["memory_peak_ratio"].after == pytest.approx(1.15)  # read as before, beside the module's goals()
+    assert by["memory_peak_ratio"].after == pytest.approx(1.15)
     slow = {x.key: x for x in suite.goal_table(dict(RESULTS, scale=[dict(row, steady_speedup_2_over_1=1.6)]))}
     assert slow["dask_2_over_1"].met is False
