@@ -197,8 +197,10 @@ def scale_rows(frames: int = 96, scene: str = "elf4_hover_100m", chunk_size: int
     sides: ``2 w1 / (w1 + d2)``). Wall, steady: 1.06 and 1.53 x before, 1.84 and 1.43 x
     after at load average 4-8, where each worker got 0.25-0.5 of a core: on this shared
     machine the wall ratio follows the CPU share the other sessions leave, not the code.
-    Start-up 6-11 s with 1 worker, 14-29 s with 2 (both import, build the scene and
-    compile at once on the 2 cores).
+    A third run (load 4-6, 0.27-0.30 of a core per worker with 2): driver 18 / 26 ms before,
+    12 / 15 after, workers 102 / 132 and 123 / 137 ms, the CPU bound 1.30 and 1.62, wall
+    0.88 and 1.11 x. Start-up 6-12 s with 1 worker, 11-29 s with 2 (both import, build the
+    scene and compile at once on the 2 cores).
     """
     import os
 
