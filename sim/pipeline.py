@@ -4,16 +4,13 @@
 """
 from __future__ import annotations
 
-import dataclasses
-from dataclasses import dataclass
-
 import numpy as np
 
-from . import flight, reconstruct, targets
+from . import flight, targets
 from .blade_states import blade_period_s, blade_schedule
 from .camera import Camera
-from .constants import C_M_PER_S
-from .detector import Detector, histogram_dtype
+from .detector import histogram_dtype
+from .finish import EVENT_ARRAYS, FrameFinisher, RenderedFrame
 from .range_gate import fixed_gate, oracle_gate
 from .render import Renderer
 from .scenario import Scenario, ScenarioError
@@ -69,26 +66,15 @@ def array_specs(scn: Scenario) -> list[ArraySpec]:
         + ([ArraySpec("gate_width_m", (), "f8", NAN)] if scn.detector.gate_mode == "tracker" else [])
 
 
-EVENT_ARRAYS = ("pulse", "row", "col", "tdc_bin")
-"""The raw event arrays of an events-mode frame (:class:`sim.detector.Events`), stored as
-``events/<frame>/<name>`` and covered by the chunk manifest (:mod:`sim.store`)."""
-
-
 def event_names(scn: Scenario) -> tuple[str, ...]:
     """The raw event arrays each frame of ``scn`` stores: :data:`EVENT_ARRAYS` in events
     mode (``detector.mode = "events"``), else none."""
     return EVENT_ARRAYS if scn.detector.mode == "events" else ()
 
 
-FRAME_STREAM = 0x46524D45  # "FRME": spawn key of the per-frame detector streams
 RENDER_STREAM = 0x524E4452  # "RNDR": the renderer's per-frame sampler seeds
 OBJECT_STREAM = 0x4F424A53  # "OBJS": the flights of the scene's other objects
 BLADE_STREAM = 0x424C4144  # "BLAD": the per-frame offset of the blade-phase grid
-
-
-def frame_rng(seed: int, index: int) -> np.random.Generator:
-    """The detector's random stream of frame ``index``: from (seed, index) alone."""
-    return np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(FRAME_STREAM, int(index))))
 
 
 def render_seed(seed: int, index: int) -> int:
@@ -143,23 +129,6 @@ def _rig_rotation(sensor, look_at_m) -> np.ndarray:
     return Camera.from_sensor(sensor).axes @ Camera.from_sensor(sensor, look_at_m).axes.T
 
 
-@dataclass(frozen=True)
-class RenderedFrame:
-    """What :meth:`FrameSimulator.render` hands to :meth:`FrameSimulator.finish`:
-    frame ``index``, its mid-time ``time_s`` [s], its range gate (:class:`sim.range_gate.Gate`)
-    and the renderer's :class:`sim.render.RenderResult` (rendered over the store's
-    ``store_bins``; the gate's first ``gate.n_bins`` go to the detector)."""
-
-    index: int
-    time_s: float
-    gate: object
-    result: object
-
-    @property
-    def gate_start_m(self) -> float:
-        return self.gate.start_m
-
-
 class FrameSimulator:
     """Computes frames of one scenario: pose at the frame's mid-time -> render one pulse's
     photon budget -> Gm-APD histogram (or events) over M pulses -> intensity and range
@@ -194,18 +163,13 @@ class FrameSimulator:
             if self.blade_period_s is not None:
                 self.target = blades
         self.renderer = Renderer(scn, self.target)
-        self.detector = Detector(scn.detector, scn.sensor.pixels, seed=self.seed)
-        self._detectors = {self.detector.n_bins: self.detector}
+        self.finisher = FrameFinisher(scn, seed=self.seed)
+        self.detector = self.finisher.detector
         self.times = None
 
     def detector_for(self, n_bins: int):
-        """The detector with a gate of ``n_bins`` TDC bins (the same defect map: it is
-        drawn from the seed alone); its background per gate is ``n_bins`` bins' worth."""
-        d = self._detectors.get(int(n_bins))
-        if d is None:
-            cfg = self.scn.detector.model_copy(update={"gate_width_m": int(n_bins) * self.scn.detector.bin_width_m})
-            d = self._detectors[int(n_bins)] = Detector(cfg, self.scn.sensor.pixels, seed=self.seed)
-        return d
+        """The detector with a gate of ``n_bins`` TDC bins (:meth:`sim.finish.FrameFinisher.detector_for`)."""
+        return self.finisher.detector_for(n_bins)
 
     def gate(self, true_range_m: float):
         """The gate of an open-loop frame (:class:`sim.range_gate.Gate`): fixed, or the
@@ -262,55 +226,6 @@ class FrameSimulator:
 
     def finish(self, index: int, rendered: RenderedFrame) -> tuple[dict[str, np.ndarray], dict[str, np.ndarray] | None]:
         """Second stage of :meth:`frame` (NumPy only, no Mitsuba): the detector, the
-        reconstruction and the truth of a :meth:`render` result."""
-        if rendered.index != int(index):
-            raise ValueError(f"rendered: holds frame {rendered.index}, not frame {index}")
-        scn, det = self.scn, self.scn.detector
-        t, gate, res = rendered.time_s, rendered.gate_start_m, rendered.result
-        k_gate, k_store = rendered.gate.n_bins, det.store_bins
-        detector = self.detector_for(k_gate)
-        signal = res.signal_photons[..., :k_gate]  # the frame's gate: its first k_gate bins of the rendered ones
-        bs = getattr(res, "backscatter", None)
-        bs_dense = None if bs is None else bs.dense()[..., :k_gate]
-        flux = signal if bs is None else signal + bs_dense
-        states = res.states
-        if states is not None and states.signal_photons.shape[-1] != k_gate:  # the frame's gate only
-            states = dataclasses.replace(states, signal_photons=states.signal_photons[..., :k_gate])
-        out = detector.sample(flux, res.background_rate_hz, frame_rng(self.seed, index), states=states)
-        hist = out.histogram
-        gate_start_s = 2 * gate / C_M_PER_S
-        rng_img = reconstruct.range_image(hist, pulses=det.pulses_per_frame, bin_width_s=det.tdc_bin_s,
-                                          gate_start_s=gate_start_s, pulse_sigma_s=scn.laser.pulse_sigma_s,
-                                          jitter_sigma_s=det.timing_jitter_ps * 1e-12)
-        tr = res.truth
-        data = {
-            "intensity": reconstruct.intensity(hist),
-            "range_m": rng_img.astype(np.float32),
-            "signal_photons": detector.expected_signal_pe(signal),
-            "background_pe": detector.expected_background_pe(res.background_rate_hz),
-            "histogram": hist if k_gate == k_store else np.pad(hist, ((0, 0), (0, 0), (0, k_store - k_gate))),
-            "coverage": tr.coverage.astype(np.float32),
-            "range_map_m": tr.range_map_m.astype(np.float32),
-            "center_px": np.asarray(tr.center_px, float),
-            "corners_px": np.asarray(tr.corners_px, float),
-            "corners_body_px": np.asarray(tr.corners_body_px, float),
-            "corners_imaged_px": np.asarray(tr.corners_imaged_px, float),
-            "true_range_m": np.asarray(tr.range_m, float),
-            "size_body_m": np.asarray(tr.size_body_m, float),
-            "size_deployed_m": np.asarray(tr.size_deployed_m, float),
-            "visible": np.asarray(tr.visible, np.uint8),
-            "time_s": np.asarray(t, float),
-            "gate_start_m": np.asarray(gate, float),
-        }
-        if bs is not None:
-            data["backscatter_pe"] = detector.expected_signal_pe(bs_dense)
-        if det.gate_mode == "tracker":
-            data["gate_width_m"] = np.asarray(rendered.gate.width_m, float)
-        if res.objects_center_px is not None:
-            data["objects_center_px"] = np.asarray(res.objects_center_px, float)
-            data["objects_range_m"] = np.asarray(res.objects_range_m, float)
-        events = None
-        if out.events is not None:
-            ev = out.events
-            events = {k: getattr(ev, k) for k in EVENT_ARRAYS}
-        return data, events
+        reconstruction and the truth of a :meth:`render` result
+        (:meth:`sim.finish.FrameFinisher.finish`)."""
+        return self.finisher.finish(index, rendered)

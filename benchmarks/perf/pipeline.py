@@ -43,7 +43,8 @@ from pathlib import Path
 import sim
 from sim import execution, reconstruct
 from sim.constants import C_M_PER_S
-from sim.pipeline import FrameSimulator, array_specs, frame_rng, preflight
+from sim.finish import frame_rng
+from sim.pipeline import FrameSimulator, array_specs, preflight
 from sim.simulate import store_record
 from sim.store import SequenceWriter
 
