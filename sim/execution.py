@@ -12,7 +12,7 @@ arrays), so the driver only writes bytes (measured: 2 ms of driver CPU per frame
 15-22 ms for zarr's ``array[i] = value`` of the arrays).
 
 In-process, the render of the next frame overlaps the finish (detector, reconstruction,
-encoding) of this one, in a thread (:func:`pipelined`).
+encoding) of this one, in a finishing process (:func:`pipelined`).
 """
 from __future__ import annotations
 
@@ -21,6 +21,7 @@ import json
 import os
 from collections.abc import Iterable, Iterator
 
+from .finish_process import FinishProcess
 from .pipeline import FrameSimulator
 from .scenario import scenario_from_dict
 
@@ -53,14 +54,6 @@ def simulate_chunk(scenario_json: str, seed: int, indices: list[int], threads: i
     return [(i, encoder.encode(i, *sim.frame(i)), None) for i in indices]
 
 
-class _Failed:
-    def __init__(self, exc: BaseException):
-        self.exc = exc
-
-
-_DONE = object()
-
-
 def usable_cores() -> int:
     """CPU cores this process may run on."""
     try:
@@ -69,65 +62,49 @@ def usable_cores() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def pipelined(sim, indices: Iterable[int], *, threads: int | None = None) -> Iterator[tuple[int, dict, dict | None]]:
+def pipelined(sim, indices: Iterable[int], *, threads: int | None = None,
+              encoder=None) -> Iterator[tuple[int, object, dict | None]]:
     """Yield (index, arrays, events) of each frame, in order, rendering frame i + 1 (Mitsuba,
-    in a background thread) while frame i is finished (detector, reconstruction: NumPy)
-    and handed to the caller (who writes it). At most two rendered frames wait, so memory
-    stays flat; the bytes are those of ``sim.frame(i)``, frame by frame (Dr.Jit's results
-    do not depend on its thread count).
+    in this process) while a finishing process (:class:`sim.finish_process.FinishProcess`:
+    detector, reconstruction and, given ``encoder``, the store's encoding; NumPy, with a GIL
+    of its own) finishes frame i. At most two frames are in flight, so memory stays flat;
+    the bytes are those of ``sim.frame(i)``, frame by frame (Dr.Jit's results do not depend
+    on its thread count, and the finish depends on (scenario, seed, i) alone).
+
+    ``encoder`` (:meth:`sim.store.SequenceWriter.encoder`): yield (index, EncodedFrame,
+    None), encoded in the finishing process, for ``SequenceWriter.write_frame``.
+
+    One frame, or one usable core: no process, each frame is ``sim.frame(i)`` here (a
+    second process would only add its start-up, ~1-3 s, and the transfers).
 
     ``threads``: Dr.Jit worker threads while the frames run, default one fewer than the
-    usable cores (at least 1), so that the NumPy stages have a core of their own rather
-    than preempting the render's parallel kernels (measured on 2 cores: the render then
-    costs 46 instead of 70 ms of CPU per frame); restored afterwards.
+    usable cores (at least 1), so that the finishing process has a core of its own rather
+    than preempting the render's parallel kernels; restored afterwards.
     """
-    import queue
-    import threading
-
     indices = [int(i) for i in indices]
-    if len(indices) <= 1:
+    if len(indices) <= 1 or usable_cores() < 2:
         for i in indices:
-            yield (i, *sim.frame(i))
+            data, events = sim.frame(i)
+            yield (i, encoder.encode(i, data, events), None) if encoder is not None else (i, data, events)
         return
     import drjit as dr
 
     before = dr.thread_count()
     dr.set_thread_count(max(1, usable_cores() - 1) if threads is None else max(1, int(threads)))
-    q: queue.Queue = queue.Queue(maxsize=1)
-    stop = threading.Event()
-
-    def put(item) -> bool:
-        while not stop.is_set():
-            try:
-                q.put(item, timeout=0.05)
-                return True
-            except queue.Full:
-                continue
-        return False
-
-    def produce() -> None:
-        try:
-            for i in indices:
-                if stop.is_set() or not put(sim.render(i)):
-                    return
-        except BaseException as exc:  # handed to the consumer, raised there
-            put(_Failed(exc))
-            return
-        put(_DONE)
-
-    worker = threading.Thread(target=produce, name="gmapd-render", daemon=True)
-    worker.start()
+    # the child starts (imports, detector) while this process renders the first frame
+    depth = 2
     try:
-        while True:
-            item = q.get()
-            if item is _DONE:
-                return
-            if isinstance(item, _Failed):
-                raise item.exc
-            yield (item.index, *sim.finish(item.index, item))
+        with FinishProcess(sim.scn, sim.seed, encoder, signal_in_window=not sim.renderer.blur_on) as child:
+            in_flight = 0
+            for i in indices:
+                child.submit(sim.render(i))
+                in_flight += 1
+                if in_flight == depth:
+                    yield child.receive()
+                    in_flight -= 1
+            for _ in range(in_flight):
+                yield child.receive()
     finally:
-        stop.set()
-        worker.join()
         dr.set_thread_count(before)
 
 
@@ -193,16 +170,11 @@ def run(scenario_json: str, seed: int, indices: list[int], *, client=None,
 
     ``encoder`` (:meth:`sim.store.SequenceWriter.encoder`): yield (index, EncodedFrame,
     None) instead, compressed and hashed where the frame was finished (a Dask worker, or
-    in-process this thread), for ``SequenceWriter.write_frame``."""
+    in-process the finishing process), for ``SequenceWriter.write_frame``."""
     if not indices:
         return
     if client is None:
-        sim = _cached_simulator(scenario_json, seed)
-        if encoder is not None:
-            for i, data, events in pipelined(sim, indices):
-                yield i, encoder.encode(i, data, events), None
-        else:
-            yield from pipelined(sim, indices)
+        yield from pipelined(_cached_simulator(scenario_json, seed), indices, encoder=encoder)
         return
     from distributed import as_completed
 
