@@ -50,6 +50,11 @@ from .scenario import Scenario, scenario_from_dict
 HEAVY_MODULES = ("mitsuba", "drjit", "mitransient")
 """What the child must not import (its report, :attr:`FinishProcess.child_modules`, says)."""
 
+CHILD_MALLOC_ENV = {"MALLOC_MMAP_THRESHOLD_": str(64 << 20), "MALLOC_TRIM_THRESHOLD_": str(256 << 20)}
+"""glibc malloc settings of the child: each frame's large temporaries (a 6.5 MB signal
+cube, histogram buffers) come from the heap instead of fresh mmaps faulted in and unmapped
+again (as the Dask workers' :data:`sim.execution.WORKER_MALLOC_ENV`); memory stays flat."""
+
 _RESULT_FIELDS = ("background_rate_hz", "truth", "window_px", "render_time_s", "objects_center_px",
                   "objects_range_m", "backscatter")
 
@@ -143,6 +148,7 @@ class FinishProcess:
         parent, child = socket.socketpair()
         env = dict(os.environ)
         env["PYTHONPATH"] = os.pathsep.join([_package_root()] + [p for p in [env.get("PYTHONPATH")] if p])
+        env.update(CHILD_MALLOC_ENV)
         try:
             self._proc = subprocess.Popen([sys.executable, "-m", "sim.finish_process", str(child.fileno()), str(os.getpid())],
                                           pass_fds=(child.fileno(),), env=env, stdin=subprocess.DEVNULL)

@@ -49,25 +49,110 @@ from sim.simulate import store_record
 from sim.store import SequenceWriter
 
 GOAL_PIPELINE_OVER_RENDER = 1.3
-GOAL_PIPELINE_FPS = 25.0
+GOAL_PIPELINE_FPS = 30.0
+GOAL_PIPELINE_FPS_LONG_RANGE = 20.0
+
+
+def thread_pipelined(sim, indices):
+    """The previous in-process pipeline, kept here as the "before" path of
+    :func:`pipeline_rows`: the next frame renders in a background thread of this process
+    while this one is finished (detector, reconstruction) in the calling thread; yields
+    (index, arrays, events). Dr.Jit at one fewer thread than the usable cores."""
+    import queue
+    import threading
+
+    import drjit as dr
+
+    before = dr.thread_count()
+    dr.set_thread_count(max(1, execution.usable_cores() - 1))
+    q: queue.Queue = queue.Queue(maxsize=1)
+    stop = threading.Event()
+    done = object()
+
+    def put(item) -> bool:
+        while not stop.is_set():
+            try:
+                q.put(item, timeout=0.05)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def produce() -> None:
+        try:
+            for i in indices:
+                if stop.is_set() or not put(sim.render(i)):
+                    return
+        except BaseException as exc:  # handed to the consumer, raised there
+            put(exc)
+            return
+        put(done)
+
+    worker = threading.Thread(target=produce, name="gmapd-render", daemon=True)
+    worker.start()
+    try:
+        while True:
+            item = q.get()
+            if item is done:
+                return
+            if isinstance(item, BaseException):
+                raise item
+            yield (item.index, *sim.finish(item.index, item))
+    finally:
+        stop.set()
+        worker.join()
+        dr.set_thread_count(before)
+
+
+def _cpu_s(proc) -> float:
+    t = proc.cpu_times()
+    return t.user + t.system
+
+
+def _timed_run(frames_in, writer, n_frames: int, *, child: bool) -> dict:
+    """Write the frames of ``frames_in`` with ``writer``; the steady state is timed from the
+    second frame handed over to the last (start-up, and the finishing process's start,
+    excluded): wall, this process's CPU (all threads) and, ``child``, the finishing
+    process's CPU over the same span."""
+    import psutil
+
+    me = psutil.Process()
+    marks = []
+    proc = None
+    for n, (i, data, ev) in enumerate(frames_in):
+        writer.write_frame(i, data, ev)
+        if n == 1 and child:
+            kids = [k for k in me.children() if "sim.finish_process" in " ".join(k.cmdline())]
+            proc = kids[0] if kids else None
+        if n in (1, n_frames - 1):  # before the frame source ends (and its process with it)
+            marks.append((time.perf_counter(), time.process_time(), _cpu_s(proc) if proc else 0.0))
+    (t0, c0, k0), (t1, c1, k1) = marks[0], marks[-1]
+    return {"wall": t1 - t0, "cpu": c1 - c0, "child_cpu": k1 - k0}
 
 
 def pipeline_rows(frames: int = 40, scene: str = "elf4_hover_100m", repeats: int = 3) -> list[dict]:
     """Pipeline vs render-alone on the same frames (first frame excluded: JIT warm-up).
 
-    Each repeat times, side by side in this process: the render alone (pose + Mitsuba),
+    Each repeat times, side by side in this process, interleaved: the render alone (pose +
+    Mitsuba) at the default Dr.Jit thread count and at the pipeline's (one core fewer);
     the in-process pipeline as ``sim.simulate`` runs it (:func:`sim.execution.pipelined`:
-    the next frame renders while this one goes through the detector, the reconstruction
-    and the store write), the same chain strictly one stage after the other
-    (``serial``), and each later stage alone (detector, reconstruction, store write, on
-    that repeat's renders). Figures are medians over the repeats; the ratios are taken
-    within a repeat, so they hold on a shared machine. ``cpu_over_render`` compares the
-    process CPU time (all threads) of the pipeline and of the render alone: the work
-    added to the floor, which is what the wall-clock ratio tends to when other processes
-    keep every core busy (the overlap then has no idle core to use). The pipeline runs
-    Dr.Jit on one core fewer than the machine has; ``*_pipeline_threads`` is the render
-    alone with that thread count.
+    the next frame renders here while a finishing process runs the detector, the
+    reconstruction and the store's encoding; this process writes the bytes), the previous
+    pipeline (:func:`thread_pipelined`: the finish in this process's thread, the render in
+    another, sharing the GIL), the same chain strictly one stage after the other
+    (``serial``), and each later stage alone (detector, reconstruction, encode, write, on
+    that repeat's renders). The two pipelines are timed in steady state, from their third
+    frame to the last (``frames - 2`` frames; the finishing process's start-up, ~1-3 s of
+    imports while the first frames render, is reported apart as ``startup_s``); the
+    render alone on the same frames. Figures are medians over the repeats; ratios are
+    taken within a repeat. CPU: ``*_cpu_ms_per_frame`` is this process's CPU time (all
+    threads) and, for the process pipeline, ``child_cpu_ms_per_frame`` the finishing
+    process's; ``cpu_over_render`` (both processes) over the render's CPU is what the
+    wall-clock ratio tends to on cores that other processes keep busy, and
+    ``cpu_bound_fps`` = cores / (parent + child CPU per frame) the rate the work allows
+    on the usable cores when nothing else runs. ``load_avg_1min`` the load at the end.
     """
+    import os
     import statistics
 
     import drjit as dr
@@ -78,13 +163,15 @@ def pipeline_rows(frames: int = 40, scene: str = "elf4_hover_100m", repeats: int
     det = scn.detector
     pipe_threads = max(1, execution.usable_cores() - 1)
     idx = list(range(1, frames + 1))
+    steady = frames - 2  # frames timed in the pipelines' steady state: the third to the last
+    load0 = os.getloadavg()[0]
     reps = []
     for rep in range(repeats):
         t = {}
         t0, c0 = time.perf_counter(), time.process_time()
         rendered = [fs.render(i) for i in idx]
         t["render"], t["render_cpu"] = time.perf_counter() - t0, time.process_time() - c0
-        # the render alone at the pipeline's Dr.Jit thread count (one core left to NumPy)
+        # the render alone at the pipeline's Dr.Jit thread count (one core left to the finish)
         before = dr.thread_count()
         dr.set_thread_count(pipe_threads)
         t0, c0 = time.perf_counter(), time.process_time()
@@ -93,12 +180,17 @@ def pipeline_rows(frames: int = 40, scene: str = "elf4_hover_100m", repeats: int
         t["render_pt"], t["render_pt_cpu"] = time.perf_counter() - t0, time.process_time() - c0
         dr.set_thread_count(before)
         with tempfile.TemporaryDirectory() as tmp:
-            # as sim.simulate runs it: frames finished (and encoded) in this thread
+            # as sim.simulate runs it: finished and encoded in the finishing process
+            w = SequenceWriter(Path(tmp) / "p", array_specs(scn), frames + 1, store_record(scn))
+            t0 = time.perf_counter()
+            r = _timed_run(execution.pipelined(fs, idx, encoder=w.encoder()), w, len(idx), child=True)
+            t["pipeline_total"] = time.perf_counter() - t0
+            t["pipeline"], t["pipeline_cpu"], t["child_cpu"] = r["wall"], r["cpu"], r["child_cpu"]
+            # the previous in-process pipeline: the finish in a thread of this process
             w = SequenceWriter(Path(tmp) / "t", array_specs(scn), frames + 1, store_record(scn))
-            t0, c0 = time.perf_counter(), time.process_time()
-            for i, data, ev in execution.pipelined(fs, idx):
-                w.write_frame(i, data, ev)
-            t["pipeline"], t["pipeline_cpu"] = time.perf_counter() - t0, time.process_time() - c0
+            enc = w.encoder()
+            r = _timed_run(((i, enc.encode(i, d, e), None) for i, d, e in thread_pipelined(fs, idx)), w, len(idx), child=False)
+            t["thread"], t["thread_cpu"] = r["wall"], r["cpu"]
             w = SequenceWriter(Path(tmp) / "s", array_specs(scn), frames + 1, store_record(scn))
             t0 = time.perf_counter()
             for i in idx:
@@ -127,33 +219,84 @@ def pipeline_rows(frames: int = 40, scene: str = "elf4_hover_100m", repeats: int
             t["write"] = t["store"] - t["encode"]
             del encoded
         del rendered, outs, done
-        t["pipeline_over_render"] = t["pipeline"] / t["render"]
+        per = frames / steady  # render alone: all frames; pipelines: the steady ones
+        t["startup"] = t["pipeline_total"] - t["pipeline"] * frames / steady
+        t["pipeline_over_render"] = t["pipeline"] * per / t["render"]
+        t["thread_over_render"] = t["thread"] * per / t["render"]
         t["serial_over_render"] = t["serial"] / t["render"]
-        t["cpu_over_render"] = t["pipeline_cpu"] / t["render_cpu"]
-        t["pipeline_over_render_pt"] = t["pipeline"] / t["render_pt"]
-        t["cpu_over_render_pt"] = t["pipeline_cpu"] / t["render_pt_cpu"]
+        t["cpu_over_render"] = (t["pipeline_cpu"] + t["child_cpu"]) * per / t["render_cpu"]
+        t["thread_cpu_over_render"] = t["thread_cpu"] * per / t["render_cpu"]
+        t["pipeline_over_render_pt"] = t["pipeline"] * per / t["render_pt"]
+        t["process_over_thread"] = t["pipeline"] / t["thread"]
         reps.append(t)
 
     def med(key):
         return statistics.median(r[key] for r in reps)
 
+    cores = execution.usable_cores()
     row = {"benchmark": "pipeline", "scene": scene, "frames": frames, "repeats": repeats,
-           "pipeline_fps": frames / med("pipeline"), "render_alone_fps": frames / med("render"),
-           "serial_fps": frames / med("serial"),
-           "pipeline_over_render": med("pipeline_over_render"), "serial_over_render": med("serial_over_render"),
-           "cpu_over_render": med("cpu_over_render"),
+           "pipeline": "process", "pipeline_fps": steady / med("pipeline"), "render_alone_fps": frames / med("render"),
+           "thread_pipeline_fps": steady / med("thread"), "serial_fps": frames / med("serial"),
+           "pipeline_over_render": med("pipeline_over_render"), "thread_over_render": med("thread_over_render"),
+           "process_over_thread": med("process_over_thread"), "serial_over_render": med("serial_over_render"),
+           "cpu_over_render": med("cpu_over_render"), "thread_cpu_over_render": med("thread_cpu_over_render"),
            "drjit_threads": dr.thread_count(), "pipeline_drjit_threads": pipe_threads,
            "render_alone_fps_pipeline_threads": frames / med("render_pt"),
            "pipeline_over_render_pipeline_threads": med("pipeline_over_render_pt"),
-           "cpu_over_render_pipeline_threads": med("cpu_over_render_pt"),
            "render_cpu_ms_per_frame": 1e3 * med("render_cpu") / frames,
-           "pipeline_cpu_ms_per_frame": 1e3 * med("pipeline_cpu") / frames,
+           "render_pt_cpu_ms_per_frame": 1e3 * med("render_pt_cpu") / frames,
+           "pipeline_cpu_ms_per_frame": 1e3 * med("pipeline_cpu") / steady,
+           "child_cpu_ms_per_frame": 1e3 * med("child_cpu") / steady,
+           "thread_cpu_ms_per_frame": 1e3 * med("thread_cpu") / steady,
+           "startup_s": med("startup"),
            **{f"{k}_ms_per_frame": 1e3 * med(k) / frames
-              for k in ("render", "detector", "reconstruct", "store", "encode", "write")},
-           "goal_over_render": GOAL_PIPELINE_OVER_RENDER, "goal_fps": GOAL_PIPELINE_FPS}
+              for k in ("render", "render_pt", "detector", "reconstruct", "store", "encode", "write")},
+           "cores": cores, "load_avg_1min_start": load0, "load_avg_1min": os.getloadavg()[0],
+           "goal_over_render": GOAL_PIPELINE_OVER_RENDER, "goal_fps": goal_fps(scene)}
+    row["cpu_bound_fps"] = cores * 1e3 / (row["pipeline_cpu_ms_per_frame"] + row["child_cpu_ms_per_frame"])
     row["over_render_met"] = row["pipeline_over_render"] <= GOAL_PIPELINE_OVER_RENDER
-    row["fps_met"] = row["pipeline_fps"] >= GOAL_PIPELINE_FPS
+    row["fps_met"] = row["pipeline_fps"] >= row["goal_fps"]
     return [row]
+
+
+def goal_fps(scene: str) -> float:
+    """The issue's frames/s goal of the pipeline on ``scene``: 20 at long range (1000
+    pulses), 30 otherwise (``elf4_hover_100m``, 200 pulses)."""
+    return GOAL_PIPELINE_FPS_LONG_RANGE if "long_range" in scene else GOAL_PIPELINE_FPS
+
+
+def goals(rows: list[dict]) -> dict[str, dict]:
+    """The issue's rows ``pipeline_over_render``, ``pipeline_fps_hover`` and
+    ``pipeline_fps_long_range`` from :func:`pipeline_rows`' rows (the process pipeline;
+    before = the thread pipeline in the same run). Rows of other benchmarks of this module
+    are left to :func:`benchmarks.perf.suite.fallback_goals`."""
+    out = {}
+    for r in rows:
+        if r.get("benchmark") != "pipeline" or "thread_over_render" not in r:
+            continue
+        scene = r["scene"]
+        load = f"load average {r['load_avg_1min_start']:.1f}-{r['load_avg_1min']:.1f} on {r['cores']} cores"
+        cpu = (f"CPU per frame: render {r['pipeline_cpu_ms_per_frame']:.0f} ms + finishing process "
+               f"{r['child_cpu_ms_per_frame']:.0f} ms (render alone {r['render_cpu_ms_per_frame']:.0f} ms at "
+               f"{r['drjit_threads']} threads, {r['render_pt_cpu_ms_per_frame']:.0f} at {r['pipeline_drjit_threads']}); "
+               f"the CPU allows {r['cpu_bound_fps']:.1f} frames/s on {r['cores']} free cores")
+        if scene == "elf4_hover_100m":
+            out["pipeline_over_render"] = {
+                "after": r["pipeline_over_render"], "cpu": r["cpu_over_render"], "before": r["thread_over_render"],
+                "detail": f"{scene}, wall, steady state of {r['frames'] - 2} frames; before = the thread pipeline in "
+                          f"the same run (CPU {r['thread_cpu_over_render']:.2f} x); serial chain "
+                          f"{r['serial_over_render']:.2f} x; {cpu}; {load}"}
+        key = "pipeline_fps_long_range" if "long_range" in scene else "pipeline_fps_hover" \
+            if scene == "elf4_hover_100m" else None
+        if key:
+            out[key] = {
+                "after": r["pipeline_fps"], "before": r["thread_pipeline_fps"],
+                "detail": f"{scene}, steady state of {r['frames'] - 2} frames; before = the thread pipeline in the "
+                          f"same run; render alone {r['render_alone_fps']:.1f} frames/s; per frame: detector "
+                          f"{r['detector_ms_per_frame']:.0f} ms, reconstruction {r['reconstruct_ms_per_frame']:.0f} "
+                          f"ms, encode {r['encode_ms_per_frame']:.0f} ms; {cpu}; finishing process start-up "
+                          f"{r['startup_s']:.1f} s; {load}"}
+    return out
 
 
 def scale_rows(frames: int = 24, scene: str = "elf4_hover_100m", chunk_size: int = 2, encoded: bool = True) -> list[dict]:

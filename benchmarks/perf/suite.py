@@ -133,7 +133,8 @@ def fallback_goals(key: str, rows: list[dict]) -> dict[str, dict]:
                     "after": r["pipeline_over_render"],
                     "detail": f"wall, render at {r['drjit_threads']} Dr.Jit threads; serial chain "
                               f"{r['serial_over_render']:.2f} x; CPU time {r['cpu_over_render']:.2f} x"}
-            fps_key = {"elf4_hover_100m": "pipeline_fps_hover", "elf4_long_range": "pipeline_fps_long_range"}.get(scene)
+            fps_key = ("pipeline_fps_long_range" if "long_range" in scene
+                       else "pipeline_fps_hover" if scene == "elf4_hover_100m" else None)
             if fps_key:
                 stages = ", ".join(f"{k} {r[f'{k}_ms_per_frame']:.0f} ms" for k in
                                    ("render", "detector", "reconstruct", "store") if f"{k}_ms_per_frame" in r)
@@ -195,10 +196,9 @@ def goal_table(results: dict[str, list[dict]]) -> list[goals.GoalRow]:
             rows = [r for k in keys for r in results[k]]
             for gk, v in mod.goals(rows).items():
                 measured[gk] = (name, v)
-        else:
-            for k in keys:
-                for gk, v in fallback_goals(k, results[k]).items():
-                    measured.setdefault(gk, (name, v))
+        for k in keys:  # what the module's goals() leaves (all of it, without one)
+            for gk, v in fallback_goals(k, results[k]).items():
+                measured.setdefault(gk, (name, v))
     rows = goals.goal_rows(measured)
     for r in rows:  # a row of a module that failed says so
         for k in FAILED_ROWS.get(r.key, ()):
