@@ -16,6 +16,7 @@ encoding) of this one, in a finishing process (:func:`pipelined`).
 """
 from __future__ import annotations
 
+import collections
 import contextlib
 import json
 import os
@@ -62,14 +63,16 @@ def usable_cores() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def pipelined(sim, indices: Iterable[int], *, threads: int | None = None,
+def pipelined(sim, indices: Iterable[int], *, threads: int | None = None, finishers: int | None = None,
               encoder=None) -> Iterator[tuple[int, object, dict | None]]:
-    """Yield (index, arrays, events) of each frame, in order, rendering frame i + 1 (Mitsuba,
-    in this process) while a finishing process (:class:`sim.finish_process.FinishProcess`:
-    detector, reconstruction and, given ``encoder``, the store's encoding; NumPy, with a GIL
-    of its own) finishes frame i. At most two frames are in flight, so memory stays flat;
-    the bytes are those of ``sim.frame(i)``, frame by frame (Dr.Jit's results do not depend
-    on its thread count, and the finish depends on (scenario, seed, i) alone).
+    """Yield (index, arrays, events) of each frame, in order, rendering the next frames
+    (Mitsuba, in this process) while finishing processes
+    (:class:`sim.finish_process.FinishProcess`: detector, reconstruction and, given
+    ``encoder``, the store's encoding; NumPy, each with a GIL of its own) finish the
+    previous ones, frame k in process ``k mod finishers``. At most ``finishers + 1`` frames
+    are in flight, so memory stays flat; the bytes are those of ``sim.frame(i)``, frame by
+    frame (Dr.Jit's results do not depend on its thread count, and the finish depends on
+    (scenario, seed, i) alone).
 
     ``encoder`` (:meth:`sim.store.SequenceWriter.encoder`): yield (index, EncodedFrame,
     None), encoded in the finishing process, for ``SequenceWriter.write_frame``.
@@ -77,9 +80,13 @@ def pipelined(sim, indices: Iterable[int], *, threads: int | None = None,
     One frame, or one usable core: no process, each frame is ``sim.frame(i)`` here (a
     second process would only add its start-up, ~1-3 s, and the transfers).
 
-    ``threads``: Dr.Jit worker threads while the frames run, default one fewer than the
-    usable cores (at least 1), so that the finishing process has a core of its own rather
-    than preempting the render's parallel kernels; restored afterwards.
+    ``finishers``: finishing processes, default the usable cores (at most one per frame
+    after the first): where the finish costs more than the render (1000 pulses at long
+    range: ~130 against ~30 ms of CPU) two of them share the cores the render leaves idle;
+    where it costs less, the second waits. ``threads``: Dr.Jit worker threads while the
+    frames run, default one fewer than the usable cores (at least 1), so that a finishing
+    process has a core of its own rather than preempting the render's parallel kernels;
+    restored afterwards.
     """
     indices = [int(i) for i in indices]
     if len(indices) <= 1 or usable_cores() < 2:
@@ -89,21 +96,24 @@ def pipelined(sim, indices: Iterable[int], *, threads: int | None = None,
         return
     import drjit as dr
 
+    n_fin = max(1, min(usable_cores() if finishers is None else int(finishers), len(indices) - 1))
     before = dr.thread_count()
     dr.set_thread_count(max(1, usable_cores() - 1) if threads is None else max(1, int(threads)))
-    # the child starts (imports, detector) while this process renders the first frame
-    depth = 2
     try:
-        with FinishProcess(sim.scn, sim.seed, encoder, signal_in_window=not sim.renderer.blur_on) as child:
-            in_flight = 0
-            for i in indices:
+        with contextlib.ExitStack() as stack:
+            # the children start (imports, detector) while this process renders the first frames
+            children = [stack.enter_context(FinishProcess(sim.scn, sim.seed, encoder,
+                                                          signal_in_window=not sim.renderer.blur_on))
+                        for _ in range(n_fin)]
+            waiting = collections.deque()  # the child of each frame in flight, oldest first
+            for k, i in enumerate(indices):
+                child = children[k % n_fin]
                 child.submit(sim.render(i))
-                in_flight += 1
-                if in_flight == depth:
-                    yield child.receive()
-                    in_flight -= 1
-            for _ in range(in_flight):
-                yield child.receive()
+                waiting.append(child)
+                if len(waiting) > n_fin:
+                    yield waiting.popleft().receive()
+            while waiting:
+                yield waiting.popleft().receive()
     finally:
         dr.set_thread_count(before)
 

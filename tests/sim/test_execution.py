@@ -47,9 +47,10 @@ def tiny(request):
     return fs, [fs.frame(i) for i in range(4)]
 
 
-def test_process_pipeline_gives_the_bytes_of_each_frame(tiny):
+@pytest.mark.parametrize("finishers", [1, 2])
+def test_process_pipeline_gives_the_bytes_of_each_frame(tiny, finishers):
     fs, ref = tiny
-    got = list(execution.pipelined(fs, range(4)))
+    got = list(execution.pipelined(fs, range(4), finishers=finishers))
     assert [g[0] for g in got] == [0, 1, 2, 3]
     for (data, events), (_, d2, e2) in zip(ref, got):
         _same(data, d2)
