@@ -113,19 +113,18 @@ def _timed_run(frames_in, writer, n_frames: int, *, child: bool) -> dict:
     """Write the frames of ``frames_in`` with ``writer``; the steady state is timed from the
     second frame handed over to the last (start-up, and the finishing process's start,
     excluded): wall, this process's CPU (all threads) and, ``child``, the finishing
-    process's CPU over the same span."""
+    processes' CPU over the same span."""
     import psutil
 
     me = psutil.Process()
     marks = []
-    proc = None
+    procs = []
     for n, (i, data, ev) in enumerate(frames_in):
         writer.write_frame(i, data, ev)
         if n == 1 and child:
-            kids = [k for k in me.children() if "sim.finish_process" in " ".join(k.cmdline())]
-            proc = kids[0] if kids else None
-        if n in (1, n_frames - 1):  # before the frame source ends (and its process with it)
-            marks.append((time.perf_counter(), time.process_time(), _cpu_s(proc) if proc else 0.0))
+            procs = [k for k in me.children() if "sim.finish_process" in " ".join(k.cmdline())]
+        if n in (1, n_frames - 1):  # before the frame source ends (and its processes with it)
+            marks.append((time.perf_counter(), time.process_time(), sum(_cpu_s(p) for p in procs)))
     (t0, c0, k0), (t1, c1, k1) = marks[0], marks[-1]
     return {"wall": t1 - t0, "cpu": c1 - c0, "child_cpu": k1 - k0}
 
@@ -136,18 +135,19 @@ def pipeline_rows(frames: int = 40, scene: str = "elf4_hover_100m", repeats: int
     Each repeat times, side by side in this process, interleaved: the render alone (pose +
     Mitsuba) at the default Dr.Jit thread count and at the pipeline's (one core fewer);
     the in-process pipeline as ``sim.simulate`` runs it (:func:`sim.execution.pipelined`:
-    the next frame renders here while a finishing process runs the detector, the
-    reconstruction and the store's encoding; this process writes the bytes), the previous
+    the next frames render here while finishing processes, one per usable core, run the
+    detector, the reconstruction and the store's encoding; this process writes the bytes),
+    the previous
     pipeline (:func:`thread_pipelined`: the finish in this process's thread, the render in
     another, sharing the GIL), the same chain strictly one stage after the other
     (``serial``), and each later stage alone (detector, reconstruction, encode, write, on
     that repeat's renders). The two pipelines are timed in steady state, from their third
-    frame to the last (``frames - 2`` frames; the finishing process's start-up, ~1-3 s of
+    frame to the last (``frames - 2`` frames; the finishing processes' start-up, ~1-3 s of
     imports while the first frames render, is reported apart as ``startup_s``); the
     render alone on the same frames. Figures are medians over the repeats; ratios are
     taken within a repeat. CPU: ``*_cpu_ms_per_frame`` is this process's CPU time (all
     threads) and, for the process pipeline, ``child_cpu_ms_per_frame`` the finishing
-    process's; ``cpu_over_render`` (both processes) over the render's CPU is what the
+    processes'; ``cpu_over_render`` (all processes) over the render's CPU is what the
     wall-clock ratio tends to on cores that other processes keep busy, and
     ``cpu_bound_fps`` = cores / (parent + child CPU per frame) the rate the work allows
     on the usable cores when nothing else runs. ``load_avg_1min`` the load at the end.
@@ -276,7 +276,7 @@ def goals(rows: list[dict]) -> dict[str, dict]:
             continue
         scene = r["scene"]
         load = f"load average {r['load_avg_1min_start']:.1f}-{r['load_avg_1min']:.1f} on {r['cores']} cores"
-        cpu = (f"CPU per frame: render {r['pipeline_cpu_ms_per_frame']:.0f} ms + finishing process "
+        cpu = (f"CPU per frame: render {r['pipeline_cpu_ms_per_frame']:.0f} ms + finishing processes "
                f"{r['child_cpu_ms_per_frame']:.0f} ms (render alone {r['render_cpu_ms_per_frame']:.0f} ms at "
                f"{r['drjit_threads']} threads, {r['render_pt_cpu_ms_per_frame']:.0f} at {r['pipeline_drjit_threads']}); "
                f"the CPU allows {r['cpu_bound_fps']:.1f} frames/s on {r['cores']} free cores")
@@ -294,7 +294,7 @@ def goals(rows: list[dict]) -> dict[str, dict]:
                 "detail": f"{scene}, steady state of {r['frames'] - 2} frames; before = the thread pipeline in the "
                           f"same run; render alone {r['render_alone_fps']:.1f} frames/s; per frame: detector "
                           f"{r['detector_ms_per_frame']:.0f} ms, reconstruction {r['reconstruct_ms_per_frame']:.0f} "
-                          f"ms, encode {r['encode_ms_per_frame']:.0f} ms; {cpu}; finishing process start-up "
+                          f"ms, encode {r['encode_ms_per_frame']:.0f} ms; {cpu}; finishing processes' start-up "
                           f"{r['startup_s']:.1f} s; {load}"}
     return out
 
