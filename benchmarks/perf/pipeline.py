@@ -276,7 +276,7 @@ def goals(rows: list[dict]) -> dict[str, dict]:
             continue
         scene = r["scene"]
         load = f"load average {r['load_avg_1min_start']:.1f}-{r['load_avg_1min']:.1f} on {r['cores']} cores"
-        cpu = (f"CPU per frame: render {r['pipeline_cpu_ms_per_frame']:.0f} ms + finishing processes "
+        cpu = (f"CPU per frame: this process (render, write) {r['pipeline_cpu_ms_per_frame']:.0f} ms + finishing processes "
                f"{r['child_cpu_ms_per_frame']:.0f} ms (render alone {r['render_cpu_ms_per_frame']:.0f} ms at "
                f"{r['drjit_threads']} threads, {r['render_pt_cpu_ms_per_frame']:.0f} at {r['pipeline_drjit_threads']}); "
                f"the CPU allows {r['cpu_bound_fps']:.1f} frames/s on {r['cores']} free cores")
