@@ -11,8 +11,9 @@ What crosses (a socket pair, pickled): the scenario (JSON), the seed and the sto
 window (:attr:`sim.render.RenderResult.window_px`: the signal is exactly 0 outside it when
 the receiver blur is off; the whole cube otherwise), the background map, the truth and the
 blade states; back comes the encoded frame (:class:`sim.store.EncodedFrame`, ~0.3 MB) or,
-without an encoder, its arrays. At most ``depth`` frames are in flight, so memory stays
-flat. The child imports NumPy modules only (no Mitsuba, no Dr.Jit) and is started with
+without an encoder, its arrays. The caller keeps a few frames in flight
+(:func:`sim.execution.pipelined`: one per finishing process, plus the one rendering), so
+memory stays flat. The child imports NumPy modules only (no Mitsuba, no Dr.Jit) and is started with
 ``subprocess`` (fork + exec of a fresh interpreter: nothing of the parent's Dr.Jit threads
 is inherited).
 
@@ -139,8 +140,10 @@ class FinishProcess:
     returns the oldest frame not yet received: ``(index, EncodedFrame, None)`` with
     ``encoder`` (:meth:`sim.store.SequenceWriter.encoder`), else ``(index, arrays,
     events)``, as :meth:`sim.pipeline.FrameSimulator.finish` gives them. The caller keeps at
-    most a few frames in flight (:func:`sim.execution.pipelined`: two). Use as a context
-    manager; :meth:`close` ends the child.
+    most a few frames in flight (:func:`sim.execution.pipelined`: two per process). Use as
+    a context manager; :meth:`close` ends the child. ``signal_in_window``: the renderer's
+    signal is 0 outside ``window_px`` (no receiver blur: ``not Renderer.blur_on``), so only
+    the window crosses.
     """
 
     def __init__(self, scn: Scenario, seed: int, encoder=None, *, signal_in_window: bool = False):

@@ -3,10 +3,12 @@
 Rows (no asserts; ratios measured side by side in one process):
 
 * ``pipeline``: frames per second of the whole chain (pose, render, detector,
-  reconstruction, store write) on ``elf4_hover_100m``, as ``sim.simulate`` runs it
-  in-process (the next frame renders while this one is finished), against Mitsuba's
-  render alone on the same frames and renderer (the floor); also the strictly serial
-  chain and the per-stage split. Goals: within 1.3 x of the render, 25 frames/s.
+  reconstruction, store write) as ``sim.simulate`` runs it in-process (the next frames
+  render here while finishing processes finish the previous ones), against Mitsuba's
+  render alone on the same frames and renderer (the floor), beside the previous thread
+  pipeline, the strictly serial chain and the per-stage split; ``goals()`` gives the
+  issue's rows. Goals: within 1.3 x of the render; 30 frames/s on ``elf4_hover_100m``,
+  20 at long range (``--scene elf4_long_range_oracle_gate``, 1000 pulses).
 * ``scale``: wall time of the same frames with 1 and with 2 local Dask workers, the
   steady-state rate once every worker runs, and the peak memory per worker.
 * ``memory``: peak RSS of a child process simulating N frames of the recede sequence,
@@ -16,19 +18,21 @@ Rows (no asserts; ratios measured side by side in one process):
 
 ``python -m benchmarks.perf.pipeline [--frames N] [--repeats R] [--scale] [--memory N1,N2]``.
 
-Profile (pyinstrument, elf4_hover_100m, 64 x 64 x 400, idle machine, ms per frame):
-render 37 wall / 72 CPU at 2 Dr.Jit threads, 45 at 1 (kernels in ``np.asarray`` of the
-transient 16, the truth pass 8.5, ``fftconvolve`` of the transient 8, mitransient's
-Python tracing 13: in sim/render.py, not changed here); detector 20 (``sample_histogram``
-loop 6, crosstalk 5.5, jitter draws 3, input checks 2); reconstruction 16 (screen 7, ML
-refinement 7); store 15-22 with zarr's ``array[i] = value``, now 5 encode + 2 write
-(:class:`sim.store.FrameEncoder`). Mitsuba holds the GIL ~46 % of its render (a Python
-loop beside it runs at 54 % speed), so a finishing thread runs at about half speed
-beside it (finish 37 ms alone, 85 ms beside the render): the pipeline is near the
-serial chain, ~2.4 x the render. Verdict: within 1.3 x needs the finish off this
-process's GIL *and* an idle second core (render at 1 thread is already 1.22 x the
-2-thread render); 25 frames/s needs the render itself under 40 ms at 1 thread, i.e.
-the render hot spots above.
+Before (thread pipeline; pyinstrument, elf4_hover_100m, 64 x 64 x 400, idle machine, ms
+per frame): render 37 wall / 72 CPU at 2 Dr.Jit threads, 45 at 1; detector 20,
+reconstruction 16, encode 5 + write 2. Mitsuba holds the GIL ~46 % of its render, so a
+finishing thread ran at about half speed beside it: the pipeline was near the serial
+chain, ~2.4 x the render.
+
+Now (2026-12-17, load average 4-6 on the 2 cores, ``--frames 20``, 3 repeats): the finish
+runs in finishing processes (:mod:`sim.finish_process`), with a GIL of their own. Hover:
+11.9 frames/s against 11.1 for the thread pipeline in the same run (render alone 19.8);
+CPU per frame 49 ms here (render at 1 thread 44, write 5) + 45 ms in the finishing
+processes, so on 2 free cores the work allows 21 frames/s, and 1.3 x of the 2-thread
+render (61 ms CPU) would need the render's CPU itself lower. Long range (1000 pulses):
+5.7 frames/s against 3.1 (1.8 x); CPU per frame 43 ms here + 121 ms finishing (the
+detector draws ~2.8 M first detections a frame: 2.8 M exponentials are 36 ms of NumPy's
+generator alone), 12 frames/s allowed on 2 free cores: the detector is the floor.
 """
 from __future__ import annotations
 
