@@ -161,6 +161,8 @@ def pipeline_rows(frames: int = 40, scene: str = "elf4_hover_100m", repeats: int
 
     import drjit as dr
 
+    if frames < 3:
+        raise ValueError(f"frames: the pipelines' steady state needs >= 3 frames, got {frames}")
     scn = sim.with_overrides(sim.catalog.load(scene), **{"run.frames": frames + 1})
     fs = FrameSimulator(scn)
     fs.frame(0)  # compile
