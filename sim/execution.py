@@ -77,8 +77,12 @@ def pipelined(sim, indices: Iterable[int], *, threads: int | None = None, finish
     ``encoder`` (:meth:`sim.store.SequenceWriter.encoder`): yield (index, EncodedFrame,
     None), encoded in the finishing process, for ``SequenceWriter.write_frame``.
 
-    One frame, or one usable core: no process, each frame is ``sim.frame(i)`` here (a
-    second process would only add its start-up, ~1-3 s, and the transfers).
+    No process, each frame ``sim.frame(i)`` here, one stage after the other, for one
+    frame or one usable core (a second process would only add its start-up, ~1-3 s, and
+    the transfers), and for frames whose photons cannot be cut to the rendered window and
+    are large (:func:`ships_whole_states`: blade states with receiver blur or haze, 16 x
+    6.5 MB a frame; measured 14 s against 10 s a frame and 1.6 GB against 0.7 GB peak
+    when shipped). A thread would give nothing there: the render holds the GIL.
 
     ``finishers``: finishing processes, default the usable cores (at most one per frame
     after the first): where the finish costs more than the render (1000 pulses at long
@@ -89,7 +93,7 @@ def pipelined(sim, indices: Iterable[int], *, threads: int | None = None, finish
     restored afterwards.
     """
     indices = [int(i) for i in indices]
-    if len(indices) <= 1 or usable_cores() < 2:
+    if len(indices) <= 1 or usable_cores() < 2 or ships_whole_states(sim):
         for i in indices:
             data, events = sim.frame(i)
             yield (i, encoder.encode(i, data, events), None) if encoder is not None else (i, data, events)
@@ -116,6 +120,14 @@ def pipelined(sim, indices: Iterable[int], *, threads: int | None = None, finish
                 yield waiting.popleft().receive()
     finally:
         dr.set_thread_count(before)
+
+
+def ships_whole_states(sim) -> bool:
+    """Whether the frames of ``sim`` (a :class:`sim.pipeline.FrameSimulator`) hold per-blade-state
+    photons (``propeller_model = "mixture"``) that are non-zero outside the rendered window
+    (receiver blur, or haze backscatter in every state's flux), so that a finishing process
+    would receive every state's whole (H, W, K) cube."""
+    return sim.blade_period_s is not None and (sim.renderer.blur_on or sim.scn.atmosphere.backscatter)
 
 
 def chunks(indices: Iterable[int], size: int) -> list[list[int]]:
