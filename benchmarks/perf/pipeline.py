@@ -24,7 +24,9 @@ reconstruction 16, encode 5 + write 2. Mitsuba holds the GIL ~46 % of its render
 finishing thread ran at about half speed beside it: the pipeline was near the serial
 chain, ~2.4 x the render.
 
-Now (2026-12-17, load average 4-6 on the 2 cores, ``--frames 20``, 3 repeats): the finish
+Now (2026-12-17, load average 4-6 on the 2 cores from other work, ``--frames 20``, 3
+repeats; a second run at load 2.4-5.4 gave hover 6.0 against 5.0 frames/s, long range a
+paired process/thread wall ratio of 0.79, CPU per frame within 5 % of these): the finish
 runs in finishing processes (:mod:`sim.finish_process`), with a GIL of their own. Hover:
 11.9 frames/s against 11.1 for the thread pipeline in the same run (render alone 19.8);
 CPU per frame 49 ms here (render at 1 thread 44, write 5) + 45 ms in the finishing
@@ -298,7 +300,8 @@ def goals(rows: list[dict]) -> dict[str, dict]:
             out[key] = {
                 "after": r["pipeline_fps"], "before": r["thread_pipeline_fps"],
                 "detail": f"{scene}, steady state of {r['frames'] - 2} frames; before = the thread pipeline in the "
-                          f"same run; render alone {r['render_alone_fps']:.1f} frames/s; per frame: detector "
+                          f"same run (wall of the process pipeline over the thread pipeline's, paired within "
+                          f"each repeat: {r['process_over_thread']:.2f} x); render alone {r['render_alone_fps']:.1f} frames/s; per frame: detector "
                           f"{r['detector_ms_per_frame']:.0f} ms, reconstruction {r['reconstruct_ms_per_frame']:.0f} "
                           f"ms, encode {r['encode_ms_per_frame']:.0f} ms; {cpu}; finishing processes' start-up "
                           f"{r['startup_s']:.1f} s; {load}"}
