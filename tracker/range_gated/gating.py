@@ -117,19 +117,20 @@ def gate_maps(h: np.ndarray, pulses: int, a: int, b: int, guard: int,
     ga, gb = max(a - guard, 0), min(b + guard, K)
     if K - (gb - ga) < max(K // 4, 1):
         ga = gb = 0  # no clean background bins: use them all (conservative)
-    ind_gate = np.zeros(K)
-    ind_gate[a:b] = 1.0
-    ind_guard = np.zeros(K)
-    ind_guard[ga:gb] = 1.0
-    W = np.column_stack((ind_gate, ind_guard, np.ones(K), _exposure_weights(rc, a, b),
-                         _exposure_weights(rc, ga, gb), _exposure_weights(rc, 0, K)))
-    # einsum, not matmul: no BLAS threads to wake for a product this small
-    r = np.einsum("pk,kc->pc", np.asarray(h, dtype=np.float64).reshape(-1, K), W)
-    c_gate, c_guard, c_tot = r[:, 0], r[:, 1], r[:, 2]
+    # the histogram bins-first (K, pixels), float64: every sum below runs over the bins
+    # in increasing order, one bin at a time for all pixels (a reduction over the outer
+    # axis), the order of the one einsum "pk,kc->pc" it replaces, bit for bit, at a
+    # quarter of its cost (that einsum's inner loop ran over its 6 columns)
+    hT = np.asarray(h).reshape(-1, K).T.astype(np.float64, order="C")
+    c_gate, c_guard, c_tot = hT[a:b].sum(0), hT[ga:gb].sum(0), hT.sum(0)
+    W = np.column_stack((_exposure_weights(rc, a, b), _exposure_weights(rc, ga, gb),
+                         _exposure_weights(rc, 0, K)))
+    # einsum, not matmul: no BLAS threads to wake, and the bins in order
+    r = np.einsum("kp,kc->cp", hT, W)
     m = float(pulses)
-    a_gate = np.maximum((rc[b] - rc[a]) * m - r[:, 3], 0.0)
-    a_guard = np.maximum((rc[gb] - rc[ga]) * m - r[:, 4], 0.0)
-    a_tot = np.maximum(rc[K] * m - r[:, 5], 0.0)
+    a_gate = np.maximum((rc[b] - rc[a]) * m - r[0], 0.0)
+    a_guard = np.maximum((rc[gb] - rc[ga]) * m - r[1], 0.0)
+    a_tot = np.maximum(rc[K] * m - r[2], 0.0)
     c_out = np.maximum(c_tot - c_guard, 0.0)
     a_out = np.maximum(a_tot - a_guard, 0.0)
     mu0 = (c_out + 1.0) / (a_out + 1.0) * a_gate
