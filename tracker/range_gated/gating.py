@@ -12,12 +12,13 @@ from __future__ import annotations
 
 import math
 
+import cv2
 import numpy as np
 
 from ..base import FrameView
 from .poisson import poisson_sf, poisson_z
 
-__all__ = ["GatedHistogram", "background_profile", "gate_maps", "gate_bins", "range_search"]
+__all__ = ["GatedHistogram", "background_profile", "bin_totals", "gate_maps", "gate_bins", "range_search"]
 
 
 def gate_bins(gate_halfwidth_m: float, guard_m: float, bin_width_m: float) -> tuple[int, int]:
@@ -34,6 +35,26 @@ def _exposure_weights(rc: np.ndarray, a: int, b: int) -> np.ndarray:
     ``a <= j < b`` and 0 after, for a flat profile)."""
     j1 = np.arange(1, rc.size)
     return np.maximum(rc[b] - rc[np.maximum(j1, a)], 0.0)
+
+
+_CV_SUM = {np.dtype(np.uint8): (cv2.CV_32S, 255), np.dtype(np.uint16): (cv2.CV_64F, 65535)}
+"""Histogram dtypes whose column sums OpenCV takes (``cv2.reduce``): its output type and
+the dtype's largest value (the bound that keeps the sums exact)."""
+
+
+def bin_totals(h2: np.ndarray) -> np.ndarray:
+    """Column sums of an integer histogram (pixels, K): the counts per bin, with the dtype
+    and values of ``h2.sum(0)`` (uint64 for unsigned counts, int64 for signed), in one
+    pass. uint8 and uint16 histograms are summed by ``cv2.reduce`` (into int32 / float64,
+    exact while the sums stay below 2^31 / 2^53; 0.16 against 0.85 ms for a (4096, 400)
+    uint8 histogram), any other by numpy."""
+    h2 = np.asarray(h2)
+    out_dtype = np.zeros(0, h2.dtype).sum().dtype
+    cv = _CV_SUM.get(h2.dtype)
+    if (cv is not None and h2.ndim == 2 and h2.flags.c_contiguous and 0 < h2.shape[0] < 2 ** 31
+            and h2.shape[0] * cv[1] < (2 ** 31 if cv[0] == cv2.CV_32S else 2 ** 53)):
+        return cv2.reduce(h2, 0, cv2.REDUCE_SUM, dtype=cv[0]).ravel().astype(out_dtype)
+    return h2.sum(0)
 
 
 def _cum(profile, K: int) -> np.ndarray:
@@ -205,7 +226,7 @@ class GatedHistogram:
             return None
         bin_sums = None
         if h.dtype.kind in "ui":  # one integer pass: the counts per bin, and their exact total
-            bin_sums = h.reshape(-1, h.shape[-1]).sum(0)
+            bin_sums = bin_totals(h.reshape(-1, h.shape[-1]))
             total = float(bin_sums.sum())
         else:
             total = float(h.sum(dtype=np.float64))
