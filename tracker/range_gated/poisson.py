@@ -47,18 +47,28 @@ def best_cell(n, mu, mask=None, *, z_floor: float = 2.5):
     factor; a noise cube has ~0.5 % of its cells above.
     """
     n, mu = np.asarray(n).ravel(), np.asarray(mu).ravel()
-    # cells above the mean, compared in the maps' own (float) type: the same cells as in
-    # float64 (a conversion to float64 is exact); the score is then taken in float64 on them
-    if n.dtype.kind == "f" and mu.dtype.kind == "f":
+    zz = z_floor * z_floor
+    if n.dtype == np.float32 and mu.dtype == np.float32:
+        # a superset of the cells the float64 test below keeps, in float32: ``n - mu > 0``
+        # exactly when ``n > mu``; the square test with a 1e-4 margin covers float32's
+        # roundings (relative 2^-24 each) wherever ``mu >= 1e-20`` (every value normal),
+        # and a smaller ``mu`` is kept whatever its score
+        with np.errstate(invalid="ignore", over="ignore"):  # inf - inf: NaN, not kept
+            d = n - mu
+            pre = (d > 0) & (mu > 0) & ((d * d >= np.float32(zz * (1.0 - 1e-4)) * mu) | (mu < np.float32(1e-20)))
+    elif n.dtype.kind == "f" and mu.dtype.kind == "f":
+        # cells above the mean, compared in the maps' own (float) type: the same cells as
+        # in float64 (a conversion to float64 is exact)
         pre = (mu > 0) & (n > mu)
     else:
         pre = (np.asarray(mu, np.float64) > 0) & (np.asarray(n, np.float64) > np.asarray(mu, np.float64))
     if mask is not None:
         pre &= np.asarray(mask, bool).ravel()
+    # the score is then taken in float64 on those cells
     idx = np.flatnonzero(pre)
     nc, mc = n[idx].astype(np.float64), mu[idx].astype(np.float64)
     d = nc - mc
-    keep = d * d >= (z_floor * z_floor) * mc
+    keep = d * d >= zz * mc
     idx, nc, mc = idx[keep], nc[keep], mc[keep]
     if idx.size == 0:
         return None

@@ -1,0 +1,117 @@
+"""The range-gated tracker's fast paths give the same bits as the formulas they replace.
+
+Each reference below is the code before the speed-ups of session 5 (commit 20e5642),
+kept here as the specification; the fast function must equal it bit for bit on random
+inputs of the shapes and dtypes the tracker sees, and on edge cases.
+"""
+import numpy as np
+import pytest
+from scipy.special import gammainc
+
+from tracker.range_gated.gating import _cum, _exposure_weights, bin_totals, gate_maps
+from tracker.range_gated.poisson import best_cell
+
+
+def _gate_maps_reference(h, pulses, a, b, guard, profile=None):
+    K = h.shape[-1]
+    rc = _cum(profile, K)
+    a, b = max(int(a), 0), min(int(b), K)
+    ga, gb = max(a - guard, 0), min(b + guard, K)
+    if K - (gb - ga) < max(K // 4, 1):
+        ga = gb = 0
+    ind_gate = np.zeros(K)
+    ind_gate[a:b] = 1.0
+    ind_guard = np.zeros(K)
+    ind_guard[ga:gb] = 1.0
+    W = np.column_stack((ind_gate, ind_guard, np.ones(K), _exposure_weights(rc, a, b),
+                         _exposure_weights(rc, ga, gb), _exposure_weights(rc, 0, K)))
+    r = np.einsum("pk,kc->pc", np.asarray(h, dtype=np.float64).reshape(-1, K), W)
+    c_gate, c_guard, c_tot = r[:, 0], r[:, 1], r[:, 2]
+    m = float(pulses)
+    a_gate = np.maximum((rc[b] - rc[a]) * m - r[:, 3], 0.0)
+    a_guard = np.maximum((rc[gb] - rc[ga]) * m - r[:, 4], 0.0)
+    a_tot = np.maximum(rc[K] * m - r[:, 5], 0.0)
+    c_out = np.maximum(c_tot - c_guard, 0.0)
+    a_out = np.maximum(a_tot - a_guard, 0.0)
+    mu0 = (c_out + 1.0) / (a_out + 1.0) * a_gate
+    var0 = mu0 * mu0 / (c_out + 1.0)
+    shp = h.shape[:-1]
+    return c_gate.reshape(shp), mu0.reshape(shp), var0.reshape(shp)
+
+
+def _best_cell_reference(n, mu, mask=None, *, z_floor=2.5):
+    n, mu = np.asarray(n).ravel(), np.asarray(mu).ravel()
+    if n.dtype.kind == "f" and mu.dtype.kind == "f":
+        pre = (mu > 0) & (n > mu)
+    else:
+        pre = (np.asarray(mu, np.float64) > 0) & (np.asarray(n, np.float64) > np.asarray(mu, np.float64))
+    if mask is not None:
+        pre &= np.asarray(mask, bool).ravel()
+    idx = np.flatnonzero(pre)
+    nc, mc = n[idx].astype(np.float64), mu[idx].astype(np.float64)
+    d = nc - mc
+    keep = d * d >= (z_floor * z_floor) * mc
+    idx, nc, mc = idx[keep], nc[keep], mc[keep]
+    if idx.size == 0:
+        return None
+    p = gammainc(nc, mc)
+    i = int(np.argmin(p))
+    return int(idx[i]), float(p[i])
+
+
+def _bits(*arrays):
+    return [np.asarray(a, np.float64).tobytes() for a in arrays]
+
+
+@pytest.mark.parametrize("dtype", [np.uint8, np.uint16, np.float32, np.float64])
+def test_gate_maps_equals_the_einsum_it_replaces(dtype):
+    rng = np.random.default_rng(7)
+    for trial in range(12):
+        K = int(rng.choice([40, 300, 400]))
+        shape = tuple(int(x) for x in rng.integers(1, 30, 2))
+        lam = rng.uniform(0.01, 3.0)
+        h = rng.poisson(lam, shape + (K,))
+        h[..., K // 2:K // 2 + 5] += rng.poisson(5.0, shape + (5,))
+        h = h.astype(dtype)
+        profile = None if trial % 3 == 0 else rng.uniform(0.8, 1.2, K)
+        M = int(h.sum(-1).max()) + int(rng.integers(0, 50))
+        a = int(rng.integers(-5, K))
+        b = a + int(rng.integers(1, 40))
+        guard = int(rng.integers(0, 30))
+        view = h[::2] if trial % 4 == 1 else h  # a non-contiguous window, as the tracker's obs slice
+        got = gate_maps(view, M, a, b, guard, profile)
+        want = _gate_maps_reference(view, M, a, b, guard, profile)
+        assert _bits(*got) == _bits(*want), (trial, K, shape, a, b, guard)
+        assert all(g.shape == view.shape[:-1] for g in got)
+
+
+@pytest.mark.parametrize("dtype", [np.uint8, np.uint16, np.uint32, np.int16, np.int64])
+def test_bin_totals_equals_numpy_sums(dtype):
+    rng = np.random.default_rng(3)
+    hi = min(np.iinfo(dtype).max, 10_000)
+    for shape in [(4096, 400), (1, 7), (9, 1), (300, 33)]:
+        h = rng.integers(0, hi, shape, endpoint=True).astype(dtype)
+        got, want = bin_totals(h), h.sum(0)
+        assert got.dtype == want.dtype and np.array_equal(got, want)
+    h = np.full((64, 8), np.iinfo(np.uint8).max, np.uint8)  # the largest counts
+    assert np.array_equal(bin_totals(h), h.sum(0))
+    strided = rng.integers(0, 200, (50, 40)).astype(np.uint8)[:, ::3]
+    assert np.array_equal(bin_totals(strided), strided.sum(0))
+
+
+@pytest.mark.parametrize("dtype", [np.float32, np.float64])
+def test_best_cell_equals_the_float64_prefilter(dtype):
+    rng = np.random.default_rng(11)
+    for trial in range(40):
+        shape = (64, 64, 39) if trial % 4 == 0 else (int(rng.integers(1, 40)), int(rng.integers(1, 40)))
+        mu = rng.gamma(2.0, rng.uniform(0.01, 20.0), shape)
+        n = rng.poisson(mu) * rng.uniform(0.5, 1.5)
+        if trial % 5 == 1:  # near the z_floor boundary: (n - mu)^2 = 6.25 mu within a few ulps
+            n = mu + 2.5 * np.sqrt(mu) * (1.0 + rng.uniform(-1e-7, 1e-7, shape))
+        if trial % 5 == 2:  # tiny, zero, negative, non-finite backgrounds
+            mu.ravel()[:50] = rng.choice([0.0, -1.0, 1e-44, 1e-30, 1e-21, np.inf, np.nan], 50)
+            n.ravel()[:50] = rng.choice([0.0, 1e-40, 1e-10, 1.0, 5.0, np.inf, np.nan], 50)
+        n, mu = n.astype(dtype), mu.astype(dtype)
+        mask = rng.random(shape) < 0.7 if trial % 3 == 0 else None
+        assert best_cell(n, mu, mask) == _best_cell_reference(n, mu, mask), trial
+    assert best_cell(np.zeros(5, np.float32), np.ones(5, np.float32)) is None
