@@ -4,12 +4,15 @@ Each reference below is the code before the speed-ups of session 5 (commit 20e56
 kept here as the specification; the fast function must equal it bit for bit on random
 inputs of the shapes and dtypes the tracker sees, and on edge cases.
 """
+import math
+
 import numpy as np
 import pytest
 from scipy.special import gammainc
 
-from tracker.range_gated.gating import _cum, _exposure_weights, bin_totals, gate_maps
+from tracker.range_gated.gating import GatedHistogram, _cum, _exposure_weights, bin_totals, gate_maps
 from tracker.range_gated.poisson import best_cell
+from tracker.range_gated.search import search_cubes
 
 
 def _gate_maps_reference(h, pulses, a, b, guard, profile=None):
@@ -57,6 +60,57 @@ def _best_cell_reference(n, mu, mask=None, *, z_floor=2.5):
     p = gammainc(nc, mc)
     i = int(np.argmin(p))
     return int(idx[i]), float(p[i])
+
+
+def _search_cubes_reference(gh, g, guard):
+    H, W, K = gh.h.shape
+    s = g
+    nb = -(-K // s)
+    if K % s:
+        hp = np.zeros((H, W, nb * s), np.float32)
+        hp[..., :K] = gh.h
+    else:
+        hp = gh.h
+    # per block b: counts, and the profile-weighted exposure
+    # sum_{k in b} r_k (M - before_k) = rho_b (M - before_b) - sum_{j in b} h_j omega_j,
+    # rho_b = sum_{k in b} r_k, omega_j = sum_{k in b, k > j} r_k (0 on padded bins)
+    rp = np.zeros(nb * s)
+    rp[:K] = gh.profile
+    rcp = np.concatenate(([0.0], np.cumsum(rp)))
+    ends = np.repeat(np.arange(1, nb + 1) * s, s)
+    omega = (rcp[ends] - rcp[1:]).reshape(nb, s)
+    rho = rcp[np.arange(1, nb + 1) * s] - rcp[np.arange(nb) * s]
+    h4 = hp.reshape(H * W, nb, s).astype(np.float32, copy=False)
+    # counts per block: sums of whole counts below 2^24, exact in float32 in any order
+    # (einsum's, a fraction of the cost of a reduction over a 10-long last axis)
+    hb = np.einsum("pbs->pb", h4).reshape(H, W, nb)
+    inner = np.einsum("pbs,bs->pb", h4, omega.astype(np.float32)).reshape(H, W, nb)
+    before = np.cumsum(hb, axis=-1) - hb
+    M = np.float32(gh.pulses)
+    ab = np.maximum(rho.astype(np.float32) * (M - before) - inner, np.float32(0.0))
+    # cumulative sums, held constant beyond the gate's ends, so that every window and
+    # guard band is a difference of two slices
+    wb = 2
+    J = nb - wb + 1
+    gbk = int(math.ceil(guard / s))
+    zero = np.zeros((H, W, 1), np.float32)
+
+    def cum(x):
+        c = np.concatenate((zero, np.cumsum(x, -1)), -1)
+        return np.concatenate((np.repeat(c[..., :1], gbk, -1), c, np.repeat(c[..., -1:], gbk, -1)), -1)
+
+    cc, ca = cum(hb), cum(ab)
+    o = gbk  # offset of block boundary 0
+    c_win = cc[..., o + wb:o + wb + J] - cc[..., o:o + J]
+    a_win = np.maximum(ca[..., o + wb:o + wb + J] - ca[..., o:o + J], c_win)
+    gw = 2 * gbk + wb
+    c_out = np.maximum(cc[..., -1:] - (cc[..., gw:gw + J] - cc[..., :J]), np.float32(0.0))
+    a_out = np.maximum(ca[..., -1:] - (ca[..., gw:gw + J] - ca[..., :J]), np.float32(0.0))
+    mu = (c_out + np.float32(1.0)) / (a_out + np.float32(1.0)) * a_win
+    var = mu * mu / (c_out + np.float32(1.0))
+    j = np.arange(J)
+    centres = j * s + wb * s / 2.0 - 0.5  # fractional bin at the window's centre
+    return c_win, mu, var, centres, s
 
 
 def _bits(*arrays):
@@ -115,3 +169,18 @@ def test_best_cell_equals_the_float64_prefilter(dtype):
         mask = rng.random(shape) < 0.7 if trial % 3 == 0 else None
         assert best_cell(n, mu, mask) == _best_cell_reference(n, mu, mask), trial
     assert best_cell(np.zeros(5, np.float32), np.ones(5, np.float32)) is None
+
+
+@pytest.mark.parametrize("dtype", [np.uint8, np.uint16, np.float32])
+def test_search_cubes_equal_the_code_they_replace(dtype):
+    rng = np.random.default_rng(5)
+    for K, g, guard in [(400, 10, 21), (300, 7, 15), (64, 3, 4)]:  # 300 % 7: padded blocks
+        h = rng.poisson(0.3, (12, 9, K))
+        h[3:5, 2:4, K // 3:K // 3 + 6] += 4
+        h = h.astype(dtype)
+        M = int(h.sum(-1).max()) + 10
+        gh = GatedHistogram(h, M, 100.0, 0.075, smooth=2, totals=h.sum(-1).astype(np.float32))
+        got, want = search_cubes(gh, g, guard), _search_cubes_reference(gh, g, guard)
+        assert got[4] == want[4]
+        assert [a.dtype for a in got[:4]] == [a.dtype for a in want[:4]]
+        assert [a.tobytes() for a in got[:4]] == [a.tobytes() for a in want[:4]]

@@ -60,19 +60,26 @@ def search_cubes(gh: GatedHistogram, g: int, guard: int):
     # (einsum's, a fraction of the cost of a reduction over a 10-long last axis)
     hb = np.einsum("pbs->pb", h4).reshape(H, W, nb)
     inner = np.einsum("pbs,bs->pb", h4, omega.astype(np.float32)).reshape(H, W, nb)
-    before = np.cumsum(hb, axis=-1) - hb
-    M = np.float32(gh.pulses)
-    ab = np.maximum(rho.astype(np.float32) * (M - before) - inner, np.float32(0.0))
+    # ab = max(rho (M - before) - inner, 0), before = cumsum(hb) - hb, in one buffer
+    ab = np.cumsum(hb, axis=-1)
+    np.subtract(ab, hb, out=ab)
+    np.subtract(np.float32(gh.pulses), ab, out=ab)
+    np.multiply(rho.astype(np.float32), ab, out=ab)
+    np.subtract(ab, inner, out=ab)
+    np.maximum(ab, np.float32(0.0), out=ab)
     # cumulative sums, held constant beyond the gate's ends, so that every window and
     # guard band is a difference of two slices
     wb = 2
     J = nb - wb + 1
     gbk = int(math.ceil(guard / s))
-    zero = np.zeros((H, W, 1), np.float32)
 
     def cum(x):
-        c = np.concatenate((zero, np.cumsum(x, -1)), -1)
-        return np.concatenate((np.repeat(c[..., :1], gbk, -1), c, np.repeat(c[..., -1:], gbk, -1)), -1)
+        """[0] * (gbk + 1), cumsum(x), [its last] * gbk along the last axis."""
+        c = np.empty((H, W, nb + 1 + 2 * gbk), np.float32)
+        c[..., :gbk + 1] = 0.0
+        np.cumsum(x, -1, out=c[..., gbk + 1:gbk + 1 + nb])
+        c[..., gbk + 1 + nb:] = c[..., gbk + nb:gbk + 1 + nb]
+        return c
 
     cc, ca = cum(hb), cum(ab)
     o = gbk  # offset of block boundary 0
