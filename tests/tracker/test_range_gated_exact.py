@@ -10,8 +10,8 @@ import numpy as np
 import pytest
 from scipy.special import gammainc
 
-from tracker.range_gated.gating import GatedHistogram, _cum, _exposure_weights, bin_totals, gate_maps
-from tracker.range_gated.poisson import best_cell
+from tracker.range_gated.gating import GatedHistogram, _cum, _exposure_weights, bin_totals, gate_maps, range_search
+from tracker.range_gated.poisson import best_cell, poisson_sf, poisson_z
 from tracker.range_gated.search import search_cubes
 
 
@@ -113,6 +113,59 @@ def _search_cubes_reference(gh, g, guard):
     return c_win, mu, var, centres, s
 
 
+def _range_search_reference(gh, aperture, k_lo, k_hi, g, guard, alpha):
+    K, M = gh.n_bins, gh.pulses
+    k_lo, k_hi = max(int(k_lo), 0), min(int(k_hi), K - 1)
+    if k_lo > k_hi:
+        return None
+    rs, cs = aperture
+    hs = np.asarray(gh.h[rs, cs]).reshape(-1, K)
+    lo, hi = max(k_lo - g - guard, 0), min(k_hi + g + guard + 1, K)
+    outside = K - (hi - lo) >= max(K // 4, 1)
+    if hs.dtype.kind in "ui":
+        # counts: their sums are exact integers in any order, taken from one integer
+        # cumulative sum (the same numbers as the float64 sums of the other branch)
+        ci = np.cumsum(hs, axis=1, dtype=np.int64)
+        before = (ci - hs).astype(np.float64)
+        tot = ci[:, -1]
+        n_out = ((ci[:, lo - 1] if lo > 0 else 0) + (tot - ci[:, hi - 1]) if outside else tot).astype(np.float64)
+        c_k = hs.sum(0, dtype=np.int64).astype(np.float64)
+    else:
+        sub = np.asarray(hs, dtype=np.float64)
+        before = np.cumsum(sub, axis=1) - sub
+        n_out = sub[:, :lo].sum(1) + sub[:, hi:].sum(1) if outside else sub.sum(1)
+        c_k = sub.sum(0)
+    armed = np.maximum(M - before, 0.0) * gh.profile  # profile-weighted exposure
+    a_out = armed[:, :lo].sum(1) + armed[:, hi:].sum(1) if outside else armed.sum(1)
+    haz = (n_out + 1.0) / (a_out + 1.0)
+    cc = np.concatenate(([0.0], np.cumsum(c_k)))
+    ks = np.arange(k_lo, k_hi + 1)
+    a = np.maximum(ks - g, 0)
+    b = np.minimum(ks + g + 1, K)
+    # ca[:, j - 1]: the exposure of bins [0, j), up to the last window's end (a cumulative
+    # sum runs in order: its first columns do not depend on the later ones)
+    ca = np.cumsum(armed[:, :int(b[-1])], axis=1)
+    ca_a = np.where(a > 0, ca[:, a - 1], 0.0)
+    mu_px = haz[:, None] * (ca[:, b - 1] - ca_a)  # (pixels, windows)
+    cw, mw = cc[b] - cc[a], mu_px.sum(0)
+    vw = (mu_px * mu_px / (n_out + 1.0)[:, None]).sum(0)
+    fw = np.divide(mw, mw + vw, out=np.zeros_like(mw), where=mw + vw > 0)
+    z = poisson_z(fw * cw, fw * mw)
+    i = int(np.argmax(z))
+    kb = int(ks[i])
+    p = float(poisson_sf(fw[i] * cw[i], fw[i] * mw[i]))
+    significant = bool(cw[i] > mw[i] and p * len(ks) < alpha)
+    # the background per bin of the best window, summed over the pixels (einsum sums
+    # each bin's column over the pixels in order: the same numbers as over every bin)
+    mu_k = np.einsum("p,pk->k", haz, armed[:, a[i]:b[i]])
+    e = c_k[a[i]:b[i]] - mu_k
+    se = float(e.sum())
+    kf = float(kb)
+    if se > 0:
+        kf = float(np.clip((e @ np.arange(a[i], b[i])) / se, a[i], b[i] - 1))
+    return kb, kf, significant, se
+
+
 def _bits(*arrays):
     return [np.asarray(a, np.float64).tobytes() for a in arrays]
 
@@ -184,3 +237,21 @@ def test_search_cubes_equal_the_code_they_replace(dtype):
         assert got[4] == want[4]
         assert [a.dtype for a in got[:4]] == [a.dtype for a in want[:4]]
         assert [a.tobytes() for a in got[:4]] == [a.tobytes() for a in want[:4]]
+
+
+@pytest.mark.parametrize("dtype", [np.uint8, np.uint16, np.int32])
+def test_range_search_equals_the_code_it_replaces(dtype):
+    rng = np.random.default_rng(9)
+    K = 400
+    h = rng.poisson(0.2, (20, 24, K))
+    h[8:12, 9:14, 200:206] += rng.poisson(3.0, (4, 5, 6))
+    h[0, 0] = 0
+    h[1, 1, :5] = 60  # a pixel with nearly every pulse fired early
+    h = h.astype(dtype)
+    M = 300
+    gh = GatedHistogram(h, M, 100.0, 0.075, smooth=2, totals=h.sum(-1).astype(np.float32))
+    for ap in [(slice(8, 12), slice(9, 14)), (slice(0, 3), slice(0, 3)), (slice(5, 20), slice(2, 24))]:
+        for k_lo, k_hi in [(180, 225), (0, K - 1), (390, 420), (-30, 5)]:
+            got = range_search(gh, ap, k_lo, k_hi, 10, 21, 1e-3)
+            want = _range_search_reference(gh, ap, k_lo, k_hi, 10, 21, 1e-3)
+            assert repr(got) == repr(want), (ap, k_lo, k_hi)

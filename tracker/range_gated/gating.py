@@ -265,16 +265,21 @@ def range_search(gh: GatedHistogram, aperture, k_lo: int, k_hi: int, g: int, gua
         # counts: their sums are exact integers in any order, taken from one integer
         # cumulative sum (the same numbers as the float64 sums of the other branch)
         ci = np.cumsum(hs, axis=1, dtype=np.int64)
-        before = (ci - hs).astype(np.float64)
         tot = ci[:, -1]
         n_out = ((ci[:, lo - 1] if lo > 0 else 0) + (tot - ci[:, hi - 1]) if outside else tot).astype(np.float64)
         c_k = hs.sum(0, dtype=np.int64).astype(np.float64)
+        # the armed pulses max(M - before, 0) in integers (exact: the same numbers as in
+        # float64), then weighted by the profile in float64
+        left = np.subtract(hs, ci, out=ci)  # -before
+        left += M
+        np.maximum(left, 0, out=left)
+        armed = np.multiply(left, gh.profile)  # profile-weighted exposure
     else:
         sub = np.asarray(hs, dtype=np.float64)
         before = np.cumsum(sub, axis=1) - sub
         n_out = sub[:, :lo].sum(1) + sub[:, hi:].sum(1) if outside else sub.sum(1)
         c_k = sub.sum(0)
-    armed = np.maximum(M - before, 0.0) * gh.profile  # profile-weighted exposure
+        armed = np.maximum(M - before, 0.0) * gh.profile  # profile-weighted exposure
     a_out = armed[:, :lo].sum(1) + armed[:, hi:].sum(1) if outside else armed.sum(1)
     haz = (n_out + 1.0) / (a_out + 1.0)
     cc = np.concatenate(([0.0], np.cumsum(c_k)))
