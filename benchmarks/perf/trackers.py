@@ -22,7 +22,19 @@ as a tracker's time before issue 16 (the lazy read inside the timed call). ``goa
 gives the issue's rows (:mod:`benchmarks.perf.goals`): range-gated <= 2 ms and
 improved-meanshift <= 0.3 ms per frame.
 
-Run ``python -m benchmarks.perf.trackers [--store PATH]`` for the tables.
+The rows of the trackers that read the histogram also give what bounds range-gated's time
+from below on the same frames (``one_pass_ms``, ``float64_ms``): one pass over every bin
+(:func:`tracker.range_gated.gating.bin_totals`; the sum check and the background profile
+need it: 1.6 M bins per 64 x 64 x 400 frame), and the histogram's float64 conversion for
+comparison. :data:`SESSION5` quotes range-gated's
+and improved-meanshift's time before and after the bit-identical speed-ups of session 5,
+measured side by side (old and new code in one process, interleaved passes); the old code
+is not kept in the tree, so ``goals()`` cites it rather than measuring it.
+
+``profile_text()`` is a pyinstrument profile of a tracker's steady-state updates (the
+closing note's profile; needs the ``perf`` extra).
+
+Run ``python -m benchmarks.perf.trackers [--store PATH] [--scene NAME ...] [--profile]`` for the tables.
 """
 from __future__ import annotations
 
@@ -37,10 +49,22 @@ import tracker
 from benchmarks.harness import _in_memory, load_sequence
 from sim import catalog
 from tracker import synthetic
+from tracker.range_gated.gating import bin_totals
 
-__all__ = ["run", "stored_rows", "goals", "summary", "format_table", "format_stored", "main", "GOAL_FPS"]
+__all__ = ["run", "stored_rows", "profile_text", "goals", "summary", "format_table", "format_stored",
+           "main", "GOAL_FPS", "SESSION5"]
 
 GOAL_FPS = 2000.0
+SESSION5 = {
+    "commit": "20e5642",
+    "range-gated": {"elf4_hover_100m": (7.3, 5.4), "elf4_long_range_oracle_gate": (21.4, 19.5)},
+    "improved-meanshift": {"drawn": (0.77, 0.77)},
+}
+"""Own CPU ms per frame (before, after) of the session-5 speed-ups, old code (``commit``)
+and new in one process, interleaved passes, best of 5, on the shared 2-core machine
+(load ~5): range-gated on 40-frame stores of each scene (the long-range one searches
+every frame: no lock), improved-meanshift on the drawn frames. Filled in by hand from
+that measurement (the old code is not kept)."""
 IFOV_DEG = 1.8 / 64
 """Pixel field of view of the drawn frames [deg]: the paper's 1.8 deg over 64 pixels."""
 
@@ -117,7 +141,9 @@ def stored_rows(store=None, *, scene: str = "elf4_hover_100m", n_frames: int = 4
         (wall), ``cpu_ms_per_frame``, ``read_ms_per_frame`` / ``read_cpu_ms_per_frame``
         (the frame's histogram read and decode, the harness's I/O), ``with_read_ms``
         (``ms_per_frame`` plus the read for a tracker that sees the histogram, else
-        ``ms_per_frame``), ``sees_histogram``, ``lost_frames`` (of the last pass).
+        ``ms_per_frame``), ``sees_histogram``, ``lost_frames`` (of the last pass); for a
+        tracker that reads the histogram also ``one_pass_ms``, ``float64_ms``, ``bins``,
+        ``dtype`` (:func:`_floor`).
     """
     import tempfile
     from pathlib import Path
@@ -129,6 +155,7 @@ def stored_rows(store=None, *, scene: str = "elf4_hover_100m", n_frames: int = 4
             sim.simulate(catalog.load(scene), out=store, frames=n_frames, seed=0, progress=False)
         data, frames, read_s, read_cpu_s = _in_memory_frames(store)
     f0 = data.init_frame
+    floor = _floor(frames, repeats)
     out = []
     for name in names or tracker.names():
         best = (np.inf, np.inf)
@@ -154,7 +181,7 @@ def stored_rows(store=None, *, scene: str = "elf4_hover_100m", n_frames: int = 4
                     "cpu_ms_per_frame": cpu, "read_ms_per_frame": 1e3 * read_s,
                     "read_cpu_ms_per_frame": 1e3 * read_cpu_s,
                     "with_read_ms": ms + (1e3 * read_s if sees_h else 0.0), "sees_histogram": sees_h,
-                    "repeats": repeats, "lost_frames": int(lost)})
+                    "repeats": repeats, "lost_frames": int(lost), **(floor if sees_h else {})})
     return out
 
 
@@ -173,10 +200,71 @@ def goals(rows: list[dict]) -> dict[str, dict]:
                       f"{r['read_cpu_ms_per_frame']:.1f} ms CPU), as the harness timed it"}
     if "improved-meanshift" in by:
         r = by["improved-meanshift"]
+        b, a = SESSION5["improved-meanshift"]["drawn"]
         out["tracker_improved_meanshift_ms"] = {
             "after": r["ms_per_frame"], "cpu": r["cpu_ms_per_frame"],
-            "detail": f"{r['scene']}, {r['frames']} frames in memory, best of {r['repeats']}"}
+            "detail": f"{r['scene']}, {r['frames']} frames in memory, best of {r['repeats']}; session 5 "
+                      f"(quoted, drawn frames, CPU): {b:.2f} -> {a:.2f} ms"}
+    if "tracker_range_gated_ms" in out:
+        floor = by["range-gated"] if "one_pass_ms" in by["range-gated"] else None
+        q = SESSION5["range-gated"]
+        note = "; ".join(f"{k} {b:.1f} -> {a:.1f}" for k, (b, a) in q.items())
+        out["tracker_range_gated_ms"]["detail"] += f"; session 5 (quoted, CPU ms): {note}"
+        if floor is not None:
+            out["tracker_range_gated_ms"]["detail"] += (
+                f"; floor: one pass over the {floor['bins'] / 1e6:.1f} M histogram bins {floor['one_pass_ms']:.2f} ms, "
+                f"its float64 conversion {floor['float64_ms']:.2f} ms; the rest is the float64 sums of the range "
+                f"search and gated maps over the aperture's (pixels, bins), kept in their order (bit-identical outputs)")
     return out
+
+
+def _floor(frames, repeats: int) -> dict:
+    """What one frame's histogram costs at least: CPU ms per frame of one pass over every
+    bin (:func:`tracker.range_gated.gating.bin_totals`, which the range-gated tracker's
+    sum check and background profile need) and of the histogram's float64 conversion
+    (for comparison), best of ``repeats``; ``bins`` per frame and their ``dtype``."""
+    hs = [np.asarray(f.histogram) for f in frames if f.histogram is not None]
+    if not hs:
+        return {}
+
+    def best(fn):
+        t = np.inf
+        for _ in range(repeats):
+            c0 = time.process_time()
+            for h in hs:
+                fn(h)
+            t = min(t, (time.process_time() - c0) / len(hs))
+        return 1e3 * t
+
+    return {"one_pass_ms": best(lambda h: bin_totals(h.reshape(-1, h.shape[-1]))),
+            "float64_ms": best(lambda h: h.astype(np.float64)), "bins": int(hs[0].size), "dtype": str(hs[0].dtype)}
+
+
+def profile_text(store=None, name: str = "range-gated", *, scene: str = "elf4_hover_100m", n_frames: int = 40,
+                 passes: int = 3, interval_s: float = 0.0005) -> str:
+    """A pyinstrument profile (text) of ``passes`` runs of ``name``'s updates over a store's
+    frames in memory (``init`` outside it), the histogram reads done before."""
+    import tempfile
+    from pathlib import Path
+
+    from pyinstrument import Profiler
+
+    cv2.setNumThreads(1)
+    with tempfile.TemporaryDirectory() as tmp:
+        if store is None:
+            store = Path(tmp) / scene
+            sim.simulate(catalog.load(scene), out=store, frames=n_frames, seed=0, progress=False)
+        data, frames, _, _ = _in_memory_frames(store)
+    f0 = data.init_frame
+    prof = Profiler(interval=interval_s)
+    for _ in range(passes):
+        t = tracker.create(name)
+        t.init(frames[f0], box=data.corners_px[f0].copy()) if t.needs_box else t.init(frames[f0])
+        prof.start()
+        for x in frames[f0 + 1:]:
+            t.update(x)
+        prof.stop()
+    return prof.output_text(unicode=False, color=False)
 
 
 def format_stored(rows: list[dict]) -> str:
@@ -225,18 +313,33 @@ def format_table(table: list[dict]) -> str:
 
 
 def main(argv: list[str] | None = None) -> None:
+    import os
+
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=200)
     ap.add_argument("--repeats", type=int, default=5)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--store", default=None, help="time on this store's frames (default: a short elf4_hover_100m)")
+    ap.add_argument("--store", default=None, help="time on this store's frames (default: a short simulation of --scene)")
+    ap.add_argument("--scene", action="append", default=None,
+                    help="scene(s) simulated for the in-memory rows (default elf4_hover_100m; "
+                         "elf4_long_range_oracle_gate: range-gated's search without a lock)")
     ap.add_argument("--stored-frames", type=int, default=40)
+    ap.add_argument("--profile", action="store_true", help="also a pyinstrument profile of range-gated's updates")
     a = ap.parse_args(argv)
-    print(f"{a.frames} drawn frames of 64 x 64 px, best of {a.repeats}, cv2 threads: 1")
+    print(f"load average {os.getloadavg()[0]:.2f}; {a.frames} drawn frames of 64 x 64 px, best of {a.repeats}, "
+          f"cv2 threads: 1")
     print(format_table(run(n_frames=a.frames, repeats=a.repeats, seed=a.seed)))
-    print(f"\nsimulated frames in memory ({a.store or f'elf4_hover_100m, {a.stored_frames} frames'}), "
-          f"best of {a.repeats}")
-    print(format_stored(stored_rows(a.store, n_frames=a.stored_frames, repeats=a.repeats)))
+    for scene in ([None] if a.store else (a.scene or ["elf4_hover_100m"])):
+        label = a.store or f"{scene}, {a.stored_frames} frames"
+        print(f"\nsimulated frames in memory ({label}), best of {a.repeats}")
+        rows = stored_rows(a.store, scene=scene or "elf4_hover_100m", n_frames=a.stored_frames, repeats=a.repeats)
+        print(format_stored(rows))
+        for r in [r for r in rows if "one_pass_ms" in r][:1]:
+            print(f"floor: one pass over the {r['bins']} {r['dtype']} histogram bins {r['one_pass_ms']:.3f} ms CPU "
+                  f"per frame (their float64 conversion {r['float64_ms']:.3f} ms)")
+        if a.profile:
+            print(profile_text(a.store, scene=scene or "elf4_hover_100m", n_frames=a.stored_frames))
+    print(f"load average {os.getloadavg()[0]:.2f}")
 
 
 if __name__ == "__main__":

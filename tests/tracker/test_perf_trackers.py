@@ -29,3 +29,36 @@ def test_summary_by_hand():
     assert s["improved_fps"] == pytest.approx(2500.0) and s["improved_meets_goal"]
     s = perf.summary([_row("improved-meanshift", 600.0), _row("camshift-kalman", 900.0)])
     assert s["paper_claim_lightest_holds"] and not s["improved_meets_goal"]
+
+
+def test_goals_cite_the_quoted_session_and_the_measured_floor():
+    row = {"tracker": "range-gated", "scene": "elf4_hover_100m", "frames": 39, "ms_per_frame": 6.0,
+           "cpu_ms_per_frame": 5.5, "read_ms_per_frame": 1.0, "read_cpu_ms_per_frame": 0.9, "with_read_ms": 7.0,
+           "sees_histogram": True, "repeats": 3, "lost_frames": 0, "one_pass_ms": 0.16, "float64_ms": 1.2,
+           "bins": 1638400, "dtype": "uint8"}
+    ims = dict(row, tracker="improved-meanshift", sees_histogram=False, ms_per_frame=0.5, cpu_ms_per_frame=0.5)
+    for k in ("one_pass_ms", "float64_ms", "bins", "dtype"):
+        ims.pop(k)
+    g = perf.goals([row, ims])
+    rg = g["tracker_range_gated_ms"]
+    assert rg["after"] == 6.0 and rg["cpu"] == 5.5 and rg["before"] == 7.0
+    assert "floor: one pass over the 1.6 M histogram bins 0.16 ms" in rg["detail"]
+    b, a = perf.SESSION5["range-gated"]["elf4_hover_100m"]
+    assert f"elf4_hover_100m {b:.1f} -> {a:.1f}" in rg["detail"]
+    assert g["tracker_improved_meanshift_ms"]["after"] == 0.5
+    assert "floor" not in g["tracker_improved_meanshift_ms"]["detail"]
+
+
+def test_floor_times_one_pass_over_the_histograms():
+    import numpy as np
+
+    class F:  # what _floor reads of a frame
+        def __init__(self, h):
+            self.histogram = h
+
+    rng = np.random.default_rng(0)
+    frames = [F(rng.integers(0, 3, (8, 8, 50)).astype(np.uint8)) for _ in range(3)] + [F(None)]
+    fl = perf._floor(frames, 2)
+    assert fl["bins"] == 8 * 8 * 50 and fl["dtype"] == "uint8"
+    assert fl["one_pass_ms"] > 0 and fl["float64_ms"] > 0
+    assert perf._floor([F(None)], 2) == {}
