@@ -255,3 +255,18 @@ def test_range_search_equals_the_code_it_replaces(dtype):
             got = range_search(gh, ap, k_lo, k_hi, 10, 21, 1e-3)
             want = _range_search_reference(gh, ap, k_lo, k_hi, 10, 21, 1e-3)
             assert repr(got) == repr(want), (ap, k_lo, k_hi)
+
+
+def test_percentile95_is_numpys():
+    from tracker.range_gated.gating import percentile95
+
+    rng = np.random.default_rng(2)
+    for t in range(600):
+        m = int(rng.integers(2, 4097))
+        x = [rng.poisson(rng.uniform(0.5, 50), m) + 1.0,  # counts: ties at the 95th percentile
+             rng.random(m) * 100,  # no ties: numpy's interpolation
+             np.round(rng.random(m) * 5, 1) + 1][t % 3]
+        if t % 50 == 7:
+            x[0] = np.nan
+        got, want = percentile95(x), np.percentile(x, 95)
+        assert type(got) is type(want) and np.asarray(got).tobytes() == np.asarray(want).tobytes(), t

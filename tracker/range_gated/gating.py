@@ -18,7 +18,7 @@ import numpy as np
 from ..base import FrameView
 from .poisson import poisson_sf, poisson_z
 
-__all__ = ["GatedHistogram", "background_profile", "bin_totals", "gate_maps", "gate_bins", "range_search"]
+__all__ = ["GatedHistogram", "background_profile", "bin_totals", "percentile95", "gate_maps", "gate_bins", "range_search"]
 
 
 def gate_bins(gate_halfwidth_m: float, guard_m: float, bin_width_m: float) -> tuple[int, int]:
@@ -57,6 +57,23 @@ def bin_totals(h2: np.ndarray) -> np.ndarray:
     return h2.sum(0)
 
 
+def percentile95(x: np.ndarray) -> float:
+    """``np.percentile(x, 95)`` of a 1-D float64 array, the same value, bit for bit.
+
+    numpy's (default, linear) percentile interpolates between the order statistics at
+    ``floor((n - 1) 0.95)`` and the next; when they are equal (ties: the common case for
+    counts) it is that value, found here by one ``np.partition`` at a fraction of
+    ``np.percentile``'s cost; otherwise (and for non-finite values) numpy computes it."""
+    x = np.asarray(x, dtype=np.float64)
+    v = (x.size - 1) * 0.95  # numpy's virtual index, same float
+    if x.ndim == 1 and x.size >= 2 and v < x.size - 1 and np.isfinite(x).all():
+        i = math.floor(v)
+        part = np.partition(x, (i, i + 1))
+        if part[i] == part[i + 1]:
+            return part[i]
+    return np.percentile(x, 95)
+
+
 def _cum(profile, K: int) -> np.ndarray:
     r = np.ones(K) if profile is None else np.asarray(profile, dtype=np.float64)
     return np.concatenate(([0.0], np.cumsum(r)))
@@ -92,13 +109,13 @@ def background_profile(h: np.ndarray, pulses: int, exclude: np.ndarray | None = 
     if exclude is not None:
         keep &= ~np.asarray(exclude, bool).reshape(-1)
     if keep.sum() >= 20:
-        keep &= n <= np.percentile(n[keep], 95)
+        keep &= n <= percentile95(n[keep])
     if not keep.any():
         return np.ones(K)
     n_keep = int(np.count_nonzero(keep))
     if h2.dtype.kind in "ui":  # exact integer sums: the same numbers as the float64 sums below
         if bin_sums is not None and n_keep > h2.shape[0] // 2:
-            H = (np.asarray(bin_sums) - h2[~keep].sum(0)).astype(np.float64)
+            H = (np.asarray(bin_sums) - bin_totals(h2[~keep])).astype(np.float64)
         elif n_keep > h2.shape[0] // 2:
             H = (h2.sum(0) - h2[~keep].sum(0)).astype(np.float64)
         else:
