@@ -74,6 +74,19 @@ def percentile95(x: np.ndarray) -> float:
     return np.percentile(x, 95)
 
 
+def _row_cumsum(h2: np.ndarray) -> np.ndarray:
+    """Inclusive cumulative sums along the rows of an integer histogram (pixels, K), the
+    values of ``np.cumsum(h2, axis=1, dtype=np.int64)``: for uint8 / uint16 from OpenCV's
+    integral image (int32 for uint8 while its total stays below 2^31, else float64: exact
+    integers either way), a row's sums the difference of two of its rows; int64 or float64."""
+    h2 = np.ascontiguousarray(h2)
+    if h2.dtype not in _CV_SUM or h2.ndim != 2 or h2.size == 0:
+        return np.cumsum(h2, axis=1, dtype=np.int64)
+    depth = cv2.CV_32S if h2.dtype == np.uint8 and h2.size * 255 < 2 ** 31 else cv2.CV_64F
+    S = cv2.integral(h2, sdepth=depth)  # (P + 1, K + 1): S[i, j] = sum of h2[:i, :j]
+    return np.subtract(S[1:, 1:], S[:-1, 1:], dtype=np.int64 if depth == cv2.CV_32S else np.float64)
+
+
 def _cum(profile, K: int) -> np.ndarray:
     r = np.ones(K) if profile is None else np.asarray(profile, dtype=np.float64)
     return np.concatenate(([0.0], np.cumsum(r)))
@@ -281,10 +294,10 @@ def range_search(gh: GatedHistogram, aperture, k_lo: int, k_hi: int, g: int, gua
     if hs.dtype.kind in "ui":
         # counts: their sums are exact integers in any order, taken from one integer
         # cumulative sum (the same numbers as the float64 sums of the other branch)
-        ci = np.cumsum(hs, axis=1, dtype=np.int64)
+        ci = _row_cumsum(hs)
         tot = ci[:, -1]
         n_out = ((ci[:, lo - 1] if lo > 0 else 0) + (tot - ci[:, hi - 1]) if outside else tot).astype(np.float64)
-        c_k = hs.sum(0, dtype=np.int64).astype(np.float64)
+        c_k = bin_totals(hs).astype(np.float64)
         # the armed pulses max(M - before, 0) in integers (exact: the same numbers as in
         # float64), then weighted by the profile in float64
         left = np.subtract(hs, ci, out=ci)  # -before
