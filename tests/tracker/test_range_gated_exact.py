@@ -270,3 +270,23 @@ def test_percentile95_is_numpys():
             x[0] = np.nan
         got, want = percentile95(x), np.percentile(x, 95)
         assert type(got) is type(want) and np.asarray(got).tobytes() == np.asarray(want).tobytes(), t
+
+
+def test_effective_counts_are_computed_once_and_follow_the_maps():
+    from tracker.range_gated.accumulation import AccumulatedMaps, effective_counts
+
+    rng = np.random.default_rng(4)
+    shape, obs = (16, 16), (slice(2, 12), slice(3, 14))
+    G, mu0, var0 = (rng.uniform(0.1, 5.0, (10, 11)) for _ in range(3))
+    m = AccumulatedMaps.single(shape, G, mu0, var0, obs)
+
+    def fresh(maps):
+        return [a.tobytes() for a in effective_counts(maps.C, maps.B, maps.D, maps.V)]
+
+    first = m.effective()
+    assert m.effective() is first  # the same maps: not recomputed
+    assert [a.tobytes() for a in first] == fresh(m)
+    m.accumulate(0.9, (0.4, -0.3), G, mu0, var0, obs)
+    assert [a.tobytes() for a in m.effective()] == fresh(m) != [a.tobytes() for a in first]
+    m.C = m.C * 2.0  # new arrays assigned
+    assert [a.tobytes() for a in m.effective()] == fresh(m)

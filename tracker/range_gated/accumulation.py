@@ -37,7 +37,12 @@ class AccumulatedMaps:
     """Accumulated maps (H, W), float64: counts ``C = sum_j lambda^j G_j``, background
     ``B = sum_j lambda^j mu0_j``, ``D = sum_j lambda^2j mu0_j`` (the Poisson variance of
     ``C``), ``V = sum_j lambda^2j var0_j`` (the variance of ``B`` as an estimate) and the
-    weight ``W1 = sum_j lambda^j``; j = 0 is the current frame."""
+    weight ``W1 = sum_j lambda^j``; j = 0 is the current frame.
+
+    :meth:`effective` is computed once for the maps it is asked of (detection and
+    measurement of a frame ask it of the same maps): the maps are replaced or changed in
+    place only by :meth:`single` and :meth:`accumulate` (or by assigning new arrays),
+    which it notices."""
 
     def __init__(self, shape):
         self.C = np.zeros(shape)
@@ -45,6 +50,7 @@ class AccumulatedMaps:
         self.D = np.zeros(shape)
         self.V = np.zeros(shape)
         self.W1 = np.zeros(shape)
+        self._effective = None  # (arrays it was computed from, result)
 
     @classmethod
     def single(cls, shape, G, mu0, var0, obs) -> "AccumulatedMaps":
@@ -64,10 +70,14 @@ class AccumulatedMaps:
         self.D[obs] += mu0
         self.V[obs] += var0
         self.W1[obs] += 1.0
+        self._effective = None
 
     def effective(self):
         """Effective Poisson counts and means at 1 x 1 and 3 x 3: (n1, m1, n3, m3)."""
-        return effective_counts(self.C, self.B, self.D, self.V)
+        src = (self.C, self.B, self.D, self.V)
+        if self._effective is None or any(a is not b for a, b in zip(self._effective[0], src)):
+            self._effective = (src, effective_counts(*src))
+        return self._effective[1]
 
 
 def effective_counts(C, B, D, V):
