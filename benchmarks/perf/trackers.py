@@ -57,14 +57,15 @@ __all__ = ["run", "stored_rows", "profile_text", "goals", "summary", "format_tab
 GOAL_FPS = 2000.0
 SESSION5 = {
     "commit": "20e5642",
-    "range-gated": {"elf4_hover_100m": (7.3, 5.4), "elf4_long_range_oracle_gate": (21.4, 19.5)},
-    "improved-meanshift": {"drawn": (0.77, 0.77)},
+    "load": 5.5,
+    "range-gated": {"elf4_hover_100m": (10.1, 6.4), "elf4_long_range_oracle_gate": (28.9, 18.8)},
 }
-"""Own CPU ms per frame (before, after) of the session-5 speed-ups, old code (``commit``)
-and new in one process, interleaved passes, best of 5, on the shared 2-core machine
-(load ~5): range-gated on 40-frame stores of each scene (the long-range one searches
-every frame: no lock), improved-meanshift on the drawn frames. Filled in by hand from
-that measurement (the old code is not kept)."""
+"""range-gated's own CPU ms per frame (before, after) over the bit-identical speed-ups of
+session 5: the old code (``commit``) and the new in one process, interleaved passes, best
+of 7, on 40-frame stores of each scene (seed 0; the long-range one searches every frame:
+no lock), on the shared 2-core machine at load average ``load`` (1.4x and 1.2x at load
+2.8 in an earlier run). Filled in by hand from that measurement: the old code is not
+kept. improved-meanshift was not changed in session 5."""
 IFOV_DEG = 1.8 / 64
 """Pixel field of view of the drawn frames [deg]: the paper's 1.8 deg over 64 pixels."""
 
@@ -200,16 +201,16 @@ def goals(rows: list[dict]) -> dict[str, dict]:
                       f"{r['read_cpu_ms_per_frame']:.1f} ms CPU), as the harness timed it"}
     if "improved-meanshift" in by:
         r = by["improved-meanshift"]
-        b, a = SESSION5["improved-meanshift"]["drawn"]
         out["tracker_improved_meanshift_ms"] = {
             "after": r["ms_per_frame"], "cpu": r["cpu_ms_per_frame"],
-            "detail": f"{r['scene']}, {r['frames']} frames in memory, best of {r['repeats']}; session 5 "
-                      f"(quoted, drawn frames, CPU): {b:.2f} -> {a:.2f} ms"}
+            "detail": f"{r['scene']}, {r['frames']} frames in memory, best of {r['repeats']}; floor of its "
+                      f"structure: ~240 numpy/OpenCV calls and ~120 Python calls per frame at ~1-2 us each"}
     if "tracker_range_gated_ms" in out:
         floor = by["range-gated"] if "one_pass_ms" in by["range-gated"] else None
         q = SESSION5["range-gated"]
         note = "; ".join(f"{k} {b:.1f} -> {a:.1f}" for k, (b, a) in q.items())
-        out["tracker_range_gated_ms"]["detail"] += f"; session 5 (quoted, CPU ms): {note}"
+        out["tracker_range_gated_ms"]["detail"] += (f"; session 5 (quoted, CPU ms, side by side at load "
+                                                    f"{SESSION5['load']}): {note}")
         if floor is not None:
             out["tracker_range_gated_ms"]["detail"] += (
                 f"; floor: one pass over the {floor['bins'] / 1e6:.1f} M histogram bins {floor['one_pass_ms']:.2f} ms, "

@@ -46,7 +46,7 @@ def test_goals_cite_the_quoted_session_and_the_measured_floor():
     b, a = perf.SESSION5["range-gated"]["elf4_hover_100m"]
     assert f"elf4_hover_100m {b:.1f} -> {a:.1f}" in rg["detail"]
     assert g["tracker_improved_meanshift_ms"]["after"] == 0.5
-    assert "floor" not in g["tracker_improved_meanshift_ms"]["detail"]
+    assert "numpy/OpenCV calls" in g["tracker_improved_meanshift_ms"]["detail"]
 
 
 def test_floor_times_one_pass_over_the_histograms():
