@@ -26,10 +26,10 @@ The rows of the trackers that read the histogram also give what bounds range-gat
 from below on the same frames (``one_pass_ms``, ``float64_ms``): one pass over every bin
 (:func:`tracker.range_gated.gating.bin_totals`; the sum check and the background profile
 need it: 1.6 M bins per 64 x 64 x 400 frame), and the histogram's float64 conversion for
-comparison. :data:`SESSION5` quotes range-gated's
-and improved-meanshift's time before and after the bit-identical speed-ups of session 5,
-measured side by side (old and new code in one process, interleaved passes); the old code
-is not kept in the tree, so ``goals()`` cites it rather than measuring it.
+comparison. :data:`SESSION5` quotes range-gated's time before and after the bit-identical
+speed-ups of session 5, measured side by side (old and new code in one process,
+interleaved passes); the old code is not kept in the tree, so ``goals()`` cites it rather
+than measuring it.
 
 ``profile_text()`` is a pyinstrument profile of a tracker's steady-state updates (the
 closing note's profile; needs the ``perf`` extra).
