@@ -60,13 +60,6 @@ def search_cubes(gh: GatedHistogram, g: int, guard: int):
     # (einsum's, a fraction of the cost of a reduction over a 10-long last axis)
     hb = np.einsum("pbs->pb", h4).reshape(H, W, nb)
     inner = np.einsum("pbs,bs->pb", h4, omega.astype(np.float32)).reshape(H, W, nb)
-    # ab = max(rho (M - before) - inner, 0), before = cumsum(hb) - hb, in one buffer
-    ab = np.cumsum(hb, axis=-1)
-    np.subtract(ab, hb, out=ab)
-    np.subtract(np.float32(gh.pulses), ab, out=ab)
-    np.multiply(rho.astype(np.float32), ab, out=ab)
-    np.subtract(ab, inner, out=ab)
-    np.maximum(ab, np.float32(0.0), out=ab)
     # cumulative sums, held constant beyond the gate's ends, so that every window and
     # guard band is a difference of two slices
     wb = 2
@@ -74,14 +67,25 @@ def search_cubes(gh: GatedHistogram, g: int, guard: int):
     gbk = int(math.ceil(guard / s))
 
     def cum(x):
-        """[0] * (gbk + 1), cumsum(x), [its last] * gbk along the last axis."""
+        """[0] * (gbk + 1), cumsum(x), [its last] * gbk along the last axis. The cumulative
+        sum is np.cumsum's, bit for bit (one float32 addition per block, in order), taken
+        one block at a time for all pixels: a sixth of np.cumsum's time on 40-long rows."""
         c = np.empty((H, W, nb + 1 + 2 * gbk), np.float32)
         c[..., :gbk + 1] = 0.0
-        np.cumsum(x, -1, out=c[..., gbk + 1:gbk + 1 + nb])
+        c[..., gbk + 1] = x[..., 0]
+        for k in range(1, nb):
+            np.add(c[..., gbk + k], x[..., k], out=c[..., gbk + 1 + k])
         c[..., gbk + 1 + nb:] = c[..., gbk + nb:gbk + 1 + nb]
         return c
 
-    cc, ca = cum(hb), cum(ab)
+    cc = cum(hb)
+    # ab = max(rho (M - before) - inner, 0), before = cumsum(hb) - hb, in one buffer
+    ab = np.subtract(cc[..., gbk + 1:gbk + 1 + nb], hb)
+    np.subtract(np.float32(gh.pulses), ab, out=ab)
+    np.multiply(rho.astype(np.float32), ab, out=ab)
+    np.subtract(ab, inner, out=ab)
+    np.maximum(ab, np.float32(0.0), out=ab)
+    ca = cum(ab)
     o = gbk  # offset of block boundary 0
     c_win = cc[..., o + wb:o + wb + J] - cc[..., o:o + J]
     a_win = np.maximum(ca[..., o + wb:o + wb + J] - ca[..., o:o + J], c_win)
