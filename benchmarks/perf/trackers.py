@@ -57,15 +57,15 @@ __all__ = ["run", "stored_rows", "profile_text", "goals", "summary", "format_tab
 GOAL_FPS = 2000.0
 SESSION5 = {
     "commit": "20e5642",
-    "load": 5.5,
-    "range-gated": {"elf4_hover_100m": (10.1, 6.4), "elf4_long_range_oracle_gate": (28.9, 18.8)},
+    "load": 4.9,
+    "range-gated": {"elf4_hover_100m": (7.5, 5.7), "elf4_long_range_oracle_gate": (21.1, 14.9)},
 }
 """range-gated's own CPU ms per frame (before, after) over the bit-identical speed-ups of
 session 5: the old code (``commit``) and the new in one process, interleaved passes, best
 of 7, on 40-frame stores of each scene (seed 0; the long-range one searches every frame:
-no lock), on the shared 2-core machine at load average ``load`` (1.4x and 1.2x at load
-2.8 in an earlier run). Filled in by hand from that measurement: the old code is not
-kept. improved-meanshift was not changed in session 5."""
+no lock), on the shared 2-core machine at load average ``load`` (CPU-time ratios between
+1.3x and 1.6x over runs at load 3 to 6). Filled in by hand from that measurement: the
+old code is not kept. improved-meanshift was not changed in session 5."""
 IFOV_DEG = 1.8 / 64
 """Pixel field of view of the drawn frames [deg]: the paper's 1.8 deg over 64 pixels."""
 
