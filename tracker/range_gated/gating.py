@@ -74,17 +74,19 @@ def percentile95(x: np.ndarray) -> float:
     return np.percentile(x, 95)
 
 
-def _row_cumsum(h2: np.ndarray) -> np.ndarray:
-    """Inclusive cumulative sums along the rows of an integer histogram (pixels, K), the
-    values of ``np.cumsum(h2, axis=1, dtype=np.int64)``: for uint8 / uint16 from OpenCV's
-    integral image (int32 for uint8 while its total stays below 2^31, else float64: exact
-    integers either way), a row's sums the difference of two of its rows; int64 or float64."""
+def _counts_before(h2: np.ndarray) -> np.ndarray:
+    """Each pixel's counts before each bin boundary of an integer histogram (pixels, K):
+    (pixels, K + 1) float64, column j the counts in bins < j (exact integers below 2^53,
+    the values of an int64 cumulative sum). uint8 and uint16 histograms go through
+    OpenCV's integral image (a row's counts the difference of two of its rows), others
+    through numpy."""
     h2 = np.ascontiguousarray(h2)
-    if h2.dtype not in _CV_SUM or h2.ndim != 2 or h2.size == 0:
-        return np.cumsum(h2, axis=1, dtype=np.int64)
-    depth = cv2.CV_32S if h2.dtype == np.uint8 and h2.size * 255 < 2 ** 31 else cv2.CV_64F
-    S = cv2.integral(h2, sdepth=depth)  # (P + 1, K + 1): S[i, j] = sum of h2[:i, :j]
-    return np.subtract(S[1:, 1:], S[:-1, 1:], dtype=np.int64 if depth == cv2.CV_32S else np.float64)
+    if h2.dtype in _CV_SUM and h2.ndim == 2 and h2.size:
+        S = cv2.integral(h2, sdepth=cv2.CV_64F)  # (P + 1, K + 1): S[i, j] = sum of h2[:i, :j]
+        return np.subtract(S[1:], S[:-1])
+    out = np.zeros((h2.shape[0], h2.shape[1] + 1))
+    out[:, 1:] = np.cumsum(h2, axis=1, dtype=np.int64)
+    return out
 
 
 def _cum(profile, K: int) -> np.ndarray:
@@ -292,18 +294,16 @@ def range_search(gh: GatedHistogram, aperture, k_lo: int, k_hi: int, g: int, gua
     lo, hi = max(k_lo - g - guard, 0), min(k_hi + g + guard + 1, K)
     outside = K - (hi - lo) >= max(K // 4, 1)
     if hs.dtype.kind in "ui":
-        # counts: their sums are exact integers in any order, taken from one integer
-        # cumulative sum (the same numbers as the float64 sums of the other branch)
-        ci = _row_cumsum(hs)
-        tot = ci[:, -1]
-        n_out = ((ci[:, lo - 1] if lo > 0 else 0) + (tot - ci[:, hi - 1]) if outside else tot).astype(np.float64)
+        # counts: their sums are exact integers in any order, taken from one integral
+        # image (the same numbers as the float64 sums of the other branch)
+        ex = _counts_before(hs)  # (pixels, K + 1): counts in the bins before each boundary
+        tot = ex[:, K]
+        n_out = (ex[:, lo] + (tot - ex[:, hi])) if outside else tot.copy()
         c_k = bin_totals(hs).astype(np.float64)
-        # the armed pulses max(M - before, 0) in integers (exact: the same numbers as in
-        # float64), then weighted by the profile in float64
-        left = np.subtract(hs, ci, out=ci)  # -before
-        left += M
-        np.maximum(left, 0, out=left)
-        armed = np.multiply(left, gh.profile)  # profile-weighted exposure
+        # the armed pulses max(M - before, 0) and their profile weights, in one buffer
+        armed = np.subtract(M, ex[:, :K])
+        np.maximum(armed, 0.0, out=armed)
+        np.multiply(armed, gh.profile, out=armed)  # profile-weighted exposure
     else:
         sub = np.asarray(hs, dtype=np.float64)
         before = np.cumsum(sub, axis=1) - sub
