@@ -57,14 +57,14 @@ __all__ = ["run", "stored_rows", "profile_text", "goals", "summary", "format_tab
 GOAL_FPS = 2000.0
 SESSION5 = {
     "commit": "20e5642",
-    "load": 4.9,
-    "range-gated": {"elf4_hover_100m": (7.5, 5.7), "elf4_long_range_oracle_gate": (21.1, 14.9)},
+    "load": 4.8,
+    "range-gated": {"elf4_hover_100m": (7.12, 4.86), "elf4_long_range_oracle_gate": (19.61, 14.08)},
 }
 """range-gated's own CPU ms per frame (before, after) over the bit-identical speed-ups of
 session 5: the old code (``commit``) and the new in one process, interleaved passes, best
 of 7, on 40-frame stores of each scene (seed 0; the long-range one searches every frame:
 no lock), on the shared 2-core machine at load average ``load`` (CPU-time ratios between
-1.3x and 1.6x over runs at load 3 to 6). Filled in by hand from that measurement: the
+1.3x and 1.6x over runs at load 3 to 6 during the session). Filled in by hand from that measurement: the
 old code is not kept. improved-meanshift was not changed in session 5."""
 IFOV_DEG = 1.8 / 64
 """Pixel field of view of the drawn frames [deg]: the paper's 1.8 deg over 64 pixels."""
@@ -208,7 +208,7 @@ def goals(rows: list[dict]) -> dict[str, dict]:
     if "tracker_range_gated_ms" in out:
         floor = by["range-gated"] if "one_pass_ms" in by["range-gated"] else None
         q = SESSION5["range-gated"]
-        note = "; ".join(f"{k} {b:.1f} -> {a:.1f}" for k, (b, a) in q.items())
+        note = "; ".join(f"{k} {b:.2f} -> {a:.2f}" for k, (b, a) in q.items())
         out["tracker_range_gated_ms"]["detail"] += (f"; session 5 (quoted, CPU ms, side by side at load "
                                                     f"{SESSION5['load']}): {note}")
         if floor is not None:

@@ -44,7 +44,7 @@ def test_goals_cite_the_quoted_session_and_the_measured_floor():
     assert rg["after"] == 6.0 and rg["cpu"] == 5.5 and rg["before"] == 7.0
     assert "floor: one pass over the 1.6 M histogram bins 0.16 ms" in rg["detail"]
     b, a = perf.SESSION5["range-gated"]["elf4_hover_100m"]
-    assert f"elf4_hover_100m {b:.1f} -> {a:.1f}" in rg["detail"]
+    assert f"elf4_hover_100m {b:.2f} -> {a:.2f}" in rg["detail"]
     assert g["tracker_improved_meanshift_ms"]["after"] == 0.5
     assert "numpy/OpenCV calls" in g["tracker_improved_meanshift_ms"]["detail"]
 
