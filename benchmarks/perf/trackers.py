@@ -34,7 +34,12 @@ than measuring it.
 ``profile_text()`` is a pyinstrument profile of a tracker's steady-state updates (the
 closing note's profile; needs the ``perf`` extra).
 
-Run ``python -m benchmarks.perf.trackers [--store PATH] [--scene NAME ...] [--profile]`` for the tables.
+``side_by_side(old_tracker_package(COMMIT, dir), frames)`` times the tracker package of a
+git commit against the current one on the same frames, interleaved (``--against COMMIT``):
+how :data:`SESSION5` was measured.
+
+Run ``python -m benchmarks.perf.trackers [--store PATH] [--scene NAME ...] [--profile]
+[--against COMMIT]`` for the tables.
 """
 from __future__ import annotations
 
@@ -51,7 +56,7 @@ from sim import catalog
 from tracker import synthetic
 from tracker.range_gated.gating import bin_totals
 
-__all__ = ["run", "stored_rows", "profile_text", "goals", "summary", "format_table", "format_stored",
+__all__ = ["run", "stored_rows", "profile_text", "old_tracker_package", "side_by_side", "goals", "summary", "format_table", "format_stored",
            "main", "GOAL_FPS", "SESSION5"]
 
 GOAL_FPS = 2000.0
@@ -313,6 +318,87 @@ def format_table(table: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def old_tracker_package(commit: str, into):
+    """The ``tracker`` package of git ``commit`` of this checkout, extracted under ``into``
+    (a directory) as the package ``tracker_at_<commit>`` and imported: the old code for a
+    side-by-side timing (the package uses relative imports only, so it runs beside the
+    current one, with its own registry). Raises ``RuntimeError`` when git cannot give it."""
+    import importlib
+    import io
+    import subprocess
+    import sys
+    import tarfile
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[2]
+    r = subprocess.run(["git", "-C", str(root), "archive", "--format=tar", commit, "tracker"],
+                       capture_output=True)
+    if r.returncode != 0:
+        raise RuntimeError(f"--against: git archive {commit} tracker failed: {r.stderr.decode().strip()}")
+    name = "tracker_at_" + "".join(ch if ch.isalnum() else "_" for ch in commit)
+    dest = Path(into) / name
+    with tarfile.open(fileobj=io.BytesIO(r.stdout)) as tf:
+        tf.extractall(into, filter="data")
+    (Path(into) / "tracker").rename(dest)
+    sys.path.insert(0, str(into))
+    try:
+        return importlib.import_module(name)
+    finally:
+        sys.path.remove(str(into))
+
+
+def side_by_side(old, frames, *, names=("range-gated",), repeats: int = 5, init_box=None, label: str = "") -> list[dict]:
+    """Own time per ``update`` of each tracker in ``names``, old package ``old``
+    (:func:`old_tracker_package`) against the current one, on the same in-memory
+    ``frames`` in one process: passes interleaved (old, new, new, old, ...), best of
+    ``repeats`` each. Rows: ``tracker``, ``frames``, ``label``, ``before_ms`` /
+    ``after_ms`` (wall), ``before_cpu_ms`` / ``after_cpu_ms`` (process CPU) and
+    ``cpu_ratio`` (before / after)."""
+    import os
+
+    cv2.setNumThreads(1)
+    out = []
+    for name in names:
+        best = {"old": (np.inf, np.inf), "new": (np.inf, np.inf)}
+        for r in range(repeats):
+            order = (("old", old), ("new", tracker)) if r % 2 == 0 else (("new", tracker), ("old", old))
+            for tag, mod in order:
+                t = mod.create(name)
+                t.init(frames[0], box=init_box) if t.needs_box else t.init(frames[0])
+                c0, t0 = time.process_time(), time.perf_counter()
+                for x in frames[1:]:
+                    t.update(x)
+                best[tag] = min(best[tag], (time.perf_counter() - t0, time.process_time() - c0))
+        n = len(frames) - 1
+        (bw, bc), (aw, ac) = best["old"], best["new"]
+        out.append({"tracker": name, "frames": n, "label": label, "before_ms": 1e3 * bw / n, "after_ms": 1e3 * aw / n,
+                    "before_cpu_ms": 1e3 * bc / n, "after_cpu_ms": 1e3 * ac / n, "cpu_ratio": bc / ac,
+                    "load": os.getloadavg()[0], "repeats": repeats})
+    return out
+
+
+def _print_side_by_side(a, scene) -> None:
+    import tempfile
+    from pathlib import Path
+
+    with tempfile.TemporaryDirectory() as tmp:
+        store = a.store
+        if store is None:
+            store = Path(tmp) / "store"
+            sim.simulate(catalog.load(scene), out=store, frames=a.stored_frames, seed=0, progress=False)
+        data, frames, _, _ = _in_memory_frames(store)
+        old = old_tracker_package(a.against, Path(tmp))
+        rows = side_by_side(old, frames[data.init_frame:], names=("range-gated", "improved-meanshift"),
+                            repeats=a.repeats, init_box=data.corners_px[data.init_frame].copy(),
+                            label=str(data.scenario))
+    print(f"side by side with {a.against} ({rows[0]['label']}, {rows[0]['frames']} updates, best of {a.repeats}, "
+          f"interleaved):")
+    for r in rows:
+        print(f"  {r['tracker']:<20} before {r['before_ms']:7.3f} ms wall {r['before_cpu_ms']:7.3f} CPU | after "
+              f"{r['after_ms']:7.3f} wall {r['after_cpu_ms']:7.3f} CPU | CPU ratio {r['cpu_ratio']:.2f}x "
+              f"(load {r['load']:.2f})")
+
+
 def main(argv: list[str] | None = None) -> None:
     import os
 
@@ -326,6 +412,9 @@ def main(argv: list[str] | None = None) -> None:
                          "elf4_long_range_oracle_gate: range-gated's search without a lock)")
     ap.add_argument("--stored-frames", type=int, default=40)
     ap.add_argument("--profile", action="store_true", help="also a pyinstrument profile of range-gated's updates")
+    ap.add_argument("--against", metavar="COMMIT", default=None,
+                    help="also range-gated and improved-meanshift side by side with the tracker package of this git "
+                         "commit (e.g. 20e5642, before session 5's speed-ups) on the same in-memory frames")
     a = ap.parse_args(argv)
     print(f"load average {os.getloadavg()[0]:.2f}; {a.frames} drawn frames of 64 x 64 px, best of {a.repeats}, "
           f"cv2 threads: 1")
@@ -340,6 +429,8 @@ def main(argv: list[str] | None = None) -> None:
                   f"per frame (their float64 conversion {r['float64_ms']:.3f} ms)")
         if a.profile:
             print(profile_text(a.store, scene=scene or "elf4_hover_100m", n_frames=a.stored_frames))
+        if a.against:
+            _print_side_by_side(a, scene)
     print(f"load average {os.getloadavg()[0]:.2f}")
 
 

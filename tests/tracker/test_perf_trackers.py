@@ -62,3 +62,24 @@ def test_floor_times_one_pass_over_the_histograms():
     assert fl["bins"] == 8 * 8 * 50 and fl["dtype"] == "uint8"
     assert fl["one_pass_ms"] > 0 and fl["float64_ms"] > 0
     assert perf._floor([F(None)], 2) == {}
+
+
+def test_side_by_side_times_an_old_commits_package_beside_the_current_one(tmp_path):
+    import subprocess
+
+    from pathlib import Path
+
+    root = Path(perf.__file__).resolve().parents[2]
+    head = subprocess.run(["git", "-C", str(root), "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
+                          check=True).stdout.strip()
+    old = perf.old_tracker_package(head, tmp_path)
+    assert old.__name__ == f"tracker_at_{head}" and old.create("range-gated").name == "range-gated"
+    assert old.create("range-gated").__class__ is not perf.tracker.create("range-gated").__class__
+    frames, box = perf._sequence(6, 0)
+    rows = perf.side_by_side(old, frames, names=("range-gated", "improved-meanshift"), repeats=2)
+    assert [r["tracker"] for r in rows] == ["range-gated", "improved-meanshift"]
+    for r in rows:
+        assert r["frames"] == 5 and r["before_cpu_ms"] > 0 and r["after_cpu_ms"] > 0
+        assert r["cpu_ratio"] == pytest.approx(r["before_cpu_ms"] / r["after_cpu_ms"])
+    with pytest.raises(RuntimeError, match="--against"):
+        perf.old_tracker_package("no-such-commit", tmp_path / "x")
