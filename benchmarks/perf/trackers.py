@@ -68,8 +68,9 @@ SESSION5 = {
 """range-gated's own CPU ms per frame (before, after) over the bit-identical speed-ups of
 session 5: the old code (``commit``) and the new in one process, interleaved passes, best
 of 7, on 40-frame stores of each scene (seed 0; the long-range one searches every frame:
-no lock), on the shared 2-core machine at load average ``load`` (CPU-time ratios between
-1.3x and 1.6x over runs at load 3 to 6 during the session). Filled in by hand from that measurement: the
+no lock), on the shared 2-core machine at load average ``load`` (CPU-time ratios over
+runs at load 3 to 6 during the session: 1.3x to 1.6x at hover, 1.05x to 1.5x at long
+range). Filled in by hand from that measurement: the
 old code is not kept. improved-meanshift was not changed in session 5."""
 IFOV_DEG = 1.8 / 64
 """Pixel field of view of the drawn frames [deg]: the paper's 1.8 deg over 64 pixels."""
