@@ -16,7 +16,8 @@ Rows (no asserts; ratios measured side by side in one process):
   ``memory_rows((1000, 4000), overrides={"render.spp": 4})``, 2 busy cores): 323 MiB at
   1000 frames, 319 MiB at 4000 (ratio 0.99; goal <= 1.1), 520 s and 1019 s.
 
-``python -m benchmarks.perf.pipeline [--frames N] [--repeats R] [--scale] [--memory N1,N2]``.
+``python -m benchmarks.perf.pipeline [--frames N] [--repeats R] [--scene S] [--scale] [--memory N1,N2]``;
+``--profile``: pyinstrument profiles of steady-state frames before and after (:func:`profile_frames`).
 
 Before (thread pipeline; pyinstrument, elf4_hover_100m, 64 x 64 x 400, idle machine, ms
 per frame): render 37 wall / 72 CPU at 2 Dr.Jit threads, 45 at 1; detector 20,
@@ -40,6 +41,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import pickle
 import subprocess
 import sys
 import tempfile
@@ -50,6 +52,7 @@ import sim
 from sim import execution, reconstruct
 from sim.constants import C_M_PER_S
 from sim.finish import frame_rng
+from sim.finish_process import pack, unpack
 from sim.pipeline import FrameSimulator, array_specs, preflight
 from sim.simulate import store_record
 from sim.store import SequenceWriter
@@ -308,6 +311,80 @@ def goals(rows: list[dict]) -> dict[str, dict]:
     return out
 
 
+def profile_frames(frames: int = 12, scene: str = "elf4_hover_100m") -> str:
+    """pyinstrument profiles of steady-state whole frames: before (the serial chain, which
+    the thread pipeline costs: render, finish, encode, write in one thread), after (the
+    process pipeline: this process's main thread; and the finishing process's work per
+    frame, unpickle, unpack, finish, encode, pickle, profiled here). Each: wall and CPU
+    per frame, the stages' inclusive shares and the top functions by own time."""
+    from pyinstrument import Profiler  # the optional "perf" dependency
+
+    n = int(frames)
+    scn = sim.with_overrides(sim.catalog.load(scene), **{"run.frames": 3 * n + 3})
+    fs = FrameSimulator(scn)
+    fs.frame(0)  # compile
+    stages = ("FrameSimulator.render", "Detector.sample", "range_image", "FrameEncoder.encode",
+              "SequenceWriter.write_frame", "FinishProcess.receive", "FinishProcess.submit", "unpack")
+    out = []
+
+    def show(title, prof, count):
+        root = prof.last_session.root_frame()
+        total = root.time
+        own, incl = {}, {}
+
+        def walk(f, stack, parent):
+            short = (f"{f.class_name}." if getattr(f, "class_name", None) else "") + f.function
+            if f.function == "[self]":
+                own[parent] = own.get(parent, 0) + f.time
+                return
+            name = f"{short} ({f.file_path_short}:{f.line_no})"
+            own[name] = own.get(name, 0) + f.time - sum(c.time for c in f.children)
+            if short in stages and short not in stack:
+                incl[short] = incl.get(short, 0) + f.time
+            for c in f.children:
+                walk(c, stack | {short}, name)
+
+        walk(root, frozenset(), "root")
+        out.append(f"== {title}: {1e3 * total / count:.1f} ms wall, {1e3 * prof.last_session.cpu_time / count:.1f} ms "
+                   f"CPU (this thread) per frame, {count} frames")
+        out.append("   stages: " + ", ".join(f"{k} {100 * v / total:.0f} %" for k, v in
+                                            sorted(incl.items(), key=lambda x: -x[1])))
+        out.extend(f"   {100 * v / total:5.1f} %  {k}" for k, v in sorted(own.items(), key=lambda x: -x[1])[:12])
+
+    with tempfile.TemporaryDirectory() as tmp:
+        w = SequenceWriter(Path(tmp) / "a", array_specs(scn), 3 * n + 3, store_record(scn))
+        enc = w.encoder()
+        p = Profiler(interval=0.0005)
+        p.start()
+        for i in range(1, n + 1):
+            w.write_frame(i, enc.encode(i, *fs.frame(i)))
+        p.stop()
+        show("before: serial whole frame (render, finish, encode, write; one thread)", p, n)
+        w = SequenceWriter(Path(tmp) / "b", array_specs(scn), 3 * n + 3, store_record(scn))
+        frames_in = execution.pipelined(fs, range(n + 1, 2 * n + 5), encoder=w.encoder())
+        for _ in range(2):  # the finishing processes started and warm
+            w.write_frame(*next(frames_in))
+        p = Profiler(interval=0.0005)
+        p.start()
+        for _ in range(n):
+            w.write_frame(*next(frames_in))
+        p.stop()
+        show("after: process pipeline, this process (render, submit, receive, write)", p, n)
+        for item in frames_in:
+            w.write_frame(*item)
+        msgs = [pickle.dumps(("frame", pack(fs.render(i), signal_in_window=not fs.renderer.blur_on)), protocol=5)
+                for i in range(2 * n + 5, 3 * n + 3)]
+        p = Profiler(interval=0.0005)
+        p.start()
+        for m in msgs:
+            r = unpack(pickle.loads(m)[1])
+            data, ev = fs.finish(r.index, r)
+            pickle.dumps(("frame", (r.index, enc.encode(r.index, data, ev), None)), protocol=5)
+        p.stop()
+        show("after: a finishing process's work per frame (profiled in this process)", p, len(msgs))
+    return "\n".join(out)
+
+
 def scale_rows(frames: int = 24, scene: str = "elf4_hover_100m", chunk_size: int = 2, encoded: bool = True) -> list[dict]:
     """Dataset generation with 1 and 2 local Dask workers.
 
@@ -435,7 +512,11 @@ def main(argv=None) -> int:
     ap.add_argument("--scale", action="store_true", help="also 1 vs 2 Dask workers")
     ap.add_argument("--memory", default=None, help="N1,N2: peak memory for two frame counts of the recede sequence")
     ap.add_argument("--json", default=None, help="write rows to this JSON file")
+    ap.add_argument("--profile", action="store_true", help="print pyinstrument profiles of steady-state frames instead")
     a = ap.parse_args(argv)
+    if a.profile:
+        print(profile_frames(12, scene=a.scene))
+        return 0
     rows = pipeline_rows(a.frames, scene=a.scene, repeats=a.repeats)
     if a.scale:
         rows += scale_rows()
