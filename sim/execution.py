@@ -63,6 +63,15 @@ def usable_cores() -> int:
         return max(1, os.cpu_count() or 1)
 
 
+PROCESS_MIN_FRAMES = 32
+"""Fewest frames a run needs before :func:`pipelined` starts finishing processes by
+default. Measured on 2 cores: each child costs ~1.3 s CPU to start (its imports; 2.7 s at
+load 4), and a 6-frame store took 11.8 s with two children against 5.7 s without, while
+the overlap saves ~15-25 ms a frame at 200 pulses and more at 1000 (the finish then costs
+more than the render). The demo's sequences (40-60 frames) and the paper's (300-1600)
+use them; the tests' few-frame stores do not."""
+
+
 def pipelined(sim, indices: Iterable[int], *, threads: int | None = None, finishers: int | None = None,
               encoder=None) -> Iterator[tuple[int, object, dict | None]]:
     """Yield (index, arrays, events) of each frame, in order, rendering the next frames
@@ -84,7 +93,10 @@ def pipelined(sim, indices: Iterable[int], *, threads: int | None = None, finish
     6.5 MB a frame; measured 14 s against 10 s a frame and 1.6 GB against 0.7 GB peak
     when shipped). A thread would give nothing there: the render holds the GIL.
 
-    ``finishers``: finishing processes, default the usable cores (at most one per frame
+    Nor for a run of fewer than :data:`PROCESS_MIN_FRAMES` frames unless ``finishers``
+    is given: there the children's start-up costs more than the overlap saves.
+
+    ``finishers``: finishing processes (0: none, each frame finished here), default the usable cores (at most one per frame
     after the first): where the finish costs more than the render (1000 pulses at long
     range: ~130 against ~30 ms of CPU) two of them share the cores the render leaves idle;
     where it costs less, the second waits. ``threads``: Dr.Jit worker threads while the
@@ -93,7 +105,9 @@ def pipelined(sim, indices: Iterable[int], *, threads: int | None = None, finish
     restored afterwards.
     """
     indices = [int(i) for i in indices]
-    if len(indices) <= 1 or usable_cores() < 2 or ships_whole_states(sim):
+    auto = finishers is None
+    if (len(indices) <= 1 or usable_cores() < 2 or ships_whole_states(sim) or (not auto and int(finishers) < 1)
+            or (auto and len(indices) < PROCESS_MIN_FRAMES)):
         for i in indices:
             data, events = sim.frame(i)
             yield (i, encoder.encode(i, data, events), None) if encoder is not None else (i, data, events)

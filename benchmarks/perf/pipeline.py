@@ -194,7 +194,9 @@ def pipeline_rows(frames: int = 40, scene: str = "elf4_hover_100m", repeats: int
             # as sim.simulate runs it: finished and encoded in the finishing process
             w = SequenceWriter(Path(tmp) / "p", array_specs(scn), frames + 1, store_record(scn))
             t0 = time.perf_counter()
-            r = _timed_run(execution.pipelined(fs, idx, encoder=w.encoder()), w, len(idx), child=True)
+            # (finishers given: a long run's children, whatever this run's length)
+            frames_out = execution.pipelined(fs, idx, encoder=w.encoder(), finishers=execution.usable_cores())
+            r = _timed_run(frames_out, w, len(idx), child=True)
             t["pipeline_total"] = time.perf_counter() - t0
             t["pipeline"], t["pipeline_cpu"], t["child_cpu"] = r["wall"], r["cpu"], r["child_cpu"]
             # the previous in-process pipeline: the finish in a thread of this process
@@ -361,7 +363,8 @@ def profile_frames(frames: int = 12, scene: str = "elf4_hover_100m") -> str:
         p.stop()
         show("before: serial whole frame (render, finish, encode, write; one thread)", p, n)
         w = SequenceWriter(Path(tmp) / "b", array_specs(scn), 3 * n + 3, store_record(scn))
-        frames_in = execution.pipelined(fs, range(n + 1, 2 * n + 5), encoder=w.encoder())
+        frames_in = execution.pipelined(fs, range(n + 1, 2 * n + 5), encoder=w.encoder(),
+                                        finishers=execution.usable_cores())
         for _ in range(2):  # the finishing processes started and warm
             w.write_frame(*next(frames_in))
         p = Profiler(interval=0.0005)

@@ -69,7 +69,7 @@ def test_process_pipeline_encodes_the_bytes_the_writer_would(tiny, tmp_path):
     w = SequenceWriter(tmp_path / "s", array_specs(scn), scn.run.frames, store_record(scn),
                        events=("pulse", "row", "col", "tdc_bin") if scn.detector.mode == "events" else ())
     enc = w.encoder()
-    got = list(execution.pipelined(fs, range(4), encoder=enc))
+    got = list(execution.pipelined(fs, range(4), encoder=enc, finishers=2))
     for k, (i, e, none) in enumerate(got):
         want = enc.encode(k, *ref[k])
         assert i == k and none is None and e.index == k
@@ -144,13 +144,29 @@ def _alive_children(pid: int) -> list:
 
 def test_the_child_ends_when_the_pipeline_is_closed_early(tiny):
     fs, _ = tiny
-    frames = execution.pipelined(fs, range(4))
+    frames = execution.pipelined(fs, range(4), finishers=2)
     next(frames)
     kids = _alive_children(os.getpid())
     assert kids, "no finishing process while the pipeline runs"
     frames.close()
     _, alive = psutil.wait_procs(kids, timeout=20)
     assert not alive
+
+
+def test_a_short_run_is_finished_here_without_children(tiny):
+    """Fewer than PROCESS_MIN_FRAMES frames (the default): no finishing process is started
+    (its start-up would cost more than the overlap saves), and the bytes are the same;
+    ``finishers=0`` asks for the same at any length."""
+    fs, ref = tiny
+    assert 4 < execution.PROCESS_MIN_FRAMES
+    for kw in ({}, {"finishers": 0}):
+        frames = execution.pipelined(fs, range(4), **kw)
+        first = next(frames)
+        assert not _alive_children(os.getpid())
+        got = [first, *frames]
+        for k, (i, data, events) in enumerate(got):
+            assert i == k
+            _same(ref[k][0], data)
 
 
 def _running(proc, timeout_s: float) -> bool:
