@@ -209,10 +209,9 @@ def goal_table(results: dict[str, list[dict]]) -> list[goals.GoalRow]:
             rows = [r for k in keys for r in results[k]]
             for gk, v in mod.goals(rows).items():
                 measured[gk] = (name, v)
-        else:
-            for k in keys:
-                for gk, v in fallback_goals(k, results[k]).items():
-                    measured.setdefault(gk, (name, v))
+        for k in keys:  # what the module's goals() leaves (all of it, without one)
+            for gk, v in fallback_goals(k, results[k]).items():
+                measured.setdefault(gk, (name, v))
     if "simulate_paper_s" not in measured:  # from the pipeline rows, whichever module gave them
         est = _simulate_estimate({k: v for k, (_, v) in measured.items()})
         if est is not None:

@@ -12,12 +12,13 @@ from __future__ import annotations
 
 import math
 
+import cv2
 import numpy as np
 
 from ..base import FrameView
 from .poisson import poisson_sf, poisson_z
 
-__all__ = ["GatedHistogram", "background_profile", "gate_maps", "gate_bins", "range_search"]
+__all__ = ["GatedHistogram", "background_profile", "bin_totals", "percentile95", "gate_maps", "gate_bins", "range_search"]
 
 
 def gate_bins(gate_halfwidth_m: float, guard_m: float, bin_width_m: float) -> tuple[int, int]:
@@ -34,6 +35,58 @@ def _exposure_weights(rc: np.ndarray, a: int, b: int) -> np.ndarray:
     ``a <= j < b`` and 0 after, for a flat profile)."""
     j1 = np.arange(1, rc.size)
     return np.maximum(rc[b] - rc[np.maximum(j1, a)], 0.0)
+
+
+_CV_SUM = {np.dtype(np.uint8): (cv2.CV_32S, 255), np.dtype(np.uint16): (cv2.CV_64F, 65535)}
+"""Histogram dtypes whose column sums OpenCV takes (``cv2.reduce``): its output type and
+the dtype's largest value (the bound that keeps the sums exact)."""
+
+
+def bin_totals(h2: np.ndarray) -> np.ndarray:
+    """Column sums of an integer histogram (pixels, K): the counts per bin, with the dtype
+    and values of ``h2.sum(0)`` (uint64 for unsigned counts, int64 for signed), in one
+    pass. uint8 and uint16 histograms are summed by ``cv2.reduce`` (into int32 / float64,
+    exact while the sums stay below 2^31 / 2^53; 0.16 against 0.85 ms for a (4096, 400)
+    uint8 histogram), any other by numpy."""
+    h2 = np.asarray(h2)
+    out_dtype = np.zeros(0, h2.dtype).sum().dtype
+    cv = _CV_SUM.get(h2.dtype)
+    if (cv is not None and h2.ndim == 2 and h2.flags.c_contiguous and 0 < h2.shape[0] < 2 ** 31
+            and h2.shape[0] * cv[1] < (2 ** 31 if cv[0] == cv2.CV_32S else 2 ** 53)):
+        return cv2.reduce(h2, 0, cv2.REDUCE_SUM, dtype=cv[0]).ravel().astype(out_dtype)
+    return h2.sum(0)
+
+
+def percentile95(x: np.ndarray) -> float:
+    """``np.percentile(x, 95)`` of a 1-D float64 array, the same value, bit for bit.
+
+    numpy's (default, linear) percentile interpolates between the order statistics at
+    ``floor((n - 1) 0.95)`` and the next; when they are equal (ties: the common case for
+    counts) it is that value, found here by one ``np.partition`` at a fraction of
+    ``np.percentile``'s cost; otherwise (and for non-finite values) numpy computes it."""
+    x = np.asarray(x, dtype=np.float64)
+    v = (x.size - 1) * 0.95  # numpy's virtual index, same float
+    if x.ndim == 1 and x.size >= 2 and v < x.size - 1 and np.isfinite(x).all():
+        i = math.floor(v)
+        part = np.partition(x, (i, i + 1))
+        if part[i] == part[i + 1]:
+            return part[i]
+    return np.percentile(x, 95)
+
+
+def _counts_before(h2: np.ndarray) -> np.ndarray:
+    """Each pixel's counts before each bin boundary of an integer histogram (pixels, K):
+    (pixels, K + 1) float64, column j the counts in bins < j (exact integers below 2^53,
+    the values of an int64 cumulative sum). uint8 and uint16 histograms go through
+    OpenCV's integral image (a row's counts the difference of two of its rows), others
+    through numpy."""
+    h2 = np.ascontiguousarray(h2)
+    if h2.dtype in _CV_SUM and h2.ndim == 2 and h2.size:
+        S = cv2.integral(h2, sdepth=cv2.CV_64F)  # (P + 1, K + 1): S[i, j] = sum of h2[:i, :j]
+        return np.subtract(S[1:], S[:-1])
+    out = np.zeros((h2.shape[0], h2.shape[1] + 1))
+    out[:, 1:] = np.cumsum(h2, axis=1, dtype=np.int64)
+    return out
 
 
 def _cum(profile, K: int) -> np.ndarray:
@@ -71,13 +124,13 @@ def background_profile(h: np.ndarray, pulses: int, exclude: np.ndarray | None = 
     if exclude is not None:
         keep &= ~np.asarray(exclude, bool).reshape(-1)
     if keep.sum() >= 20:
-        keep &= n <= np.percentile(n[keep], 95)
+        keep &= n <= percentile95(n[keep])
     if not keep.any():
         return np.ones(K)
     n_keep = int(np.count_nonzero(keep))
     if h2.dtype.kind in "ui":  # exact integer sums: the same numbers as the float64 sums below
         if bin_sums is not None and n_keep > h2.shape[0] // 2:
-            H = (np.asarray(bin_sums) - h2[~keep].sum(0)).astype(np.float64)
+            H = (np.asarray(bin_sums) - bin_totals(h2[~keep])).astype(np.float64)
         elif n_keep > h2.shape[0] // 2:
             H = (h2.sum(0) - h2[~keep].sum(0)).astype(np.float64)
         else:
@@ -117,19 +170,20 @@ def gate_maps(h: np.ndarray, pulses: int, a: int, b: int, guard: int,
     ga, gb = max(a - guard, 0), min(b + guard, K)
     if K - (gb - ga) < max(K // 4, 1):
         ga = gb = 0  # no clean background bins: use them all (conservative)
-    ind_gate = np.zeros(K)
-    ind_gate[a:b] = 1.0
-    ind_guard = np.zeros(K)
-    ind_guard[ga:gb] = 1.0
-    W = np.column_stack((ind_gate, ind_guard, np.ones(K), _exposure_weights(rc, a, b),
-                         _exposure_weights(rc, ga, gb), _exposure_weights(rc, 0, K)))
-    # einsum, not matmul: no BLAS threads to wake for a product this small
-    r = np.einsum("pk,kc->pc", np.asarray(h, dtype=np.float64).reshape(-1, K), W)
-    c_gate, c_guard, c_tot = r[:, 0], r[:, 1], r[:, 2]
+    # the histogram bins-first (K, pixels), float64: every sum below runs over the bins
+    # in increasing order, one bin at a time for all pixels (a reduction over the outer
+    # axis), the order of the one einsum "pk,kc->pc" it replaces, bit for bit, at a
+    # quarter of its cost (that einsum's inner loop ran over its 6 columns)
+    hT = np.asarray(h).reshape(-1, K).T.astype(np.float64, order="C")
+    c_gate, c_guard, c_tot = hT[a:b].sum(0), hT[ga:gb].sum(0), hT.sum(0)
+    W = np.column_stack((_exposure_weights(rc, a, b), _exposure_weights(rc, ga, gb),
+                         _exposure_weights(rc, 0, K)))
+    # einsum, not matmul: no BLAS threads to wake, and the bins in order
+    r = np.einsum("kp,kc->cp", hT, W)
     m = float(pulses)
-    a_gate = np.maximum((rc[b] - rc[a]) * m - r[:, 3], 0.0)
-    a_guard = np.maximum((rc[gb] - rc[ga]) * m - r[:, 4], 0.0)
-    a_tot = np.maximum(rc[K] * m - r[:, 5], 0.0)
+    a_gate = np.maximum((rc[b] - rc[a]) * m - r[0], 0.0)
+    a_guard = np.maximum((rc[gb] - rc[ga]) * m - r[1], 0.0)
+    a_tot = np.maximum(rc[K] * m - r[2], 0.0)
     c_out = np.maximum(c_tot - c_guard, 0.0)
     a_out = np.maximum(a_tot - a_guard, 0.0)
     mu0 = (c_out + 1.0) / (a_out + 1.0) * a_gate
@@ -204,7 +258,7 @@ class GatedHistogram:
             return None
         bin_sums = None
         if h.dtype.kind in "ui":  # one integer pass: the counts per bin, and their exact total
-            bin_sums = h.reshape(-1, h.shape[-1]).sum(0)
+            bin_sums = bin_totals(h.reshape(-1, h.shape[-1]))
             total = float(bin_sums.sum())
         else:
             total = float(h.sum(dtype=np.float64))
@@ -240,19 +294,22 @@ def range_search(gh: GatedHistogram, aperture, k_lo: int, k_hi: int, g: int, gua
     lo, hi = max(k_lo - g - guard, 0), min(k_hi + g + guard + 1, K)
     outside = K - (hi - lo) >= max(K // 4, 1)
     if hs.dtype.kind in "ui":
-        # counts: their sums are exact integers in any order, taken from one integer
-        # cumulative sum (the same numbers as the float64 sums of the other branch)
-        ci = np.cumsum(hs, axis=1, dtype=np.int64)
-        before = (ci - hs).astype(np.float64)
-        tot = ci[:, -1]
-        n_out = ((ci[:, lo - 1] if lo > 0 else 0) + (tot - ci[:, hi - 1]) if outside else tot).astype(np.float64)
-        c_k = hs.sum(0, dtype=np.int64).astype(np.float64)
+        # counts: their sums are exact integers in any order, taken from one integral
+        # image (the same numbers as the float64 sums of the other branch)
+        ex = _counts_before(hs)  # (pixels, K + 1): counts in the bins before each boundary
+        tot = ex[:, K]
+        n_out = (ex[:, lo] + (tot - ex[:, hi])) if outside else tot.copy()
+        c_k = bin_totals(hs).astype(np.float64)
+        # the armed pulses max(M - before, 0) and their profile weights, in one buffer
+        armed = np.subtract(M, ex[:, :K])
+        np.maximum(armed, 0.0, out=armed)
+        np.multiply(armed, gh.profile, out=armed)  # profile-weighted exposure
     else:
         sub = np.asarray(hs, dtype=np.float64)
         before = np.cumsum(sub, axis=1) - sub
         n_out = sub[:, :lo].sum(1) + sub[:, hi:].sum(1) if outside else sub.sum(1)
         c_k = sub.sum(0)
-    armed = np.maximum(M - before, 0.0) * gh.profile  # profile-weighted exposure
+        armed = np.maximum(M - before, 0.0) * gh.profile  # profile-weighted exposure
     a_out = armed[:, :lo].sum(1) + armed[:, hi:].sum(1) if outside else armed.sum(1)
     haz = (n_out + 1.0) / (a_out + 1.0)
     cc = np.concatenate(([0.0], np.cumsum(c_k)))
