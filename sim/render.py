@@ -77,11 +77,13 @@ Film and kernels
     same sampler dimensions without the second intersection that the generic loop traces
     and discards: the film is bit for bit mitransient's (tests/sim/test_render.py). The
     signal and truth rays of a window launch together, and on the JIT variants that work
-    can be a ``dr.freeze`` function per window size (:meth:`Renderer._window_kernels`;
-    opt-in, ``GMAPD_DR_FREEZE=1``): traced once, replayed with the scene and the frame's
-    seeds, gate, camera and sun as inputs.
-    A frame that writes vertices (an acceleration-structure rebuild, which a recording
-    does not follow) is traced instead.
+    is a ``dr.freeze`` function per window size (:meth:`Renderer._window_kernels`; the
+    default, ``GMAPD_DR_FREEZE=0`` in the environment turns it off): traced once, replayed
+    with the scene and the frame's seeds, gate, camera and sun as inputs, the same bytes as
+    tracing every frame. A frame that writes vertices (an acceleration-structure rebuild,
+    which a recording does not follow) is traced instead, and so is a frame whose frozen
+    call Dr.Jit refuses (Mitsuba objects made or freed by another thread meanwhile:
+    :meth:`Renderer._run_window_kernels`).
 
 Crop
     Only a square window around the projected target (bounding box of the projected
@@ -114,8 +116,10 @@ rays per pixel, ``g = max(coverage_grid, sqrt(sample_budget) / w)``: 16 for the 
 """
 from __future__ import annotations
 
+import gc
 import math
 import os
+import threading
 import time
 from dataclasses import dataclass
 
@@ -136,6 +140,15 @@ from .truth import make_truth
 WINDOW_SIZES_PX = (8, 16, 24, 32, 48, 64, 96, 128, 192, 256, 384, 512)
 PULSE_SUPPORT_SIGMA = 5.0  # the pulse kernel and the gate margin reach 5 sigma
 NEAR_CLIP_M = 1e-3  # ray origins start this far in front of the pinhole (OPL offset negligible)
+FREEZE_ENV = "GMAPD_DR_FREEZE"  # "0": trace the window kernels every frame (no dr.freeze)
+REFUSAL_BACKOFF_FRAMES = 32  # after a refused frozen call, trace that window this many runs
+_MITSUBA_LOCK = threading.RLock()  # Mitsuba objects are made, and frozen kernels run, one at a time
+
+
+def freeze_enabled() -> bool:
+    """Whether new renderers replay their window kernels with ``dr.freeze`` (the default;
+    ``GMAPD_DR_FREEZE=0`` in the environment turns it off)."""
+    return os.environ.get(FREEZE_ENV, "1").strip() != "0"
 
 
 @dataclass
@@ -339,15 +352,23 @@ class Renderer:
 
         self._windows = [w for w in WINDOW_SIZES_PX if w < self.pixels] + [self.pixels]
         self._kernels = {}  # window size -> frozen window kernels (_window_kernels)
-        # dr.freeze of the window kernels: opt-in (GMAPD_DR_FREEZE=1). Replays are bit-equal to
-        # tracing (tests/sim/test_render.py), but Dr.Jit once refused a replay in the full suite
-        # after another renderer was built in the process ("registry entries ... did not match");
-        # the trace-on-refusal fallback (_run_window_kernels) is not reproducible on its own, hence off
-        # by default. It gains 1.10-1.32x of the render (benchmarks/perf/render.py).
-        self._freeze = os.environ.get("GMAPD_DR_FREEZE", "") == "1"
+        # dr.freeze of the window kernels (default; GMAPD_DR_FREEZE=0: off): replays are bit-equal
+        # to tracing (tests/sim/test_render_freeze.py); a call Dr.Jit refuses is traced instead
+        # (_run_window_kernels)
+        self._freeze = freeze_enabled()
+        self.freeze_fallbacks = 0  # frozen calls Dr.Jit refused (those frames traced)
+        self.last_refusal = None  # Dr.Jit's exception of the last refused call
+        self._calls = 0  # window kernel runs so far
+        self._refused_until = {}  # window size -> traced until this many runs (after a refusal)
         self._geometry_version = 0  # vertex writes so far (an acceleration-structure rebuild each)
         self._kernels_version = -1  # the geometry the frozen kernels were recorded on
         self._build_scene()
+
+    def __del__(self):
+        # free the Mitsuba objects under the lock: not while another renderer's frozen call
+        # traverses Dr.Jit's registry (a pointer freed meanwhile crashes the process)
+        with _MITSUBA_LOCK:
+            self.__dict__.clear()
 
     def _init_time_grid(self) -> None:
         """The fine time grid: the gate widened by the pulse support on each side, in
@@ -502,12 +523,13 @@ class Renderer:
             sid = f"sensor_{w}"
             self._sensor_ids[w] = sid
             scene[sid] = self._sensor_dict(w, to_world)
-        self._add_meshes(scene)
-        self.scene = mi.load_dict(scene)
-        self.params = mi.traverse(self.scene)
-        self._sensors = {s.id(): s for s in self.scene.sensors()}
-        self.integrator = self.scene.integrator()
-        self._init_parameters(to_world)
+        with _MITSUBA_LOCK:  # not while another renderer's frozen kernels run (Dr.Jit's registry)
+            self._add_meshes(scene)
+            self.scene = mi.load_dict(scene)
+            self.params = mi.traverse(self.scene)
+            self._sensors = {s.id(): s for s in self.scene.sensors()}
+            self.integrator = self.scene.integrator()
+            self._init_parameters(to_world)
 
     def _add_meshes(self, scene: dict) -> None:
         """Add a mesh per part of the target and of every object to the scene dict."""
@@ -897,18 +919,43 @@ class Renderer:
         }
 
     def _run_window_kernels(self, w: int, inputs: dict):
-        """Run :meth:`_window_kernels` of window size ``w``; a recording that Dr.Jit refuses
-        to replay (measured: "The number of registry entries ... did not match the number
-        of registry entries recorded" once other Mitsuba objects were made or freed in the
-        process, e.g. another renderer) is dropped and the frame traced."""
-        fn = self._window_kernels(w)
-        try:
+        """Run :meth:`_window_kernels` of window size ``w``.
+
+        A frozen call traverses the scene and Dr.Jit's registry of the variant's Mitsuba
+        objects (other renderers' too) before and after the replay, and Dr.Jit refuses a
+        call when that registry does not fit (measured, tests/sim/test_render_freeze.py:
+        a BSDF alive outside any scene fails every recording's validation, "The frozen
+        function included a virtual function call ..."; objects made or freed meanwhile
+        give "The number of registry entries ... did not match"). Mitsuba objects made or
+        freed by *another thread* during a frozen call can crash the process (measured):
+        so the call runs under a process lock that this module's renderer construction
+        and freeing also take, with the cyclic garbage collector paused (it could free
+        another renderer mid-call). Mitsuba or Dr.Jit work on other threads outside this
+        module is not covered: render on one thread per process.
+
+        A refused call drops the recordings of ``w`` (:attr:`freeze_fallbacks` counts
+        it, :attr:`last_refusal` holds the error) and the frame is traced: the same
+        bytes, since tracing is what a replay repeats; that window is then traced for
+        :data:`REFUSAL_BACKOFF_FRAMES` runs before freezing is tried again."""
+        self._calls += 1
+        fn = self._window_kernels(w, traced=self._calls < self._refused_until.get(w, 0))
+        if fn is not self._kernels.get(w):
             return fn(self.scene, inputs)
+        collecting = gc.isenabled()
+        try:
+            with _MITSUBA_LOCK:
+                gc.disable()
+                try:
+                    return fn(self.scene, inputs)
+                finally:
+                    if collecting:
+                        gc.enable()
         except RuntimeError as exc:
-            if fn is self._kernels.get(w) and "registry" in str(exc):
-                self._kernels.pop(w)
-                return self._window_kernels(w, traced=True)(self.scene, inputs)
-            raise
+            self.last_refusal = exc
+            self._kernels.pop(w, None)
+            self.freeze_fallbacks += 1
+            self._refused_until[w] = self._calls + REFUSAL_BACKOFF_FRAMES
+            return self._window_kernels(w, traced=True)(self.scene, inputs)
 
     def _window_kernels(self, w: int, traced: bool = False):
         """The Dr.Jit work of one ``w`` x ``w`` window: ``f(scene, inputs) -> (film, sums)``
@@ -940,7 +987,9 @@ class Renderer:
             return window
         fn = self._kernels.get(w)
         if fn is None:
-            fn = self._kernels[w] = self._dr.freeze(window, warn_after=4)
+            # limit: each set of Mitsuba objects alive in the process (other renderers) is
+            # its own recording; keep the last few
+            fn = self._kernels[w] = self._dr.freeze(window, warn_after=4, limit=4)
         return fn
 
     def _transient(self, sid: str, w: int, inputs: dict):
