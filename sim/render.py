@@ -860,8 +860,10 @@ class Renderer:
         pe_per_frame = total * det.pde * det.fill_factor * det.pulses_per_frame
         visible = bool(coverage.max() > 0 and pe_per_frame >= 1.0)
         sen = self.scenario.sensor
-        size_body = self.target.image_extent_m(t_s, pose, sen.position_m, which="body", up=sen.up)[:2]
-        size_deployed = self.target.image_extent_m(t_s, pose, sen.position_m, which="deployed", up=sen.up)[:2]
+        ts = self.target.transforms(t_s)  # once for both extents
+        size_body = self.target.image_extent_m(t_s, pose, sen.position_m, which="body", up=sen.up, transforms=ts)[:2]
+        size_deployed = self.target.image_extent_m(t_s, pose, sen.position_m, which="deployed", up=sen.up,
+                                                   transforms=ts)[:2]
         return make_truth(self.camera, origin_m=pose[:3, 3], vertices_m=all_verts, size_body_m=size_body,
                           size_deployed_m=size_deployed, coverage=coverage, range_map_m=range_map,
                           visible=visible, body_vertices_m=body_verts)
@@ -1058,12 +1060,13 @@ class Renderer:
         transient ``film`` of :meth:`_transient`: two-way transmission per fine bin
         (``exp(-sigma OPL)``, exact for any path), the pulse, the TDC bins, the gate."""
         x = np.asarray(film).reshape(w * w, self._fine_bins)
-        out = np.zeros((w * w, self.n_bins), np.float64)
+        out = np.zeros((w * w, self.n_bins), np.float32)
         rows = np.flatnonzero(x.any(axis=1))
-        if len(rows):
-            out[rows] = self._fine_to_bins(x[rows].astype(np.float64) * self._t2_fine[None, :])
-        out *= self.photons_per_exposure
-        return out.reshape(w, w, self.n_bins).astype(np.float32)
+        if len(rows):  # the same float64 arithmetic, cast once (empty pixels stay 0)
+            y = self._fine_to_bins(x[rows].astype(np.float64) * self._t2_fine[None, :])
+            y *= self.photons_per_exposure
+            out[rows] = y
+        return out.reshape(w, w, self.n_bins)
 
     def _truth_pass(self, sid: str, w: int, inputs: dict) -> list:
         """Per-ray values of the truth pass through the window sensor ``sid`` for the

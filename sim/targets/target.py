@@ -87,12 +87,13 @@ class Target:
         pose = np.asarray(pose, float)
         return [(p, pose @ T) for p, T in zip(self.parts, self.transforms(t_s))]
 
-    def points(self, t_s: float = 0.0, *, which: str = "instant") -> np.ndarray:
+    def points(self, t_s: float = 0.0, *, which: str = "instant", transforms=None) -> np.ndarray:
         """Target-frame vertices (N, 3) of ``which``: ``"body"`` (body parts), ``"deployed"``
-        (body + swept envelope of the moving parts) or ``"instant"`` (all parts at t_s)."""
+        (body + swept envelope of the moving parts) or ``"instant"`` (all parts at t_s).
+        ``transforms``: :meth:`transforms` of ``t_s`` when the caller has them."""
         if which not in ("body", "deployed", "instant"):
             raise ValueError(f"which: must be 'body', 'deployed' or 'instant', got {which!r}")
-        Ts = self.transforms(t_s)
+        Ts = self.transforms(t_s) if transforms is None else transforms
         sel = [apply(T, p.mesh.vertices) for p, T, b in zip(self.parts, Ts, self.body)
                if b or which == "instant" or (which == "deployed" and self.envelope_m is None)]
         if which == "deployed" and self.envelope_m is not None:
@@ -110,7 +111,7 @@ class Target:
         return side_extent_m(self.points(0.0, which="deployed"))
 
     def image_extent_m(self, t_s: float, pose: np.ndarray, sensor_position_m, *, which: str = "body",
-                       up=(0.0, 0.0, 1.0)) -> tuple[float, float, float]:
+                       up=(0.0, 0.0, 1.0), transforms=None) -> tuple[float, float, float]:
         """Physical (W, H) of the target as the sensor sees it, and the box angle.
 
         Vertices are projected orthographically onto the plane through the target centre
@@ -128,6 +129,8 @@ class Target:
         which : "body", "deployed" or "instant" (see :meth:`points`).
         up : (3,)
             The sensor's up vector.
+        transforms : list of (4, 4), optional
+            :meth:`transforms` of ``t_s`` when the caller has them (computed otherwise).
 
         Returns
         -------
@@ -144,7 +147,7 @@ class Target:
         r = np.cross(d, np.asarray(up, float))
         r /= np.linalg.norm(r)
         u = np.cross(r, d)
-        q = apply(pose, self.points(t_s, which=which)) - c
+        q = apply(pose, self.points(t_s, which=which, transforms=transforms)) - c
         a, b = q @ r, q @ u
         zb = pose[:3, 2]
         za, zu = zb @ r, zb @ u
