@@ -367,8 +367,9 @@ class Renderer:
     def __del__(self):
         # free the Mitsuba objects under the lock: not while another renderer's frozen call
         # traverses Dr.Jit's registry (a pointer freed meanwhile crashes the process)
-        with _MITSUBA_LOCK:
-            self.__dict__.clear()
+        if _MITSUBA_LOCK is not None:  # None: the interpreter is shutting down
+            with _MITSUBA_LOCK:
+                self.__dict__.clear()
 
     def _init_time_grid(self) -> None:
         """The fine time grid: the gate widened by the pulse support on each side, in

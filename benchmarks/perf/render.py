@@ -12,11 +12,15 @@ frames of :class:`sim.pipeline.FrameSimulator`) with the renderer of before issu
 (:class:`LegacyRenderer`: mitransient's ``integrator.render`` into its two-channel
 ``transient_hdr_film`` with the steady image and the develop pass, a float64 copy, a
 SciPy ``fftconvolve`` of the pulse, the truth pass traced every frame) side by side with
-today's (own fine-grid film, the single-bounce kernel, the pulse as a banded matrix over
-the fine bins that hold photons, the transient and truth rays in one launch, replayed by
-``dr.freeze``): the same frames, alternated, wall and CPU time (``time.process_time``,
-all threads) per frame, their ratios, and the largest difference of the expected
-histograms (float rounding only: the film holds the same samples).
+today's default (own fine-grid film, the single-bounce kernel, the pulse as a banded
+matrix over the fine bins that hold photons, the transient and truth rays in one launch,
+replayed by ``dr.freeze``) and today's traced every frame (``GMAPD_DR_FREEZE=0``): the
+same frames, alternated, wall and CPU time (``time.process_time``, all threads) per
+frame, their ratios, and the largest difference of the expected histograms (float
+rounding only: the film holds the same samples). :func:`floor_rows` then times the
+kernels alone (signal pass, truth pass, both as the renderer launches them) and counts
+their rays: the floor under the render's wall time on this machine. :func:`goals` gives
+``gmapd perf`` its ``render_steady_ms`` row (after: the default, frozen path).
 
 Run ``python -m benchmarks.perf.render [--frames N] [--targets sphere,elf4] [--scene PATH] [--cold]``;
 ``--cold`` runs in a subprocess with an empty Dr.Jit cache (a fresh ``HOME``), so the
@@ -58,7 +62,7 @@ class LegacyRenderer(Renderer):
     def _frame_inputs(self, sid, seed):
         return {**super()._frame_inputs(sid, seed), "seed_int": int(seed)}
 
-    def _window_kernels(self, w):
+    def _window_kernels(self, w, traced=False):
         sid, dr = self._sensor_ids[w], self._dr
 
         def window(scene, inputs):
@@ -95,7 +99,8 @@ def scene_rows(scene: str = DEFAULT_SCENE, *, frames: int = 20, warmup: int = 3)
     Three renderers render the frames ``warmup .. warmup + frames - 1`` of
     :class:`sim.pipeline.FrameSimulator` (pose, gate, seed) in turn, after ``warmup``
     frames each (kernel compilation, the frozen kernels' recordings): before issue 16
-    (:class:`LegacyRenderer`), today's traced every frame (no ``dr.freeze``), today's.
+    (:class:`LegacyRenderer`), today's traced every frame (``GMAPD_DR_FREEZE=0``), today's
+    default (frozen).
 
     Returns
     -------
@@ -111,8 +116,9 @@ def scene_rows(scene: str = DEFAULT_SCENE, *, frames: int = 20, warmup: int = 3)
     scn = load_scenario(scene)
     sims = {"old": FrameSimulator(scn), "traced": FrameSimulator(scn), "new": FrameSimulator(scn)}
     sims["old"].renderer = LegacyRenderer(scn, sims["old"].target)
-    sims["traced"].renderer._freeze = False
-    sims["new"].renderer._freeze = True  # the opt-in frozen path (GMAPD_DR_FREEZE=1), measured beside the default
+    sims["traced"].renderer._freeze = False  # what GMAPD_DR_FREEZE=0 gives
+    if not sims["new"].renderer._freeze:
+        raise RuntimeError("the default renderer does not freeze its kernels (GMAPD_DR_FREEZE=0 set?)")
     for i in range(warmup):
         for fs in sims.values():
             fs.render(i)
@@ -141,6 +147,109 @@ def scene_rows(scene: str = DEFAULT_SCENE, *, frames: int = 20, warmup: int = 3)
              "recordings": {w: f.n_recordings for w, f in sims["new"].renderer._kernels.items()}}]
 
 
+def _timed(fn, n: int) -> tuple[float, float]:
+    """Median wall and mean process CPU time [ms] of ``n`` calls ``fn(i)``."""
+    wall, c0 = [], time.process_time()
+    for i in range(n):
+        w0 = time.perf_counter()
+        fn(i)
+        wall.append(time.perf_counter() - w0)
+    return 1e3 * statistics.median(wall), 1e3 * (time.process_time() - c0) / n
+
+
+def floor_rows(scene: str = DEFAULT_SCENE, *, frames: int = 20, warmup: int = 3) -> list[dict]:
+    """The kernels' share of a steady frame of ``scene``, and their rays.
+
+    After ``warmup`` frames of :class:`sim.pipeline.FrameSimulator`, on the last frame's
+    window: the signal pass alone (:meth:`sim.render.Renderer._transient`), the truth pass
+    alone (its per-pixel sums) -- each a ``dr.freeze`` function of its own -- and both as
+    the renderer launches them (:meth:`sim.render.Renderer._run_window_kernels`), each
+    run ``frames`` times with new seeds and waited for (``dr.sync_thread``); then whole
+    frames (``FrameSimulator.render``) for the time outside the kernels.
+
+    Returns
+    -------
+    list of dict
+        One row, ``mode`` "floor": ``window_px``, ``spp``, ``truth_grid``; rays per frame
+        ``signal_rays`` (camera samples, w^2 spp), ``shadow_rays`` (one laser shadow ray
+        per camera sample, masked where the camera ray missed), ``signal_hits`` (camera
+        samples that hit the target), ``truth_rays`` (w^2 g^2) and ``sun_rays`` (truth
+        shadow rays towards the sun: as many as truth rays under a clear sky, else 0);
+        ``{signal,truth,kernels,frame}_{wall,cpu}_ms`` (median wall, mean process CPU per
+        call [ms]); ``outside_cpu_ms`` (frame - kernels), ``cpu_ms_per_mray`` (kernels'
+        CPU per million rays of all kinds) and ``goal_kernel_speedup`` (how much faster
+        the kernels' wall time must get for a 12 ms frame, with the time outside them as
+        it is).
+    """
+    import drjit as dr
+
+    fs = FrameSimulator(load_scenario(scene))
+    r = fs.renderer
+    for i in range(warmup):
+        res = fs.render(i).result
+    w = res.window_px[2]
+    sid = r._sensor_ids[w]
+    g = r.grid_for_window(w)
+    n_s = g * g
+    signal = dr.freeze(lambda scene, inputs: r._transient(sid, w, inputs))
+    truth = dr.freeze(lambda scene, inputs: [dr.block_sum(v, n_s) for v in r._truth_pass(sid, w, inputs)])
+
+    def run(fn):
+        def call(i):
+            out = fn(r.scene, r._frame_inputs(sid, 1000 + i))
+            dr.eval(out)
+            dr.sync_thread()
+        return call
+
+    times = {}
+    for name, fn in (("signal", signal), ("truth", truth), ("kernels", lambda scene, inputs: r._run_window_kernels(w, inputs))):
+        run(fn)(0), run(fn)(1)  # recorded, replayed once
+        times[name] = _timed(run(fn), frames)
+    times["frame"] = _timed(lambda i: fs.render(warmup + i), frames)
+    spp = r.spp_for_window(w)
+    signal_rays = w * w * spp
+    hits = int(round(float(res.truth.coverage.sum()) * spp))
+    truth_rays = w * w * n_s
+    sun_rays = truth_rays if r.sky.sun_irradiance > 0 else 0
+    rays = 2 * signal_rays + truth_rays + sun_rays
+    row = {"target": r.scenario.target.model, "mode": "floor", "scene": scene, "frames": frames, "window_px": w,
+           "spp": spp, "truth_grid": g, "signal_rays": signal_rays, "shadow_rays": signal_rays, "signal_hits": hits,
+           "truth_rays": truth_rays, "sun_rays": sun_rays}
+    for name, (wall, cpu) in times.items():
+        row[f"{name}_wall_ms"], row[f"{name}_cpu_ms"] = wall, cpu
+    row["outside_cpu_ms"] = row["frame_cpu_ms"] - row["kernels_cpu_ms"]
+    row["outside_wall_ms"] = row["frame_wall_ms"] - row["kernels_wall_ms"]
+    row["cpu_ms_per_mray"] = row["kernels_cpu_ms"] / (rays / 1e6)
+    room = 12.0 - row["outside_wall_ms"]
+    row["goal_kernel_speedup"] = row["kernels_wall_ms"] / room if room > 0 else float("inf")
+    return [row]
+
+
+def goals(rows: list[dict]) -> dict[str, dict]:
+    """``gmapd perf``'s ``render_steady_ms`` row from :func:`scene_rows` (after: the default,
+    frozen path; before: the path of before issue 16, in the same run) and :func:`floor_rows`."""
+    out = {}
+    floor = next((r for r in rows if r.get("mode") == "floor"), None)
+    for r in rows:
+        if r.get("mode") != "scene":
+            continue
+        detail = (f"{r['scene']}, {r['frames']} frames: before = the old path (mitransient film + fftconvolve) "
+                  f"in the same run, {r['old_cpu_ms']:.1f} ms CPU; traced every frame (GMAPD_DR_FREEZE=0) "
+                  f"{r['traced_wall_ms']:.1f} ms wall, {r['traced_cpu_ms']:.1f} ms CPU")
+        if floor:
+            detail += (f"; floor: kernels {floor['kernels_wall_ms']:.1f} ms wall / {floor['kernels_cpu_ms']:.1f} ms CPU "
+                       f"for {(2 * floor['signal_rays'] + floor['truth_rays'] + floor['sun_rays']) / 1e6:.2f} Mrays "
+                       f"({floor['cpu_ms_per_mray']:.0f} ms CPU per Mray), outside them "
+                       f"{floor['outside_cpu_ms']:.1f} ms CPU")
+        out["render_steady_ms"] = {"after": r["new_wall_ms"], "cpu": r["new_cpu_ms"], "before": r["old_wall_ms"],
+                                   "detail": detail}
+    if not out:  # no scene rows (run without a scene): the suite reads the per-target rows
+        from .suite import fallback_goals
+
+        out = fallback_goals("render", rows)
+    return out
+
+
 def _scenario(target: str, spp: int | None):
     """A static scene of built-in ``target`` at 51 m (elf4 side-on; sphere and plate
     0.3 m), with ``render.spp`` = ``spp`` when given."""
@@ -166,7 +275,8 @@ def run(*, frames: int = 10, targets=DEFAULT_TARGETS, spp: int | None = None,
         ``target``, ``mode`` ("full" / "crop"), ``window_px`` (side of the rendered
         window), ``spp`` (signal samples per pixel used), ``build_s``, ``first_frame_s``,
         ``steady_frame_s`` (median over ``frames`` moved frames), ``steady_min_s``,
-        ``frames``; then the rows of :func:`scene_rows` (``mode`` "scene").
+        ``frames``; then the rows of :func:`scene_rows` (``mode`` "scene") and
+        :func:`floor_rows` (``mode`` "floor").
     """
     rows = []
     for name in targets:
@@ -196,6 +306,7 @@ def run(*, frames: int = 10, targets=DEFAULT_TARGETS, spp: int | None = None,
                          "frames": frames})
     if scene:
         rows += scene_rows(scene, frames=2 * frames)
+        rows += floor_rows(scene, frames=2 * frames)
     return rows
 
 
@@ -203,7 +314,7 @@ def format_table(rows: list[dict]) -> str:
     head = f"{'target':<8} {'mode':<5} {'window':>6} {'spp':>5} {'build s':>8} {'first s':>8} {'steady s':>9} {'min s':>7}"
     lines = [head, "-" * len(head)]
     for r in rows:
-        if r["mode"] == "scene":
+        if r["mode"] in ("scene", "floor"):
             continue
         lines.append(f"{r['target']:<8} {r['mode']:<5} {r['window_px']:>6} {r['spp']:>5} {r['build_s']:>8.3f} "
                      f"{r['first_frame_s']:>8.3f} {r['steady_frame_s']:>9.4f} {r['steady_min_s']:>7.4f}")
@@ -217,6 +328,16 @@ def format_table(rows: list[dict]) -> str:
                          f"(freeze gives {r['freeze_gain_cpu']:.2f} x CPU); "
                          f"expected histograms within {r['max_rel_diff']:.1e} of the largest bin; "
                          f"frozen kernel recordings {r['recordings']}")
+        if r["mode"] == "floor":
+            lines.append(
+                f"\nfloor ({r['window_px']} px window): signal {r['signal_rays']} camera + {r['shadow_rays']} shadow "
+                f"rays ({r['signal_hits']} hit), truth {r['truth_rays']} rays + {r['sun_rays']} sun rays; "
+                f"signal pass {r['signal_wall_ms']:.1f} ms wall / {r['signal_cpu_ms']:.1f} ms CPU, truth pass "
+                f"{r['truth_wall_ms']:.1f} / {r['truth_cpu_ms']:.1f}, both as launched {r['kernels_wall_ms']:.1f} / "
+                f"{r['kernels_cpu_ms']:.1f} ({r['cpu_ms_per_mray']:.1f} ms CPU per Mray); whole frame "
+                f"{r['frame_wall_ms']:.1f} / {r['frame_cpu_ms']:.1f}, outside the kernels "
+                f"{r['outside_wall_ms']:.1f} ms wall / {r['outside_cpu_ms']:.1f} ms CPU; a 12 ms frame needs the "
+                f"kernels {r['goal_kernel_speedup']:.1f} x faster")
     return "\n".join(lines)
 
 
