@@ -583,6 +583,9 @@ class Renderer:
         for k, pose in enumerate(self._object_poses):
             self._place_object(k, pose, 0.0)
         self.params.update()
+        # keep only what the frames write: each update() schedules every parameter it holds
+        self.params.keep([r".*\.vertex_positions$", r"laser\.to_world$",
+                          r"sensor_\d+\.(to_world|principal_point_offset_[xy])$"])
 
     def _place_object(self, k: int, pose, t_s: float) -> np.ndarray:
         """Write object ``k``'s vertices at ``pose`` and ``t_s`` when its part transforms
