@@ -947,9 +947,9 @@ class Renderer:
         fn = self._window_kernels(w, traced=self._calls < self._refused_until.get(w, 0))
         if fn is not self._kernels.get(w):
             return fn(self.scene, inputs)
-        collecting = gc.isenabled()
         try:
             with _MITSUBA_LOCK:
+                collecting = gc.isenabled()  # under the lock: another call may have paused it
                 gc.disable()
                 try:
                     return fn(self.scene, inputs)

@@ -68,6 +68,7 @@ def test_replays_through_window_sizes_gates_and_seeds_equal_tracing(traced):
         assert_same(a, b)
     assert set(r._kernels) == {24, 32} and all(f.n_recordings == 1 for f in r._kernels.values())
     assert r.freeze_fallbacks == 0
+    assert gc.isenabled()  # paused during each frozen call only
 
 
 def test_other_renderers_made_and_freed_between_replays(traced):
