@@ -157,64 +157,89 @@ def _timed(fn, n: int) -> tuple[float, float]:
     return 1e3 * statistics.median(wall), 1e3 * (time.process_time() - c0) / n
 
 
-def floor_rows(scene: str = DEFAULT_SCENE, *, frames: int = 20, warmup: int = 3) -> list[dict]:
+def floor_rows(scene: str = DEFAULT_SCENE, *, frames: int = 20) -> list[dict]:
     """The kernels' share of a steady frame of ``scene``, and their rays.
 
-    After ``warmup`` frames of :class:`sim.pipeline.FrameSimulator`, on the last frame's
-    window: the signal pass alone (:meth:`sim.render.Renderer._transient`), the truth pass
-    alone (its per-pixel sums) -- each a ``dr.freeze`` function of its own -- and both as
-    the renderer launches them (:meth:`sim.render.Renderer._run_window_kernels`), each
-    run ``frames`` times with new seeds and waited for (``dr.sync_thread``); then whole
-    frames (``FrameSimulator.render``) for the time outside the kernels.
+    The frames ``0 .. frames - 1`` of :class:`sim.pipeline.FrameSimulator` are rendered
+    once (every window size they use is recorded) and then again, timed: per frame the
+    whole frame and, inside it, the window kernels as the renderer launches them
+    (:meth:`sim.render.Renderer._run_window_kernels`, waited for with
+    ``dr.sync_thread``). On the window size most of them use, the signal pass alone
+    (:meth:`sim.render.Renderer._transient`) and the truth pass alone (its per-pixel
+    sums), each a ``dr.freeze`` function of its own, are timed ``frames`` times with new
+    seeds: the truth pass's share is what sharing the camera rays between the two
+    passes could save at most.
 
     Returns
     -------
     list of dict
-        One row, ``mode`` "floor": ``window_px``, ``spp``, ``truth_grid``; rays per frame
-        ``signal_rays`` (camera samples, w^2 spp), ``shadow_rays`` (one laser shadow ray
-        per camera sample, masked where the camera ray missed), ``signal_hits`` (camera
-        samples that hit the target), ``truth_rays`` (w^2 g^2) and ``sun_rays`` (truth
-        shadow rays towards the sun: as many as truth rays under a clear sky, else 0);
-        ``{signal,truth,kernels,frame}_{wall,cpu}_ms`` (median wall, mean process CPU per
-        call [ms]); ``outside_cpu_ms`` (frame - kernels), ``cpu_ms_per_mray`` (kernels'
-        CPU per million rays of all kinds) and ``goal_kernel_speedup`` (how much faster
-        the kernels' wall time must get for a 12 ms frame, with the time outside them as
-        it is).
+        One row, ``mode`` "floor": ``window_px`` (the most used), ``spp``, ``truth_grid``;
+        mean rays per frame ``signal_rays`` (camera samples, w^2 spp), ``shadow_rays``
+        (one laser shadow ray per camera sample, masked where the camera ray missed),
+        ``truth_rays`` (w^2 g^2) and ``sun_rays`` (truth shadow rays towards the sun: as
+        many as truth rays under a clear sky, else 0); ``{frame,kernels}_{wall,cpu}_ms``
+        (median wall, mean process CPU per frame [ms]), ``{signal,truth}_{wall,cpu}_ms``
+        (the passes alone, per call); ``outside_{wall,cpu}_ms`` (frame - kernels),
+        ``cpu_ms_per_mray`` (the kernels' CPU per million rays of all kinds) and
+        ``goal_kernel_speedup`` (how much faster the kernels' wall time must get for a
+        12 ms frame with the time outside them as it is; inf: that alone exceeds 12 ms).
     """
+    import collections
+
     import drjit as dr
 
     fs = FrameSimulator(load_scenario(scene))
     r = fs.renderer
-    for i in range(warmup):
-        res = fs.render(i).result
-    w = res.window_px[2]
-    sid = r._sensor_ids[w]
-    g = r.grid_for_window(w)
+    for i in range(frames):
+        fs.render(i)
+    launch = r._run_window_kernels
+    k_wall, k_cpu, used = [], [0.0], []
+
+    def timed_kernels(w, inputs):
+        w0, c0 = time.perf_counter(), time.process_time()
+        out = launch(w, inputs)
+        dr.eval(out)
+        dr.sync_thread()
+        k_wall.append(time.perf_counter() - w0)
+        k_cpu[0] += time.process_time() - c0
+        used.append(w)
+        return out
+
+    r._run_window_kernels = timed_kernels
+    try:
+        frame = _timed(fs.render, frames)
+    finally:
+        del r._run_window_kernels
+    w = collections.Counter(used).most_common(1)[0][0]
+    sid, g = r._sensor_ids[w], r.grid_for_window(w)
     n_s = g * g
-    signal = dr.freeze(lambda scene, inputs: r._transient(sid, w, inputs))
-    truth = dr.freeze(lambda scene, inputs: [dr.block_sum(v, n_s) for v in r._truth_pass(sid, w, inputs)])
 
     def run(fn):
         def call(i):
-            out = fn(r.scene, r._frame_inputs(sid, 1000 + i))
-            dr.eval(out)
+            dr.eval(fn(r.scene, r._frame_inputs(sid, 1000 + i)))
             dr.sync_thread()
         return call
 
-    times = {}
-    for name, fn in (("signal", signal), ("truth", truth), ("kernels", lambda scene, inputs: r._run_window_kernels(w, inputs))):
+    times = {"frame": frame, "kernels": (1e3 * statistics.median(k_wall), 1e3 * k_cpu[0] / frames)}
+    def truth(scene, inputs):
+        per_ray = r._truth_pass(sid, w, inputs)
+        dr.eval(*per_ray)  # the rays once (as the renderer does), then the sums
+        return [dr.block_sum(v, n_s) for v in per_ray]
+
+    recordings = {}
+    for name, fn in (("signal", dr.freeze(lambda scene, inputs: r._transient(sid, w, inputs))),
+                     ("truth", dr.freeze(truth))):
         run(fn)(0), run(fn)(1)  # recorded, replayed once
         times[name] = _timed(run(fn), frames)
-    times["frame"] = _timed(lambda i: fs.render(warmup + i), frames)
-    spp = r.spp_for_window(w)
-    signal_rays = w * w * spp
-    hits = int(round(float(res.truth.coverage.sum()) * spp))
-    truth_rays = w * w * n_s
+        recordings[name] = fn.n_recordings
+    signal_rays = statistics.mean(v * v * r.spp_for_window(v) for v in used)
+    truth_rays = statistics.mean(v * v * r.grid_for_window(v) ** 2 for v in used)
     sun_rays = truth_rays if r.sky.sun_irradiance > 0 else 0
     rays = 2 * signal_rays + truth_rays + sun_rays
     row = {"target": r.scenario.target.model, "mode": "floor", "scene": scene, "frames": frames, "window_px": w,
-           "spp": spp, "truth_grid": g, "signal_rays": signal_rays, "shadow_rays": signal_rays, "signal_hits": hits,
-           "truth_rays": truth_rays, "sun_rays": sun_rays}
+           "windows": dict(collections.Counter(used)), "spp": r.spp_for_window(w), "truth_grid": g,
+           "signal_rays": signal_rays, "shadow_rays": signal_rays, "truth_rays": truth_rays, "sun_rays": sun_rays,
+           "recordings": recordings}
     for name, (wall, cpu) in times.items():
         row[f"{name}_wall_ms"], row[f"{name}_cpu_ms"] = wall, cpu
     row["outside_cpu_ms"] = row["frame_cpu_ms"] - row["kernels_cpu_ms"]
@@ -330,11 +355,12 @@ def format_table(rows: list[dict]) -> str:
                          f"frozen kernel recordings {r['recordings']}")
         if r["mode"] == "floor":
             lines.append(
-                f"\nfloor ({r['window_px']} px window): signal {r['signal_rays']} camera + {r['shadow_rays']} shadow "
-                f"rays ({r['signal_hits']} hit), truth {r['truth_rays']} rays + {r['sun_rays']} sun rays; "
+                f"\nfloor, {r['frames']} frames (windows {r['windows']}), rays per frame: signal {r['signal_rays']:.0f} "
+                f"camera + {r['shadow_rays']:.0f} shadow, truth {r['truth_rays']:.0f} + {r['sun_rays']:.0f} sun; "
+                f"alone on the {r['window_px']} px window: "
                 f"signal pass {r['signal_wall_ms']:.1f} ms wall / {r['signal_cpu_ms']:.1f} ms CPU, truth pass "
-                f"{r['truth_wall_ms']:.1f} / {r['truth_cpu_ms']:.1f}, both as launched {r['kernels_wall_ms']:.1f} / "
-                f"{r['kernels_cpu_ms']:.1f} ({r['cpu_ms_per_mray']:.1f} ms CPU per Mray); whole frame "
+                f"{r['truth_wall_ms']:.1f} / {r['truth_cpu_ms']:.1f}; in the frames, the kernels {r['kernels_wall_ms']:.1f} / "
+                f"{r['kernels_cpu_ms']:.1f} ({r['cpu_ms_per_mray']:.1f} ms CPU per Mray), the whole frame "
                 f"{r['frame_wall_ms']:.1f} / {r['frame_cpu_ms']:.1f}, outside the kernels "
                 f"{r['outside_wall_ms']:.1f} ms wall / {r['outside_cpu_ms']:.1f} ms CPU; a 12 ms frame needs the "
                 f"kernels {r['goal_kernel_speedup']:.1f} x faster")
