@@ -82,8 +82,10 @@ Film and kernels
     with the scene and the frame's seeds, gate, camera and sun as inputs, the same bytes as
     tracing every frame. A frame that writes vertices (an acceleration-structure rebuild,
     which a recording does not follow) is traced instead, and so is a frame whose frozen
-    call Dr.Jit refuses (Mitsuba objects made or freed by another thread meanwhile:
-    :meth:`Renderer._run_window_kernels`).
+    call Dr.Jit refuses (its registry of Mitsuba objects does not fit the recording, e.g. a
+    BSDF alive outside any scene: :meth:`Renderer._run_window_kernels`). Render on one
+    thread per process: Mitsuba objects made or freed on another thread during a frozen
+    call can crash it.
 
 Crop
     Only a square window around the projected target (bounding box of the projected
@@ -931,9 +933,11 @@ class Renderer:
         objects (other renderers' too) before and after the replay, and Dr.Jit refuses a
         call when that registry does not fit (measured, tests/sim/test_render_freeze.py:
         a BSDF alive outside any scene fails every recording's validation, "The frozen
-        function included a virtual function call ..."; objects made or freed meanwhile
-        give "The number of registry entries ... did not match"). Mitsuba objects made or
-        freed by *another thread* during a frozen call can crash the process (measured):
+        function included a virtual function call ..."; once, in the full test suite,
+        "The number of registry entries ... did not match the number of registry entries
+        recorded"). Mitsuba objects made or freed by *another thread* during a frozen call
+        can crash the process (measured: a thread making BSDFs while frames render, a
+        segmentation fault):
         so the call runs under a process lock that this module's renderer construction
         and freeing also take, with the cyclic garbage collector paused (it could free
         another renderer mid-call). Mitsuba or Dr.Jit work on other threads outside this
