@@ -127,6 +127,35 @@ def test_refused_frozen_calls_are_traced_with_the_same_bytes(traced, monkeypatch
         assert_same(a, b)
 
 
+def test_dr_jit_work_on_another_thread_leaves_the_frames_alone(traced):
+    """Dr.Jit array work (no Mitsuba objects) on another thread while frames record and
+    replay their kernels (the pipelined finish stage's case): no refusal, the same bytes."""
+    import threading
+
+    import drjit as dr
+
+    r = Renderer(scenario())
+    stop, done = threading.Event(), [0]
+
+    def work():
+        rng = np.random.default_rng(0)
+        while not stop.is_set():
+            x = r.mi.Float(rng.random(4096).astype(np.float32))
+            dr.eval(dr.sum(dr.exp(-x) * x + 1.0))
+            done[0] += 1
+
+    t = threading.Thread(target=work, daemon=True)
+    t.start()
+    try:
+        out = frames(r, range(20))  # records the 32 and 24 px kernels, replays them
+    finally:
+        stop.set()
+        t.join()
+    assert done[0] > 100 and r.freeze_fallbacks == 0
+    for a, b in zip(out, traced):
+        assert_same(a, b)
+
+
 def test_vertex_writes_are_traced_and_equal(traced):
     """Blades moving relative to the body write vertices every frame: traced, same bytes."""
     from sim.targets import from_config
