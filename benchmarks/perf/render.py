@@ -178,8 +178,10 @@ def floor_rows(scene: str = DEFAULT_SCENE, *, frames: int = 20) -> list[dict]:
         (one laser shadow ray per camera sample, masked where the camera ray missed),
         ``truth_rays`` (w^2 g^2) and ``sun_rays`` (truth shadow rays towards the sun: as
         many as truth rays under a clear sky, else 0); ``{frame,kernels}_{wall,cpu}_ms``
-        (median wall, mean process CPU per frame [ms]), ``{signal,truth}_{wall,cpu}_ms``
-        (the passes alone, per call); ``outside_{wall,cpu}_ms`` (frame - kernels),
+        (median wall, mean process CPU per frame [ms]), ``{signal,truth,both}_{wall,cpu}_ms``
+        (the passes alone and both as launched, per call, on ``window_px``);
+        ``shared_rays_saving_cpu_ms`` (both - signal: at most what a truth pass on the
+        signal's camera rays would save); ``outside_{wall,cpu}_ms`` (frame - kernels),
         ``cpu_ms_per_mray`` (the kernels' CPU per million rays of all kinds) and
         ``goal_kernel_speedup`` (how much faster the kernels' wall time must get for a
         12 ms frame with the time outside them as it is; inf: that alone exceeds 12 ms).
@@ -227,11 +229,15 @@ def floor_rows(scene: str = DEFAULT_SCENE, *, frames: int = 20) -> list[dict]:
         return [dr.block_sum(v, n_s) for v in per_ray]
 
     recordings = {}
-    for name, fn in (("signal", dr.freeze(lambda scene, inputs: r._transient(sid, w, inputs))),
+    for name, fn in (("both", None), ("signal", dr.freeze(lambda scene, inputs: r._transient(sid, w, inputs))),
                      ("truth", dr.freeze(truth))):
-        run(fn)(0), run(fn)(1)  # recorded, replayed once
-        times[name] = _timed(run(fn), frames)
-        recordings[name] = fn.n_recordings
+        if fn is None:  # the renderer's own launch of both, on the same window
+            call = lambda i: (dr.eval(r._run_window_kernels(w, r._frame_inputs(sid, 1000 + i))), dr.sync_thread())
+        else:
+            call = run(fn)
+            call(0), call(1)  # recorded, replayed once
+            recordings[name] = fn.n_recordings
+        times[name] = _timed(call, frames)
     signal_rays = statistics.mean(v * v * r.spp_for_window(v) for v in used)
     truth_rays = statistics.mean(v * v * r.grid_for_window(v) ** 2 for v in used)
     sun_rays = truth_rays if r.sky.sun_irradiance > 0 else 0
@@ -242,6 +248,7 @@ def floor_rows(scene: str = DEFAULT_SCENE, *, frames: int = 20) -> list[dict]:
            "recordings": recordings}
     for name, (wall, cpu) in times.items():
         row[f"{name}_wall_ms"], row[f"{name}_cpu_ms"] = wall, cpu
+    row["shared_rays_saving_cpu_ms"] = row["both_cpu_ms"] - row["signal_cpu_ms"]
     row["outside_cpu_ms"] = row["frame_cpu_ms"] - row["kernels_cpu_ms"]
     row["outside_wall_ms"] = row["frame_wall_ms"] - row["kernels_wall_ms"]
     row["cpu_ms_per_mray"] = row["kernels_cpu_ms"] / (rays / 1e6)
@@ -359,7 +366,8 @@ def format_table(rows: list[dict]) -> str:
                 f"camera + {r['shadow_rays']:.0f} shadow, truth {r['truth_rays']:.0f} + {r['sun_rays']:.0f} sun; "
                 f"alone on the {r['window_px']} px window: "
                 f"signal pass {r['signal_wall_ms']:.1f} ms wall / {r['signal_cpu_ms']:.1f} ms CPU, truth pass "
-                f"{r['truth_wall_ms']:.1f} / {r['truth_cpu_ms']:.1f}; in the frames, the kernels {r['kernels_wall_ms']:.1f} / "
+                f"{r['truth_wall_ms']:.1f} / {r['truth_cpu_ms']:.1f}, both {r['both_wall_ms']:.1f} / {r['both_cpu_ms']:.1f} "
+                f"(sharing the camera rays would save at most {r['shared_rays_saving_cpu_ms']:.1f} ms CPU); in the frames, the kernels {r['kernels_wall_ms']:.1f} / "
                 f"{r['kernels_cpu_ms']:.1f} ({r['cpu_ms_per_mray']:.1f} ms CPU per Mray), the whole frame "
                 f"{r['frame_wall_ms']:.1f} / {r['frame_cpu_ms']:.1f}, outside the kernels "
                 f"{r['outside_wall_ms']:.1f} ms wall / {r['outside_cpu_ms']:.1f} ms CPU; a 12 ms frame needs the "
