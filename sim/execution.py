@@ -12,15 +12,17 @@ arrays), so the driver only writes bytes (measured: 2 ms of driver CPU per frame
 15-22 ms for zarr's ``array[i] = value`` of the arrays).
 
 In-process, the render of the next frame overlaps the finish (detector, reconstruction,
-encoding) of this one, in a thread (:func:`pipelined`).
+encoding) of this one, in a finishing process (:func:`pipelined`).
 """
 from __future__ import annotations
 
+import collections
 import contextlib
 import json
 import os
 from collections.abc import Iterable, Iterator
 
+from .finish_process import FinishProcess
 from .pipeline import FrameSimulator
 from .scenario import scenario_from_dict
 
@@ -53,14 +55,6 @@ def simulate_chunk(scenario_json: str, seed: int, indices: list[int], threads: i
     return [(i, encoder.encode(i, *sim.frame(i)), None) for i in indices]
 
 
-class _Failed:
-    def __init__(self, exc: BaseException):
-        self.exc = exc
-
-
-_DONE = object()
-
-
 def usable_cores() -> int:
     """CPU cores this process may run on."""
     try:
@@ -69,66 +63,71 @@ def usable_cores() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-def pipelined(sim, indices: Iterable[int], *, threads: int | None = None) -> Iterator[tuple[int, dict, dict | None]]:
-    """Yield (index, arrays, events) of each frame, in order, rendering frame i + 1 (Mitsuba,
-    in a background thread) while frame i is finished (detector, reconstruction: NumPy)
-    and handed to the caller (who writes it). At most two rendered frames wait, so memory
-    stays flat; the bytes are those of ``sim.frame(i)``, frame by frame (Dr.Jit's results
-    do not depend on its thread count).
+def pipelined(sim, indices: Iterable[int], *, threads: int | None = None, finishers: int | None = None,
+              encoder=None) -> Iterator[tuple[int, object, dict | None]]:
+    """Yield (index, arrays, events) of each frame, in order, rendering the next frames
+    (Mitsuba, in this process) while finishing processes
+    (:class:`sim.finish_process.FinishProcess`: detector, reconstruction and, given
+    ``encoder``, the store's encoding; NumPy, each with a GIL of its own) finish the
+    previous ones, frame k in process ``k mod finishers``. At most ``finishers + 1`` frames
+    are in flight, so memory stays flat; the bytes are those of ``sim.frame(i)``, frame by
+    frame (Dr.Jit's results do not depend on its thread count, and the finish depends on
+    (scenario, seed, i) alone).
 
-    ``threads``: Dr.Jit worker threads while the frames run, default one fewer than the
-    usable cores (at least 1), so that the NumPy stages have a core of their own rather
-    than preempting the render's parallel kernels (measured on 2 cores: the render then
-    costs 46 instead of 70 ms of CPU per frame); restored afterwards.
+    ``encoder`` (:meth:`sim.store.SequenceWriter.encoder`): yield (index, EncodedFrame,
+    None), encoded in the finishing process, for ``SequenceWriter.write_frame``.
+
+    No process, each frame ``sim.frame(i)`` here, one stage after the other, for one
+    frame or one usable core (a second process would only add its start-up, ~1-3 s, and
+    the transfers), and for frames whose photons cannot be cut to the rendered window and
+    are large (:func:`ships_whole_states`: blade states with receiver blur or haze, 16 x
+    6.5 MB a frame; measured 14 s against 10 s a frame and 1.6 GB against 0.7 GB peak
+    when shipped). A thread would give nothing there: the render holds the GIL.
+
+    ``finishers``: finishing processes, default the usable cores (at most one per frame
+    after the first): where the finish costs more than the render (1000 pulses at long
+    range: ~130 against ~30 ms of CPU) two of them share the cores the render leaves idle;
+    where it costs less, the second waits. ``threads``: Dr.Jit worker threads while the
+    frames run, default one fewer than the usable cores (at least 1), so that a finishing
+    process has a core of its own rather than preempting the render's parallel kernels;
+    restored afterwards.
     """
-    import queue
-    import threading
-
     indices = [int(i) for i in indices]
-    if len(indices) <= 1:
+    if len(indices) <= 1 or usable_cores() < 2 or ships_whole_states(sim):
         for i in indices:
-            yield (i, *sim.frame(i))
+            data, events = sim.frame(i)
+            yield (i, encoder.encode(i, data, events), None) if encoder is not None else (i, data, events)
         return
     import drjit as dr
 
+    n_fin = max(1, min(usable_cores() if finishers is None else int(finishers), len(indices) - 1))
     before = dr.thread_count()
     dr.set_thread_count(max(1, usable_cores() - 1) if threads is None else max(1, int(threads)))
-    q: queue.Queue = queue.Queue(maxsize=1)
-    stop = threading.Event()
-
-    def put(item) -> bool:
-        while not stop.is_set():
-            try:
-                q.put(item, timeout=0.05)
-                return True
-            except queue.Full:
-                continue
-        return False
-
-    def produce() -> None:
-        try:
-            for i in indices:
-                if stop.is_set() or not put(sim.render(i)):
-                    return
-        except BaseException as exc:  # handed to the consumer, raised there
-            put(_Failed(exc))
-            return
-        put(_DONE)
-
-    worker = threading.Thread(target=produce, name="gmapd-render", daemon=True)
-    worker.start()
     try:
-        while True:
-            item = q.get()
-            if item is _DONE:
-                return
-            if isinstance(item, _Failed):
-                raise item.exc
-            yield (item.index, *sim.finish(item.index, item))
+        with contextlib.ExitStack() as stack:
+            # the children start (imports, detector) while this process renders the first frames
+            children = [stack.enter_context(FinishProcess(sim.scn, sim.seed, encoder,
+                                                          signal_in_window=not sim.renderer.blur_on))
+                        for _ in range(n_fin)]
+            waiting = collections.deque()  # the child of each frame in flight, oldest first
+            for k, i in enumerate(indices):
+                child = children[k % n_fin]
+                child.submit(sim.render(i))
+                waiting.append(child)
+                if len(waiting) > n_fin:
+                    yield waiting.popleft().receive()
+            while waiting:
+                yield waiting.popleft().receive()
     finally:
-        stop.set()
-        worker.join()
         dr.set_thread_count(before)
+
+
+def ships_whole_states(sim) -> bool:
+    """Whether the frames of ``sim`` (a :class:`sim.pipeline.FrameSimulator`) hold per-blade-state
+    photons (``propeller_model = "mixture"``) that are non-zero outside the rendered window
+    (receiver blur, or haze backscatter in every state's flux), so that a finishing process
+    would receive every state's whole (H, W, K) cube."""
+    return sim.blade_period_s is not None and (sim.renderer.blur_on or sim.scn.atmosphere.backscatter)
 
 
 def chunks(indices: Iterable[int], size: int) -> list[list[int]]:
@@ -193,16 +192,11 @@ def run(scenario_json: str, seed: int, indices: list[int], *, client=None,
 
     ``encoder`` (:meth:`sim.store.SequenceWriter.encoder`): yield (index, EncodedFrame,
     None) instead, compressed and hashed where the frame was finished (a Dask worker, or
-    in-process this thread), for ``SequenceWriter.write_frame``."""
+    in-process the finishing process), for ``SequenceWriter.write_frame``."""
     if not indices:
         return
     if client is None:
-        sim = _cached_simulator(scenario_json, seed)
-        if encoder is not None:
-            for i, data, events in pipelined(sim, indices):
-                yield i, encoder.encode(i, data, events), None
-        else:
-            yield from pipelined(sim, indices)
+        yield from pipelined(_cached_simulator(scenario_json, seed), indices, encoder=encoder)
         return
     from distributed import as_completed
 

@@ -3,10 +3,12 @@
 Rows (no asserts; ratios measured side by side in one process):
 
 * ``pipeline``: frames per second of the whole chain (pose, render, detector,
-  reconstruction, store write) on ``elf4_hover_100m``, as ``sim.simulate`` runs it
-  in-process (the next frame renders while this one is finished), against Mitsuba's
-  render alone on the same frames and renderer (the floor); also the strictly serial
-  chain and the per-stage split. Goals: within 1.3 x of the render, 25 frames/s.
+  reconstruction, store write) as ``sim.simulate`` runs it in-process (the next frames
+  render here while finishing processes finish the previous ones), against Mitsuba's
+  render alone on the same frames and renderer (the floor), beside the previous thread
+  pipeline, the strictly serial chain and the per-stage split; ``goals()`` gives the
+  issue's rows. Goals: within 1.3 x of the render; 30 frames/s on ``elf4_hover_100m``,
+  20 at long range (``--scene elf4_long_range_oracle_gate``, 1000 pulses).
 * ``scale``: wall time of the same frames with 1 and with 2 local Dask workers, the
   steady-state rate once every worker runs, and the peak memory per worker.
 * ``memory``: peak RSS of a child process simulating N frames of the recede sequence,
@@ -14,26 +16,32 @@ Rows (no asserts; ratios measured side by side in one process):
   ``memory_rows((1000, 4000), overrides={"render.spp": 4})``, 2 busy cores): 323 MiB at
   1000 frames, 319 MiB at 4000 (ratio 0.99; goal <= 1.1), 520 s and 1019 s.
 
-``python -m benchmarks.perf.pipeline [--frames N] [--repeats R] [--scale] [--memory N1,N2]``.
+``python -m benchmarks.perf.pipeline [--frames N] [--repeats R] [--scene S] [--scale] [--memory N1,N2]``;
+``--profile``: pyinstrument profiles of steady-state frames before and after (:func:`profile_frames`).
 
-Profile (pyinstrument, elf4_hover_100m, 64 x 64 x 400, idle machine, ms per frame):
-render 37 wall / 72 CPU at 2 Dr.Jit threads, 45 at 1 (kernels in ``np.asarray`` of the
-transient 16, the truth pass 8.5, ``fftconvolve`` of the transient 8, mitransient's
-Python tracing 13: in sim/render.py, not changed here); detector 20 (``sample_histogram``
-loop 6, crosstalk 5.5, jitter draws 3, input checks 2); reconstruction 16 (screen 7, ML
-refinement 7); store 15-22 with zarr's ``array[i] = value``, now 5 encode + 2 write
-(:class:`sim.store.FrameEncoder`). Mitsuba holds the GIL ~46 % of its render (a Python
-loop beside it runs at 54 % speed), so a finishing thread runs at about half speed
-beside it (finish 37 ms alone, 85 ms beside the render): the pipeline is near the
-serial chain, ~2.4 x the render. Verdict: within 1.3 x needs the finish off this
-process's GIL *and* an idle second core (render at 1 thread is already 1.22 x the
-2-thread render); 25 frames/s needs the render itself under 40 ms at 1 thread, i.e.
-the render hot spots above.
+Before (thread pipeline; pyinstrument, elf4_hover_100m, 64 x 64 x 400, idle machine, ms
+per frame): render 37 wall / 72 CPU at 2 Dr.Jit threads, 45 at 1; detector 20,
+reconstruction 16, encode 5 + write 2. Mitsuba holds the GIL ~46 % of its render, so a
+finishing thread ran at about half speed beside it: the pipeline was near the serial
+chain, ~2.4 x the render.
+
+Now (2026-12-17, load average 4-6 on the 2 cores from other work, ``--frames 20``, 3
+repeats; a second run at load 2.4-5.4 gave hover 6.0 against 5.0 frames/s, long range a
+paired process/thread wall ratio of 0.79, CPU per frame within 5 % of these): the finish
+runs in finishing processes (:mod:`sim.finish_process`), with a GIL of their own. Hover:
+11.9 frames/s against 11.1 for the thread pipeline in the same run (render alone 19.8);
+CPU per frame 49 ms here (render at 1 thread 44, write 5) + 45 ms in the finishing
+processes, so on 2 free cores the work allows 21 frames/s, and 1.3 x of the 2-thread
+render (61 ms CPU) would need the render's CPU itself lower. Long range (1000 pulses):
+5.7 frames/s against 3.1 (1.8 x); CPU per frame 43 ms here + 121 ms finishing (the
+detector draws ~2.8 M first detections a frame: 2.8 M exponentials are 36 ms of NumPy's
+generator alone), 12 frames/s allowed on 2 free cores: the detector is the floor.
 """
 from __future__ import annotations
 
 import argparse
 import json
+import pickle
 import subprocess
 import sys
 import tempfile
@@ -43,47 +51,138 @@ from pathlib import Path
 import sim
 from sim import execution, reconstruct
 from sim.constants import C_M_PER_S
-from sim.pipeline import FrameSimulator, array_specs, frame_rng, preflight
+from sim.finish import frame_rng
+from sim.finish_process import pack, unpack
+from sim.pipeline import FrameSimulator, array_specs, preflight
 from sim.simulate import store_record
 from sim.store import SequenceWriter
 
 GOAL_PIPELINE_OVER_RENDER = 1.3
-GOAL_PIPELINE_FPS = 25.0
+GOAL_PIPELINE_FPS = 30.0
+GOAL_PIPELINE_FPS_LONG_RANGE = 20.0
+
+
+def thread_pipelined(sim, indices):
+    """The previous in-process pipeline, kept here as the "before" path of
+    :func:`pipeline_rows`: the next frame renders in a background thread of this process
+    while this one is finished (detector, reconstruction) in the calling thread; yields
+    (index, arrays, events). Dr.Jit at one fewer thread than the usable cores."""
+    import queue
+    import threading
+
+    import drjit as dr
+
+    before = dr.thread_count()
+    dr.set_thread_count(max(1, execution.usable_cores() - 1))
+    q: queue.Queue = queue.Queue(maxsize=1)
+    stop = threading.Event()
+    done = object()
+
+    def put(item) -> bool:
+        while not stop.is_set():
+            try:
+                q.put(item, timeout=0.05)
+                return True
+            except queue.Full:
+                continue
+        return False
+
+    def produce() -> None:
+        try:
+            for i in indices:
+                if stop.is_set() or not put(sim.render(i)):
+                    return
+        except BaseException as exc:  # handed to the consumer, raised there
+            put(exc)
+            return
+        put(done)
+
+    worker = threading.Thread(target=produce, name="gmapd-render", daemon=True)
+    worker.start()
+    try:
+        while True:
+            item = q.get()
+            if item is done:
+                return
+            if isinstance(item, BaseException):
+                raise item
+            yield (item.index, *sim.finish(item.index, item))
+    finally:
+        stop.set()
+        worker.join()
+        dr.set_thread_count(before)
+
+
+def _cpu_s(proc) -> float:
+    t = proc.cpu_times()
+    return t.user + t.system
+
+
+def _timed_run(frames_in, writer, n_frames: int, *, child: bool) -> dict:
+    """Write the frames of ``frames_in`` with ``writer``; the steady state is timed from the
+    second frame handed over to the last (start-up, and the finishing process's start,
+    excluded): wall, this process's CPU (all threads) and, ``child``, the finishing
+    processes' CPU over the same span."""
+    import psutil
+
+    me = psutil.Process()
+    marks = []
+    procs = []
+    for n, (i, data, ev) in enumerate(frames_in):
+        writer.write_frame(i, data, ev)
+        if n == 1 and child:
+            procs = [k for k in me.children() if "sim.finish_process" in " ".join(k.cmdline())]
+        if n in (1, n_frames - 1):  # before the frame source ends (and its processes with it)
+            marks.append((time.perf_counter(), time.process_time(), sum(_cpu_s(p) for p in procs)))
+    (t0, c0, k0), (t1, c1, k1) = marks[0], marks[-1]
+    return {"wall": t1 - t0, "cpu": c1 - c0, "child_cpu": k1 - k0}
 
 
 def pipeline_rows(frames: int = 40, scene: str = "elf4_hover_100m", repeats: int = 3) -> list[dict]:
     """Pipeline vs render-alone on the same frames (first frame excluded: JIT warm-up).
 
-    Each repeat times, side by side in this process: the render alone (pose + Mitsuba),
+    Each repeat times, side by side in this process, interleaved: the render alone (pose +
+    Mitsuba) at the default Dr.Jit thread count and at the pipeline's (one core fewer);
     the in-process pipeline as ``sim.simulate`` runs it (:func:`sim.execution.pipelined`:
-    the next frame renders while this one goes through the detector, the reconstruction
-    and the store write), the same chain strictly one stage after the other
-    (``serial``), and each later stage alone (detector, reconstruction, store write, on
-    that repeat's renders). Figures are medians over the repeats; the ratios are taken
-    within a repeat, so they hold on a shared machine. ``cpu_over_render`` compares the
-    process CPU time (all threads) of the pipeline and of the render alone: the work
-    added to the floor, which is what the wall-clock ratio tends to when other processes
-    keep every core busy (the overlap then has no idle core to use). The pipeline runs
-    Dr.Jit on one core fewer than the machine has; ``*_pipeline_threads`` is the render
-    alone with that thread count.
+    the next frames render here while finishing processes, one per usable core, run the
+    detector, the reconstruction and the store's encoding; this process writes the bytes),
+    the previous
+    pipeline (:func:`thread_pipelined`: the finish in this process's thread, the render in
+    another, sharing the GIL), the same chain strictly one stage after the other
+    (``serial``), and each later stage alone (detector, reconstruction, encode, write, on
+    that repeat's renders). The two pipelines are timed in steady state, from their third
+    frame to the last (``frames - 2`` frames; the finishing processes' start-up, ~1-3 s of
+    imports while the first frames render, is reported apart as ``startup_s``); the
+    render alone on the same frames. Figures are medians over the repeats; ratios are
+    taken within a repeat. CPU: ``*_cpu_ms_per_frame`` is this process's CPU time (all
+    threads) and, for the process pipeline, ``child_cpu_ms_per_frame`` the finishing
+    processes'; ``cpu_over_render`` (all processes) over the render's CPU is what the
+    wall-clock ratio tends to on cores that other processes keep busy, and
+    ``cpu_bound_fps`` = cores / (parent + child CPU per frame) the rate the work allows
+    on the usable cores when nothing else runs. ``load_avg_1min`` the load at the end.
     """
+    import os
     import statistics
 
     import drjit as dr
 
+    if frames < 3:
+        raise ValueError(f"frames: the pipelines' steady state needs >= 3 frames, got {frames}")
     scn = sim.with_overrides(sim.catalog.load(scene), **{"run.frames": frames + 1})
     fs = FrameSimulator(scn)
     fs.frame(0)  # compile
     det = scn.detector
     pipe_threads = max(1, execution.usable_cores() - 1)
     idx = list(range(1, frames + 1))
+    steady = frames - 2  # frames timed in the pipelines' steady state: the third to the last
+    load0 = os.getloadavg()[0]
     reps = []
     for rep in range(repeats):
         t = {}
         t0, c0 = time.perf_counter(), time.process_time()
         rendered = [fs.render(i) for i in idx]
         t["render"], t["render_cpu"] = time.perf_counter() - t0, time.process_time() - c0
-        # the render alone at the pipeline's Dr.Jit thread count (one core left to NumPy)
+        # the render alone at the pipeline's Dr.Jit thread count (one core left to the finish)
         before = dr.thread_count()
         dr.set_thread_count(pipe_threads)
         t0, c0 = time.perf_counter(), time.process_time()
@@ -92,12 +191,17 @@ def pipeline_rows(frames: int = 40, scene: str = "elf4_hover_100m", repeats: int
         t["render_pt"], t["render_pt_cpu"] = time.perf_counter() - t0, time.process_time() - c0
         dr.set_thread_count(before)
         with tempfile.TemporaryDirectory() as tmp:
-            # as sim.simulate runs it: frames finished (and encoded) in this thread
+            # as sim.simulate runs it: finished and encoded in the finishing process
+            w = SequenceWriter(Path(tmp) / "p", array_specs(scn), frames + 1, store_record(scn))
+            t0 = time.perf_counter()
+            r = _timed_run(execution.pipelined(fs, idx, encoder=w.encoder()), w, len(idx), child=True)
+            t["pipeline_total"] = time.perf_counter() - t0
+            t["pipeline"], t["pipeline_cpu"], t["child_cpu"] = r["wall"], r["cpu"], r["child_cpu"]
+            # the previous in-process pipeline: the finish in a thread of this process
             w = SequenceWriter(Path(tmp) / "t", array_specs(scn), frames + 1, store_record(scn))
-            t0, c0 = time.perf_counter(), time.process_time()
-            for i, data, ev in execution.pipelined(fs, idx):
-                w.write_frame(i, data, ev)
-            t["pipeline"], t["pipeline_cpu"] = time.perf_counter() - t0, time.process_time() - c0
+            enc = w.encoder()
+            r = _timed_run(((i, enc.encode(i, d, e), None) for i, d, e in thread_pipelined(fs, idx)), w, len(idx), child=False)
+            t["thread"], t["thread_cpu"] = r["wall"], r["cpu"]
             w = SequenceWriter(Path(tmp) / "s", array_specs(scn), frames + 1, store_record(scn))
             t0 = time.perf_counter()
             for i in idx:
@@ -126,33 +230,159 @@ def pipeline_rows(frames: int = 40, scene: str = "elf4_hover_100m", repeats: int
             t["write"] = t["store"] - t["encode"]
             del encoded
         del rendered, outs, done
-        t["pipeline_over_render"] = t["pipeline"] / t["render"]
+        per = frames / steady  # render alone: all frames; pipelines: the steady ones
+        t["startup"] = t["pipeline_total"] - t["pipeline"] * frames / steady
+        t["pipeline_over_render"] = t["pipeline"] * per / t["render"]
+        t["thread_over_render"] = t["thread"] * per / t["render"]
         t["serial_over_render"] = t["serial"] / t["render"]
-        t["cpu_over_render"] = t["pipeline_cpu"] / t["render_cpu"]
-        t["pipeline_over_render_pt"] = t["pipeline"] / t["render_pt"]
-        t["cpu_over_render_pt"] = t["pipeline_cpu"] / t["render_pt_cpu"]
+        t["cpu_over_render"] = (t["pipeline_cpu"] + t["child_cpu"]) * per / t["render_cpu"]
+        t["thread_cpu_over_render"] = t["thread_cpu"] * per / t["render_cpu"]
+        t["pipeline_over_render_pt"] = t["pipeline"] * per / t["render_pt"]
+        t["process_over_thread"] = t["pipeline"] / t["thread"]
         reps.append(t)
 
     def med(key):
         return statistics.median(r[key] for r in reps)
 
+    cores = execution.usable_cores()
     row = {"benchmark": "pipeline", "scene": scene, "frames": frames, "repeats": repeats,
-           "pipeline_fps": frames / med("pipeline"), "render_alone_fps": frames / med("render"),
-           "serial_fps": frames / med("serial"),
-           "pipeline_over_render": med("pipeline_over_render"), "serial_over_render": med("serial_over_render"),
-           "cpu_over_render": med("cpu_over_render"),
+           "pipeline": "process", "pipeline_fps": steady / med("pipeline"), "render_alone_fps": frames / med("render"),
+           "thread_pipeline_fps": steady / med("thread"), "serial_fps": frames / med("serial"),
+           "pipeline_over_render": med("pipeline_over_render"), "thread_over_render": med("thread_over_render"),
+           "process_over_thread": med("process_over_thread"), "serial_over_render": med("serial_over_render"),
+           "cpu_over_render": med("cpu_over_render"), "thread_cpu_over_render": med("thread_cpu_over_render"),
            "drjit_threads": dr.thread_count(), "pipeline_drjit_threads": pipe_threads,
            "render_alone_fps_pipeline_threads": frames / med("render_pt"),
            "pipeline_over_render_pipeline_threads": med("pipeline_over_render_pt"),
-           "cpu_over_render_pipeline_threads": med("cpu_over_render_pt"),
            "render_cpu_ms_per_frame": 1e3 * med("render_cpu") / frames,
-           "pipeline_cpu_ms_per_frame": 1e3 * med("pipeline_cpu") / frames,
+           "render_pt_cpu_ms_per_frame": 1e3 * med("render_pt_cpu") / frames,
+           "pipeline_cpu_ms_per_frame": 1e3 * med("pipeline_cpu") / steady,
+           "child_cpu_ms_per_frame": 1e3 * med("child_cpu") / steady,
+           "thread_cpu_ms_per_frame": 1e3 * med("thread_cpu") / steady,
+           "startup_s": med("startup"),
            **{f"{k}_ms_per_frame": 1e3 * med(k) / frames
-              for k in ("render", "detector", "reconstruct", "store", "encode", "write")},
-           "goal_over_render": GOAL_PIPELINE_OVER_RENDER, "goal_fps": GOAL_PIPELINE_FPS}
+              for k in ("render", "render_pt", "detector", "reconstruct", "store", "encode", "write")},
+           "cores": cores, "load_avg_1min_start": load0, "load_avg_1min": os.getloadavg()[0],
+           "goal_over_render": GOAL_PIPELINE_OVER_RENDER, "goal_fps": goal_fps(scene)}
+    row["cpu_bound_fps"] = cores * 1e3 / (row["pipeline_cpu_ms_per_frame"] + row["child_cpu_ms_per_frame"])
     row["over_render_met"] = row["pipeline_over_render"] <= GOAL_PIPELINE_OVER_RENDER
-    row["fps_met"] = row["pipeline_fps"] >= GOAL_PIPELINE_FPS
+    row["fps_met"] = row["pipeline_fps"] >= row["goal_fps"]
     return [row]
+
+
+def goal_fps(scene: str) -> float:
+    """The issue's frames/s goal of the pipeline on ``scene``: 20 at long range (1000
+    pulses), 30 otherwise (``elf4_hover_100m``, 200 pulses)."""
+    return GOAL_PIPELINE_FPS_LONG_RANGE if "long_range" in scene else GOAL_PIPELINE_FPS
+
+
+def goals(rows: list[dict]) -> dict[str, dict]:
+    """The issue's rows ``pipeline_over_render``, ``pipeline_fps_hover`` and
+    ``pipeline_fps_long_range`` from :func:`pipeline_rows`' rows (the process pipeline;
+    before = the thread pipeline in the same run). Rows of other benchmarks of this module
+    are left to :func:`benchmarks.perf.suite.fallback_goals`."""
+    out = {}
+    for r in rows:
+        if r.get("benchmark") != "pipeline" or "thread_over_render" not in r:
+            continue
+        scene = r["scene"]
+        load = f"load average {r['load_avg_1min_start']:.1f}-{r['load_avg_1min']:.1f} on {r['cores']} cores"
+        cpu = (f"CPU per frame: this process (render, write) {r['pipeline_cpu_ms_per_frame']:.0f} ms + finishing processes "
+               f"{r['child_cpu_ms_per_frame']:.0f} ms (render alone {r['render_cpu_ms_per_frame']:.0f} ms at "
+               f"{r['drjit_threads']} threads, {r['render_pt_cpu_ms_per_frame']:.0f} at {r['pipeline_drjit_threads']}); "
+               f"the CPU allows {r['cpu_bound_fps']:.1f} frames/s on {r['cores']} free cores")
+        if scene == "elf4_hover_100m":
+            out["pipeline_over_render"] = {
+                "after": r["pipeline_over_render"], "cpu": r["cpu_over_render"], "before": r["thread_over_render"],
+                "detail": f"{scene}, wall, steady state of {r['frames'] - 2} frames; before = the thread pipeline in "
+                          f"the same run (CPU {r['thread_cpu_over_render']:.2f} x); serial chain "
+                          f"{r['serial_over_render']:.2f} x; {cpu}; {load}"}
+        key = "pipeline_fps_long_range" if "long_range" in scene else "pipeline_fps_hover" \
+            if scene == "elf4_hover_100m" else None
+        if key:
+            out[key] = {
+                "after": r["pipeline_fps"], "before": r["thread_pipeline_fps"],
+                "detail": f"{scene}, steady state of {r['frames'] - 2} frames; before = the thread pipeline in the "
+                          f"same run (wall of the process pipeline over the thread pipeline's, paired within "
+                          f"each repeat: {r['process_over_thread']:.2f} x); render alone {r['render_alone_fps']:.1f} frames/s; per frame: detector "
+                          f"{r['detector_ms_per_frame']:.0f} ms, reconstruction {r['reconstruct_ms_per_frame']:.0f} "
+                          f"ms, encode {r['encode_ms_per_frame']:.0f} ms; {cpu}; finishing processes' start-up "
+                          f"{r['startup_s']:.1f} s; {load}"}
+    return out
+
+
+def profile_frames(frames: int = 12, scene: str = "elf4_hover_100m") -> str:
+    """pyinstrument profiles of steady-state whole frames: before (the serial chain, which
+    the thread pipeline costs: render, finish, encode, write in one thread), after (the
+    process pipeline: this process's main thread; and the finishing process's work per
+    frame, unpickle, unpack, finish, encode, pickle, profiled here). Each: wall and CPU
+    per frame, the stages' inclusive shares and the top functions by own time."""
+    from pyinstrument import Profiler  # the optional "perf" dependency
+
+    n = int(frames)
+    scn = sim.with_overrides(sim.catalog.load(scene), **{"run.frames": 3 * n + 3})
+    fs = FrameSimulator(scn)
+    fs.frame(0)  # compile
+    stages = ("FrameSimulator.render", "Detector.sample", "range_image", "FrameEncoder.encode",
+              "SequenceWriter.write_frame", "FinishProcess.receive", "FinishProcess.submit", "unpack")
+    out = []
+
+    def show(title, prof, count):
+        root = prof.last_session.root_frame()
+        total = root.time
+        own, incl = {}, {}
+
+        def walk(f, stack, parent):
+            short = (f"{f.class_name}." if getattr(f, "class_name", None) else "") + f.function
+            if f.function == "[self]":
+                own[parent] = own.get(parent, 0) + f.time
+                return
+            name = f"{short} ({f.file_path_short}:{f.line_no})"
+            own[name] = own.get(name, 0) + f.time - sum(c.time for c in f.children)
+            if short in stages and short not in stack:
+                incl[short] = incl.get(short, 0) + f.time
+            for c in f.children:
+                walk(c, stack | {short}, name)
+
+        walk(root, frozenset(), "root")
+        out.append(f"== {title}: {1e3 * total / count:.1f} ms wall, {1e3 * prof.last_session.cpu_time / count:.1f} ms "
+                   f"CPU (this thread) per frame, {count} frames")
+        out.append("   stages: " + ", ".join(f"{k} {100 * v / total:.0f} %" for k, v in
+                                            sorted(incl.items(), key=lambda x: -x[1])))
+        out.extend(f"   {100 * v / total:5.1f} %  {k}" for k, v in sorted(own.items(), key=lambda x: -x[1])[:12])
+
+    with tempfile.TemporaryDirectory() as tmp:
+        w = SequenceWriter(Path(tmp) / "a", array_specs(scn), 3 * n + 3, store_record(scn))
+        enc = w.encoder()
+        p = Profiler(interval=0.0005)
+        p.start()
+        for i in range(1, n + 1):
+            w.write_frame(i, enc.encode(i, *fs.frame(i)))
+        p.stop()
+        show("before: serial whole frame (render, finish, encode, write; one thread)", p, n)
+        w = SequenceWriter(Path(tmp) / "b", array_specs(scn), 3 * n + 3, store_record(scn))
+        frames_in = execution.pipelined(fs, range(n + 1, 2 * n + 5), encoder=w.encoder())
+        for _ in range(2):  # the finishing processes started and warm
+            w.write_frame(*next(frames_in))
+        p = Profiler(interval=0.0005)
+        p.start()
+        for _ in range(n):
+            w.write_frame(*next(frames_in))
+        p.stop()
+        show("after: process pipeline, this process (render, submit, receive, write)", p, n)
+        for item in frames_in:
+            w.write_frame(*item)
+        msgs = [pickle.dumps(("frame", pack(fs.render(i), signal_in_window=not fs.renderer.blur_on)), protocol=5)
+                for i in range(2 * n + 5, 3 * n + 3)]
+        p = Profiler(interval=0.0005)
+        p.start()
+        for m in msgs:
+            r = unpack(pickle.loads(m)[1])
+            data, ev = fs.finish(r.index, r)
+            pickle.dumps(("frame", (r.index, enc.encode(r.index, data, ev), None)), protocol=5)
+        p.stop()
+        show("after: a finishing process's work per frame (profiled in this process)", p, len(msgs))
+    return "\n".join(out)
 
 
 def scale_rows(frames: int = 24, scene: str = "elf4_hover_100m", chunk_size: int = 2, encoded: bool = True) -> list[dict]:
@@ -282,7 +512,11 @@ def main(argv=None) -> int:
     ap.add_argument("--scale", action="store_true", help="also 1 vs 2 Dask workers")
     ap.add_argument("--memory", default=None, help="N1,N2: peak memory for two frame counts of the recede sequence")
     ap.add_argument("--json", default=None, help="write rows to this JSON file")
+    ap.add_argument("--profile", action="store_true", help="print pyinstrument profiles of steady-state frames instead")
     a = ap.parse_args(argv)
+    if a.profile:
+        print(profile_frames(12, scene=a.scene))
+        return 0
     rows = pipeline_rows(a.frames, scene=a.scene, repeats=a.repeats)
     if a.scale:
         rows += scale_rows()
