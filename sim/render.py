@@ -77,11 +77,15 @@ Film and kernels
     same sampler dimensions without the second intersection that the generic loop traces
     and discards: the film is bit for bit mitransient's (tests/sim/test_render.py). The
     signal and truth rays of a window launch together, and on the JIT variants that work
-    can be a ``dr.freeze`` function per window size (:meth:`Renderer._window_kernels`;
-    opt-in, ``GMAPD_DR_FREEZE=1``): traced once, replayed with the scene and the frame's
-    seeds, gate, camera and sun as inputs.
-    A frame that writes vertices (an acceleration-structure rebuild, which a recording
-    does not follow) is traced instead.
+    is a ``dr.freeze`` function per window size (:meth:`Renderer._window_kernels`; the
+    default, ``GMAPD_DR_FREEZE=0`` in the environment turns it off): traced once, replayed
+    with the scene and the frame's seeds, gate, camera and sun as inputs, the same bytes as
+    tracing every frame. A frame that writes vertices (an acceleration-structure rebuild,
+    which a recording does not follow) is traced instead, and so is a frame whose frozen
+    call Dr.Jit refuses (its registry of Mitsuba objects does not fit the recording, e.g. a
+    BSDF alive outside any scene: :meth:`Renderer._run_window_kernels`). Render on one
+    thread per process: Mitsuba objects made or freed on another thread during a frozen
+    call can crash it.
 
 Crop
     Only a square window around the projected target (bounding box of the projected
@@ -114,8 +118,10 @@ rays per pixel, ``g = max(coverage_grid, sqrt(sample_budget) / w)``: 16 for the 
 """
 from __future__ import annotations
 
+import gc
 import math
 import os
+import threading
 import time
 from dataclasses import dataclass
 
@@ -136,6 +142,15 @@ from .truth import make_truth
 WINDOW_SIZES_PX = (8, 16, 24, 32, 48, 64, 96, 128, 192, 256, 384, 512)
 PULSE_SUPPORT_SIGMA = 5.0  # the pulse kernel and the gate margin reach 5 sigma
 NEAR_CLIP_M = 1e-3  # ray origins start this far in front of the pinhole (OPL offset negligible)
+FREEZE_ENV = "GMAPD_DR_FREEZE"  # "0": trace the window kernels every frame (no dr.freeze)
+REFUSAL_BACKOFF_FRAMES = 32  # after a refused frozen call, trace that window this many runs
+_MITSUBA_LOCK = threading.RLock()  # Mitsuba objects are made, and frozen kernels run, one at a time
+
+
+def freeze_enabled() -> bool:
+    """Whether new renderers replay their window kernels with ``dr.freeze`` (the default;
+    ``GMAPD_DR_FREEZE=0`` in the environment turns it off)."""
+    return os.environ.get(FREEZE_ENV, "1").strip() != "0"
 
 
 @dataclass
@@ -339,15 +354,24 @@ class Renderer:
 
         self._windows = [w for w in WINDOW_SIZES_PX if w < self.pixels] + [self.pixels]
         self._kernels = {}  # window size -> frozen window kernels (_window_kernels)
-        # dr.freeze of the window kernels: opt-in (GMAPD_DR_FREEZE=1). Replays are bit-equal to
-        # tracing (tests/sim/test_render.py), but Dr.Jit once refused a replay in the full suite
-        # after another renderer was built in the process ("registry entries ... did not match");
-        # the trace-on-refusal fallback (_run_window_kernels) is not reproducible on its own, hence off
-        # by default. It gains 1.10-1.32x of the render (benchmarks/perf/render.py).
-        self._freeze = os.environ.get("GMAPD_DR_FREEZE", "") == "1"
+        # dr.freeze of the window kernels (default; GMAPD_DR_FREEZE=0: off): replays are bit-equal
+        # to tracing (tests/sim/test_render_freeze.py); a call Dr.Jit refuses is traced instead
+        # (_run_window_kernels)
+        self._freeze = freeze_enabled()
+        self.freeze_fallbacks = 0  # frozen calls Dr.Jit refused (those frames traced)
+        self.last_refusal = None  # Dr.Jit's exception of the last refused call
+        self._calls = 0  # window kernel runs so far
+        self._refused_until = {}  # window size -> traced until this many runs (after a refusal)
         self._geometry_version = 0  # vertex writes so far (an acceleration-structure rebuild each)
         self._kernels_version = -1  # the geometry the frozen kernels were recorded on
         self._build_scene()
+
+    def __del__(self):
+        # free the Mitsuba objects under the lock: not while another renderer's frozen call
+        # traverses Dr.Jit's registry (a pointer freed meanwhile crashes the process)
+        if _MITSUBA_LOCK is not None:  # None: the interpreter is shutting down
+            with _MITSUBA_LOCK:
+                self.__dict__.clear()
 
     def _init_time_grid(self) -> None:
         """The fine time grid: the gate widened by the pulse support on each side, in
@@ -502,12 +526,13 @@ class Renderer:
             sid = f"sensor_{w}"
             self._sensor_ids[w] = sid
             scene[sid] = self._sensor_dict(w, to_world)
-        self._add_meshes(scene)
-        self.scene = mi.load_dict(scene)
-        self.params = mi.traverse(self.scene)
-        self._sensors = {s.id(): s for s in self.scene.sensors()}
-        self.integrator = self.scene.integrator()
-        self._init_parameters(to_world)
+        with _MITSUBA_LOCK:  # not while another renderer's frozen kernels run (Dr.Jit's registry)
+            self._add_meshes(scene)
+            self.scene = mi.load_dict(scene)
+            self.params = mi.traverse(self.scene)
+            self._sensors = {s.id(): s for s in self.scene.sensors()}
+            self.integrator = self.scene.integrator()
+            self._init_parameters(to_world)
 
     def _add_meshes(self, scene: dict) -> None:
         """Add a mesh per part of the target and of every object to the scene dict."""
@@ -560,6 +585,9 @@ class Renderer:
         for k, pose in enumerate(self._object_poses):
             self._place_object(k, pose, 0.0)
         self.params.update()
+        # keep only what the frames write: each update() schedules every parameter it holds
+        self.params.keep([r".*\.vertex_positions$", r"laser\.to_world$",
+                          r"sensor_\d+\.(to_world|principal_point_offset_[xy])$"])
 
     def _place_object(self, k: int, pose, t_s: float) -> np.ndarray:
         """Write object ``k``'s vertices at ``pose`` and ``t_s`` when its part transforms
@@ -838,8 +866,10 @@ class Renderer:
         pe_per_frame = total * det.pde * det.fill_factor * det.pulses_per_frame
         visible = bool(coverage.max() > 0 and pe_per_frame >= 1.0)
         sen = self.scenario.sensor
-        size_body = self.target.image_extent_m(t_s, pose, sen.position_m, which="body", up=sen.up)[:2]
-        size_deployed = self.target.image_extent_m(t_s, pose, sen.position_m, which="deployed", up=sen.up)[:2]
+        ts = self.target.transforms(t_s)  # once for both extents
+        size_body = self.target.image_extent_m(t_s, pose, sen.position_m, which="body", up=sen.up, transforms=ts)[:2]
+        size_deployed = self.target.image_extent_m(t_s, pose, sen.position_m, which="deployed", up=sen.up,
+                                                   transforms=ts)[:2]
         return make_truth(self.camera, origin_m=pose[:3, 3], vertices_m=all_verts, size_body_m=size_body,
                           size_deployed_m=size_deployed, coverage=coverage, range_map_m=range_map,
                           visible=visible, body_vertices_m=body_verts)
@@ -897,18 +927,45 @@ class Renderer:
         }
 
     def _run_window_kernels(self, w: int, inputs: dict):
-        """Run :meth:`_window_kernels` of window size ``w``; a recording that Dr.Jit refuses
-        to replay (measured: "The number of registry entries ... did not match the number
-        of registry entries recorded" once other Mitsuba objects were made or freed in the
-        process, e.g. another renderer) is dropped and the frame traced."""
-        fn = self._window_kernels(w)
-        try:
+        """Run :meth:`_window_kernels` of window size ``w``.
+
+        A frozen call traverses the scene and Dr.Jit's registry of the variant's Mitsuba
+        objects (other renderers' too) before and after the replay, and Dr.Jit refuses a
+        call when that registry does not fit (measured, tests/sim/test_render_freeze.py:
+        a BSDF alive outside any scene fails every recording's validation, "The frozen
+        function included a virtual function call ..."; once, in the full test suite,
+        "The number of registry entries ... did not match the number of registry entries
+        recorded"). Mitsuba objects made or freed by *another thread* during a frozen call
+        can crash the process (measured: a thread making BSDFs while frames render, a
+        segmentation fault):
+        so the call runs under a process lock that this module's renderer construction
+        and freeing also take, with the cyclic garbage collector paused (it could free
+        another renderer mid-call). Mitsuba or Dr.Jit work on other threads outside this
+        module is not covered: render on one thread per process.
+
+        A refused call drops the recordings of ``w`` (:attr:`freeze_fallbacks` counts
+        it, :attr:`last_refusal` holds the error) and the frame is traced: the same
+        bytes, since tracing is what a replay repeats; that window is then traced for
+        :data:`REFUSAL_BACKOFF_FRAMES` runs before freezing is tried again."""
+        self._calls += 1
+        fn = self._window_kernels(w, traced=self._calls < self._refused_until.get(w, 0))
+        if fn is not self._kernels.get(w):
             return fn(self.scene, inputs)
+        try:
+            with _MITSUBA_LOCK:
+                collecting = gc.isenabled()  # under the lock: another call may have paused it
+                gc.disable()
+                try:
+                    return fn(self.scene, inputs)
+                finally:
+                    if collecting:
+                        gc.enable()
         except RuntimeError as exc:
-            if fn is self._kernels.get(w) and "registry" in str(exc):
-                self._kernels.pop(w)
-                return self._window_kernels(w, traced=True)(self.scene, inputs)
-            raise
+            self.last_refusal = exc
+            self._kernels.pop(w, None)
+            self.freeze_fallbacks += 1
+            self._refused_until[w] = self._calls + REFUSAL_BACKOFF_FRAMES
+            return self._window_kernels(w, traced=True)(self.scene, inputs)
 
     def _window_kernels(self, w: int, traced: bool = False):
         """The Dr.Jit work of one ``w`` x ``w`` window: ``f(scene, inputs) -> (film, sums)``
@@ -940,7 +997,9 @@ class Renderer:
             return window
         fn = self._kernels.get(w)
         if fn is None:
-            fn = self._kernels[w] = self._dr.freeze(window, warn_after=4)
+            # limit: each set of Mitsuba objects alive in the process (other renderers) is
+            # its own recording; keep the last few
+            fn = self._kernels[w] = self._dr.freeze(window, warn_after=4, limit=4)
         return fn
 
     def _transient(self, sid: str, w: int, inputs: dict):
@@ -1009,12 +1068,13 @@ class Renderer:
         transient ``film`` of :meth:`_transient`: two-way transmission per fine bin
         (``exp(-sigma OPL)``, exact for any path), the pulse, the TDC bins, the gate."""
         x = np.asarray(film).reshape(w * w, self._fine_bins)
-        out = np.zeros((w * w, self.n_bins), np.float64)
+        out = np.zeros((w * w, self.n_bins), np.float32)
         rows = np.flatnonzero(x.any(axis=1))
-        if len(rows):
-            out[rows] = self._fine_to_bins(x[rows].astype(np.float64) * self._t2_fine[None, :])
-        out *= self.photons_per_exposure
-        return out.reshape(w, w, self.n_bins).astype(np.float32)
+        if len(rows):  # the same float64 arithmetic, cast once (empty pixels stay 0)
+            y = self._fine_to_bins(x[rows].astype(np.float64) * self._t2_fine[None, :])
+            y *= self.photons_per_exposure
+            out[rows] = y
+        return out.reshape(w, w, self.n_bins)
 
     def _truth_pass(self, sid: str, w: int, inputs: dict) -> list:
         """Per-ray values of the truth pass through the window sensor ``sid`` for the
