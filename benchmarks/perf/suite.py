@@ -116,16 +116,8 @@ def fallback_goals(key: str, rows: list[dict]) -> dict[str, dict]:
     """The goals rows read from the rows of result ``key`` whose module defines no
     ``goals()`` (the row formats of render, pipeline, scale and memory as they are)."""
     out: dict[str, dict] = {}
-    if key == "render":
-        scene = [r for r in rows if r.get("mode") == "scene"]
-        for r in scene:  # the old path, the default (traced) path and the frozen one, side by side
-            out["render_steady_ms"] = {
-                "after": r["traced_wall_ms"], "cpu": r["traced_cpu_ms"], "before": r["old_wall_ms"],
-                "detail": f"{r.get('scene', 'elf4_hover_100m')}, {r.get('frames', '?')} frames: before = the old "
-                          f"path (mitransient film + fftconvolve) in the same run, {r['old_cpu_ms']:.1f} ms CPU; "
-                          f"opt-in dr.freeze (GMAPD_DR_FREEZE=1) {r['new_wall_ms']:.1f} ms wall, "
-                          f"{r['new_cpu_ms']:.1f} ms CPU"}
-        for r in [] if scene else rows:
+    if key == "render":  # per-target rows (a run without the scene rows, which render.goals() reads)
+        for r in rows:
             if r.get("mode") == "crop" and r.get("target") == "elf4":
                 out["render_steady_ms"] = {
                     "after": 1e3 * r["steady_frame_s"],
