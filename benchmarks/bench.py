@@ -18,6 +18,7 @@ from sim.truth_boxes import DEFAULT_TRUTH, check_truth
 
 from . import leaderboard, metrics
 from . import plots as plots_mod
+from . import harness
 from .harness import RunLog, SequenceData, evaluate, load_sequence, outside_spec, resolve_trackers
 from .importer import check_import_dir, import_results
 from .report import write_report
@@ -97,7 +98,7 @@ def run(suite: str | None = "default", trackers=None, out="gmapd-out", *,
         tracker_modules: SequenceT[str] | None = None, force: bool = False,
         plots: bool = True, report: bool = True, progress: bool = True, console=None,
         wide: bool = False, truth: str = DEFAULT_TRUTH, rank_by: str | None = None,
-        boxes: str = "rotated") -> BenchResult:
+        boxes: str = "rotated", jobs: int | None = None, cache_dir=None) -> BenchResult:
     """Benchmark trackers on a suite and write the leaderboard, plots and report.
 
     Parameters
@@ -118,7 +119,7 @@ def run(suite: str | None = "default", trackers=None, out="gmapd-out", *,
     tracker_modules : outside GOT-10k trackers ``"package.module:Class"`` to run as well
         (:func:`benchmarks.harness.outside_spec`); a suite's ``tracker_module`` list is
         added to them.
-    force : rerun (tracker, sequence) pairs already finished.
+    force : run every (tracker, sequence) pair, whatever the cache holds.
     plots, report : write the PNG figures and the HTML report.
     progress : progress lines on stderr and the leaderboard printed on stdout.
     wide : print every leaderboard column (default: the ones that fit 100 columns).
@@ -126,6 +127,12 @@ def run(suite: str | None = "default", trackers=None, out="gmapd-out", *,
         ``deployed``, ``imaged``; :mod:`sim.truth_boxes`).
     rank_by : rank by this leaderboard column first (:func:`benchmarks.leaderboard.rank_columns`).
     boxes : box convention, ``rotated`` or ``axis-aligned`` (:data:`benchmarks.metrics.BOX_CONVENTIONS`).
+    jobs : worker processes for the (sequence, tracker) pairs (None: the usable cores; 1:
+        in this process; :func:`benchmarks.harness.evaluate`). The results are the same
+        whatever ``jobs``; only the times differ.
+    cache_dir : a results cache shared between outputs (default: ``out/results`` is the
+        cache: a pair whose sealed result matches the store's content, the tracker's name,
+        parameters and code version and the truth box is not run again).
 
     Returns
     -------
@@ -133,6 +140,7 @@ def run(suite: str | None = "default", trackers=None, out="gmapd-out", *,
     """
     check_truth(truth)
     metrics.check_box_convention(boxes)
+    jobs = harness.check_jobs(jobs)
     leaderboard.rank_columns(rank_by)  # a bad column fails before anything runs
     out = Path(out)
     results_dir = out / "results"
@@ -164,19 +172,17 @@ def run(suite: str | None = "default", trackers=None, out="gmapd-out", *,
     if import_dir is not None:  # before running any built-in tracker
         check_import_dir(import_dir, [sid for sid, _ in stores])
     log = RunLog()
-    loaded: list[SequenceData] = []
-    for sid, path in stores:
+    light: list[SequenceData] = []
+    for sid, path in stores:  # truth and attributes: the cache keys, the leaderboard
         try:
-            d = load_sequence(path, seq_id=sid, truth=truth)
-            evaluate([d], specs, results_dir, force=force, progress=progress, log=log)
+            light.append(load_sequence(path, seq_id=sid, truth=truth, images=False))
         except StoreError as exc:  # a corrupt store: isolate the sequence, rank the others
             log.unreadable.append((sid, str(exc)))
-            log.results = [r for r in log.results if r["sequence"]["id"] != sid]
             if progress:
                 print(f"bench: {sid}: left out, the store fails verification: {exc}", file=sys.stderr)
-            continue
-        d.release_images()  # the leaderboard needs truth and attributes only
-        loaded.append(d)
+    evaluate(light, specs, results_dir, force=force, progress=progress, log=log, jobs=jobs,
+             cache_dir=cache_dir)  # reads the frames where a tracker must run
+    loaded = log.sequences
     if not loaded and log.unreadable:
         raise StoreError(log.unreadable[0][1])
     if import_dir is not None:

@@ -84,9 +84,10 @@ from .attributes import frame_attributes, gate_label
 from .boxes import format_boxes, format_states, result_boxes_xywh
 
 FORMAT = "gmapd-track-result"
-FORMAT_VERSION = 2
+FORMAT_VERSION = 3
 """2: per-frame ``io_s`` apart from ``time_s``, and ``sees``; results of version 1 (the
-histogram read timed with the tracker) are run again."""
+histogram read timed with the tracker) are run again. 3: per-frame ``cpu_s`` and the
+``cache`` seal (:func:`cache_key`, :func:`cached_result`); results of version 2 run again."""
 ORACLE = "oracle"
 """Name of the harness-internal perfect tracker (truth replayed); not in ``tracker.names()``."""
 
@@ -248,6 +249,7 @@ class SequenceData:
     truth: str = "body"
     boxes: dict = field(default_factory=dict)  # truth box name -> (N, 4, 2)
     ref_center_px: np.ndarray | None = None    # (N, 2) projected reference centre
+    content_sha256: str = ""       # the store's content fingerprint (sim.store.StoreReader.content_sha256); "" never cached
 
     @property
     def n_frames(self) -> int:
@@ -305,9 +307,12 @@ def truth_boxes(seq, arr: dict, want=TRUTH_BOXES) -> dict[str, np.ndarray]:
 
 
 def load_sequence(path, *, seq_id: str | None = None, truth: str = DEFAULT_TRUTH,
-                  progress: bool = False) -> SequenceData:
+                  progress: bool = False, images: bool = True) -> SequenceData:
     """Open a store and read what the harness needs (everything but the histograms);
-    ``progress``: a bar over the frames read, on stderr.
+    ``progress``: a bar over the frames read, on stderr. ``images=False`` reads the truth
+    and the per-frame attributes alone (``frames`` empty, as after
+    :meth:`SequenceData.release_images`): enough to look results up and to score them;
+    :func:`evaluate` reads the frames where a tracker must run.
 
     ``truth`` picks the truth box scored against and handed as the first box
     (:mod:`sim.truth_boxes`; see :func:`truth_boxes` for stores without it).
@@ -322,9 +327,9 @@ def load_sequence(path, *, seq_id: str | None = None, truth: str = DEFAULT_TRUTH
     n = len(seq)
     if n < 2:
         raise ValueError(f"{path}: a sequence needs at least 2 frames to be scored, has {n}")
-    frames = seq.frames(progress=progress)
+    frames = seq.frames(progress=progress) if images else []
     arr = {k: seq.array(k) for k in (
-        "intensity", "signal_photons", "background_pe", "coverage", "center_px", "corners_px",
+        "signal_photons", "background_pe", "coverage", "center_px", "corners_px",
         "true_range_m", "size_body_m", "size_deployed_m", "visible", "time_s")}
     # every box the store holds (or gives cheaply); the body of an old store only when scored
     stored = ("body",) if TRUTH_ARRAYS["body"] in seq.array_names else ()
@@ -347,9 +352,9 @@ def load_sequence(path, *, seq_id: str | None = None, truth: str = DEFAULT_TRUTH
         center_px=center, corners_px=corners,
         size_body_m=arr["size_body_m"].astype(float),
         size_deployed_m=arr["size_deployed_m"].astype(float),
-        present=present, shape=tuple(arr["intensity"].shape[1:3]), attributes=attrs,
-        designated="objects_center_px" in frames[0].extras, gate=gate_label(seq.scenario), truth=truth,
-        boxes=boxes, ref_center_px=arr["center_px"].astype(float))
+        present=present, shape=tuple(arr["coverage"].shape[1:3]), attributes=attrs,
+        designated="objects_center_px" in seq.array_names, gate=gate_label(seq.scenario), truth=truth,
+        boxes=boxes, ref_center_px=arr["center_px"].astype(float), content_sha256=seq.content_sha256())
 
 
 # ---------------------------------------------------------------------- running
@@ -384,7 +389,8 @@ def _check_state(state, shape) -> tuple:
 
 def _empty_frames(n: int) -> dict:
     return {"center_px": [None] * n, "corners_px": [None] * n, "size_m": [None] * n,
-            "lost": [True] * n, "score": [0.0] * n, "time_s": [None] * n, "io_s": [None] * n}
+            "lost": [True] * n, "score": [0.0] * n, "time_s": [None] * n, "cpu_s": [None] * n,
+            "io_s": [None] * n}
 
 
 def _in_memory(frame):
@@ -455,14 +461,15 @@ class _Run:
                 io_s += time.perf_counter() - t0
             if i == data.init_frame:
                 box = data.corners_px[i].copy() if self.needs_box else None
-                t0 = time.perf_counter()
+                c0, t0 = time.process_time(), time.perf_counter()
                 state = self.trk.init(x, box=box) if self.needs_box else self.trk.init(x)
                 dt = self.init_time = time.perf_counter() - t0
             else:
-                t0 = time.perf_counter()
+                c0, t0 = time.process_time(), time.perf_counter()
                 state = self.trk.update(x)
                 dt = time.perf_counter() - t0
-            _store(self.fr, i, _check_state(state, data.shape), dt, io_s)
+            cpu = time.process_time() - c0
+            _store(self.fr, i, _check_state(state, data.shape), dt, io_s, cpu)
         except Exception as exc:  # noqa: BLE001 - isolate the tracker: record and go on
             self.fail(exc, data.n_frames)
 
@@ -543,7 +550,7 @@ def track_sequence(spec: TrackerSpec, data: SequenceData, *, progress: bool = Fa
     return track_sequences([spec], data, progress=progress)[0]
 
 
-def _store(fr: dict, i: int, st: tuple, dt: float, io: float) -> None:
+def _store(fr: dict, i: int, st: tuple, dt: float, io: float, cpu: float) -> None:
     center, corners, size, lost, sc = st
     fr["center_px"][i] = None if center is None else center.tolist()
     fr["corners_px"][i] = None if corners is None else corners.tolist()
@@ -551,6 +558,7 @@ def _store(fr: dict, i: int, st: tuple, dt: float, io: float) -> None:
     fr["lost"][i] = lost
     fr["score"][i] = sc
     fr["time_s"][i] = dt
+    fr["cpu_s"][i] = cpu
     fr["io_s"][i] = io
 
 
@@ -712,19 +720,162 @@ def read_result(path) -> dict:
     return rec
 
 
-def is_finished(path, spec: TrackerSpec, data: SequenceData) -> bool:
-    """A result that a rerun may skip: ok, same parameters, same store content."""
+# ------------------------------------------------------------------------ the cache
+
+CODE_PACKAGES = ("tracker",)
+"""Packages whose source is part of every tracker's code version (:func:`code_version`),
+besides the tracker's own package."""
+
+DEPENDENCIES = ("numpy", "scipy", "opencv-contrib-python-headless", "scikit-image")
+"""Installed distributions whose versions are part of every tracker's code version."""
+
+
+def _module_file(name: str) -> str | None:
+    import importlib.util
+
+    try:
+        spec = importlib.util.find_spec(name)
+    except (ImportError, ValueError):
+        return None
+    return spec.origin if spec is not None and spec.origin and spec.origin.endswith(".py") else None
+
+
+def _imports(tree, module: str, is_package: bool) -> set[str]:
+    """Module names a parsed module imports (absolute; ``from X import y`` gives
+    ``X.y`` when that is a module, else ``X``)."""
+    import ast
+    import importlib.util
+
+    package = module if is_package else module.rpartition(".")[0]
+    out: set[str] = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            out.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            try:
+                base = importlib.util.resolve_name("." * node.level + (node.module or ""), package) \
+                    if node.level else (node.module or "")
+            except (ImportError, ValueError):
+                continue
+            subs = [f"{base}.{a.name}" for a in node.names if _module_file(f"{base}.{a.name}")]
+            out.update(subs or [base])
+    return out
+
+
+def code_version(cls) -> str | None:
+    """SHA-256 (hex) of a tracker class's code: the source of its module and of every
+    module of its own package and of :data:`CODE_PACKAGES` that it imports, transitively
+    (files read, not run), with the versions of :data:`DEPENDENCIES` and Python's. A
+    change to any of them gives another version, and the cache runs the tracker again.
+    None when the class has no source file (never cached)."""
+    import ast
+    from importlib.metadata import PackageNotFoundError, version
+
+    start = getattr(cls, "__module__", None)
+    if not start or _module_file(start) is None:
+        return None
+    roots = {start.split(".")[0], *CODE_PACKAGES}
+    seen: dict[str, str] = {}
+    todo = [start]
+    while todo:
+        name = todo.pop()
+        if name in seen:
+            continue
+        f = _module_file(name)
+        if f is None:
+            continue
+        src = Path(f).read_bytes()
+        seen[name] = hashlib.sha256(src).hexdigest()
+        try:
+            tree = ast.parse(src)
+        except SyntaxError:
+            continue
+        todo.extend(m for m in _imports(tree, name, f.endswith("__init__.py"))
+                    if m.split(".")[0] in roots and m not in seen)
+    deps = {"python": sys.version.split()[0]}
+    for d in DEPENDENCIES:
+        try:
+            deps[d] = version(d)
+        except PackageNotFoundError:
+            deps[d] = "absent"
+    blob = json.dumps({"class": f"{start}.{cls.__qualname__}", "modules": seen, "deps": deps}, sort_keys=True)
+    return hashlib.sha256(blob.encode()).hexdigest()
+
+
+def _spec_facts(spec: TrackerSpec) -> tuple[str | None, bool]:
+    """(:func:`code_version` of the class ``spec.factory`` builds, whether it reads the
+    histogram), the tracker built once to see them; (None, False) when that fails: a
+    tracker that cannot be built is never cached (its run records the failure)."""
+    try:
+        obj = spec.factory()
+    except Exception:  # noqa: BLE001
+        return None, False
+    return code_version(type(obj)), "histogram" in [str(v) for v in getattr(obj, "sees", ())]
+
+
+def cache_fields(spec: TrackerSpec, code: str | None, data: SequenceData) -> dict | None:
+    """What a cached result must match to be reused: result format, tracker name, its
+    parameters, its code version, the store's content, the frame count, the truth box
+    and designation; None when something is unknown (never cached)."""
+    if code is None or not data.content_sha256:
+        return None
+    return {"format_version": FORMAT_VERSION, "tracker": spec.name, "params": _params_hash(spec.params),
+            "code": code, "store_sha256": data.content_sha256, "n_frames": data.n_frames,
+            "truth": data.truth, "designated": bool(data.designated)}
+
+
+def cache_key(fields: dict | None) -> str | None:
+    """SHA-256 (hex) of :func:`cache_fields`, or None."""
+    if fields is None:
+        return None
+    return hashlib.sha256(json.dumps(fields, sort_keys=True).encode()).hexdigest()
+
+
+def record_sha256(rec: dict) -> str:
+    """SHA-256 (hex) of a result record as written (strict JSON, keys sorted), its
+    ``cache`` seal left out."""
+    body = {k: v for k, v in rec.items() if k != "cache"}
+    return hashlib.sha256(json.dumps(jsonable(body), sort_keys=True, allow_nan=False).encode()).hexdigest()
+
+
+def seal(rec: dict, fields: dict | None) -> dict:
+    """Add the ``cache`` seal to a finished record: its key (:func:`cache_key`), the
+    fields behind it, and the record's own hash (:func:`record_sha256`); returns ``rec``."""
+    rec.pop("cache", None)
+    rec["cache"] = {"key": cache_key(fields), "fields": fields, "record_sha256": record_sha256(rec)}
+    return rec
+
+
+def cached_result(path, key: str | None) -> tuple[dict | None, str]:
+    """A result that may be reused instead of running the pair, and why (not).
+
+    Reused only when the file reads, is ``ok``, of this format, carries ``key`` and its
+    record hashes to its seal; a mismatch (store re-simulated, tracker or its parameters
+    changed, another truth box) or a corrupt entry returns ``(None, why)``: run again.
+    """
+    if key is None:
+        return None, "not cacheable"
     try:
         rec = read_result(path)
-    except (FileNotFoundError, ValueError):
-        return False
-    return (rec.get("status") == "ok" and rec.get("format_version") == FORMAT_VERSION
-            and rec.get("params_hash") == _params_hash(spec.params)
-            and rec["sequence"].get("fingerprint") == data.fingerprint
-            and rec["sequence"].get("n_frames") == data.n_frames
-            and not (data.designated and rec.get("init") == "none")  # from before designation
-            # a tracker given the first box was given the box of the truth scored then
-            and (rec.get("init") == "none" or rec.get("truth", "deployed") == data.truth))
+    except FileNotFoundError:
+        return None, "no entry"
+    except ValueError:
+        return None, "corrupt entry"
+    c = rec.get("cache")
+    if rec.get("format_version") != FORMAT_VERSION or not isinstance(c, dict):
+        return None, "entry of an older format"
+    if c.get("key") != key:
+        return None, "entry for another store, tracker version or truth"
+    if c.get("record_sha256") != record_sha256(rec):
+        return None, "corrupt entry (its hash does not match)"
+    if rec.get("status") != "ok":
+        return None, "crashed earlier"
+    return rec, "cached"
+
+
+def cache_path(cache_dir, tracker_name: str, seq_id: str, key: str) -> Path:
+    """A cache entry in a cache directory shared between outputs: content addressed."""
+    return Path(cache_dir) / tracker_name / f"{seq_id}-{key[:20]}.json"
 
 
 @dataclass
@@ -737,63 +888,196 @@ class RunLog:
     results: list[dict] = field(default_factory=list)
     unreadable: list[tuple[str, str]] = field(default_factory=list)
     """(sequence id, why): stores that failed verification, left out of the leaderboard."""
+    sequences: list = field(default_factory=list)
+    """The sequences scored (those not unreadable), in order, their images released."""
+
+
+def usable_cores() -> int:
+    """CPU cores this process may run on (its affinity), at least 1."""
+    try:
+        return max(len(os.sched_getaffinity(0)), 1)
+    except AttributeError:  # pragma: no cover - not Linux
+        return max(os.cpu_count() or 1, 1)
+
+
+def check_jobs(jobs) -> int:
+    """``jobs`` as a positive int (None: :func:`usable_cores`); ValueError otherwise."""
+    if jobs is None:
+        return usable_cores()
+    if isinstance(jobs, bool) or not isinstance(jobs, (int, np.integer)) or jobs < 1:
+        raise ValueError(f"jobs: must be a whole number >= 1, got {jobs!r}")
+    return int(jobs)
+
+
+_WORKER: dict = {}
+
+
+def _worker_init(specs) -> None:
+    """In a worker process (forked: ``specs`` are inherited, not pickled): one thread per
+    tracker (OpenCV's own pool off), so that workers side by side do not share cores."""
+    _WORKER.clear()
+    _WORKER["specs"] = specs
+    cv2 = sys.modules.get("cv2")
+    if cv2 is not None:
+        cv2.setNumThreads(1)
+
+
+def _worker_run(unit):
+    """One work unit in a worker: the trackers ``tis`` on one sequence, in one pass. The
+    worker keeps the last sequence it read, so the trackers of one sequence that it runs
+    one after the other read it once."""
+    u, path, seq_id, truth, tis = unit
+    key = (str(path), seq_id, truth)
+    held = _WORKER.get("data")
+    try:
+        if held is None or held[0] != key:
+            _WORKER["data"] = None
+            _WORKER["data"] = held = (key, load_sequence(path, seq_id=seq_id, truth=truth))
+        return u, [r for r in track_sequences([_WORKER["specs"][t] for t in tis], held[1])], None
+    except StoreError as exc:
+        return u, None, str(exc)
+
+
+def _units(todo: dict[int, list[int]], specs, sees) -> list[tuple[int, list[int]]]:
+    """Work units for the workers, sequence by sequence: each tracker alone, but the
+    trackers that read the histogram together (one read of it for all of them)."""
+    out = []
+    for si, tis in todo.items():
+        hist = [t for t in tis if sees[t]]
+        if hist:
+            out.append((si, hist))
+        out.extend((si, [t]) for t in tis if not sees[t])
+    return out
 
 
 def evaluate(sequences: Iterable[SequenceData], trackers, results_dir, *, force: bool = False,
-             progress: bool = False, log: RunLog | None = None) -> RunLog:
+             progress: bool = False, log: RunLog | None = None, jobs: int | None = 1,
+             cache_dir=None) -> RunLog:
     """Run every tracker on every sequence, writing one result file per pair.
 
     Parameters
     ----------
-    sequences : iterable of SequenceData (see :func:`load_sequence`)
+    sequences : iterable of SequenceData (see :func:`load_sequence`; loaded without
+        ``images`` they are read where a tracker must run)
     trackers : anything :func:`resolve_trackers` accepts
     results_dir : directory of the result files (``OUT/results``)
-    force : rerun pairs that are already finished
+    force : run every pair, whatever the cache holds
     progress : one line per pair on stderr
+    jobs : worker processes (None: :func:`usable_cores`); 1 runs in this process, one
+        pass per sequence for all its trackers (:func:`track_sequences`). With more, each
+        (sequence, tracker) pair is a unit of work (the trackers that read the histogram
+        together), handed out in order to forked workers; a worker reads a sequence once
+        for the trackers it runs on it. Results are the same whatever ``jobs`` (only the
+        times differ).
+    cache_dir : a cache directory shared between outputs (content-addressed entries,
+        :func:`cache_path`); default None: the result files in ``results_dir`` are the cache.
 
-    The trackers that must run on a sequence run in one pass over it
-    (:func:`track_sequences`): each frame is read once for all of them.
+    The cache: a pair is not run when a result sealed with the same :func:`cache_key`
+    (tracker name, parameters, code version; store content; truth box) is found and
+    hashes to its seal (:func:`cached_result`); anything else (no entry, a mismatch, a
+    corrupt or crashed entry) runs the pair.
 
     Returns
     -------
     RunLog
-        Pairs run, skipped (finished earlier) and crashed, and every result record.
+        Pairs run, skipped (from the cache) and crashed, every result record, and the
+        sequences whose stores failed verification (``unreadable``, their results left out).
     """
+    jobs = check_jobs(jobs)
     specs = resolve_trackers(trackers)
     log = log or RunLog()
-    for data in sequences:
-        done: dict[str, dict] = {}  # finished earlier, by tracker name
-        todo = []
-        for spec in specs:
-            path = result_path(results_dir, spec.name, data.id)
-            if not force and is_finished(path, spec, data):
-                done[spec.name] = read_result(path)
-            else:
-                todo.append(spec)
-        wall = 0.0
-        if todo:
-            t0 = time.perf_counter()
-            for rec in track_sequences(todo, data):  # one pass: each frame read once for every tracker
-                write_result(rec, results_dir)
-                done[rec["tracker"]] = rec
-            wall = time.perf_counter() - t0
-        ran = {s.name for s in todo}
-        for spec in specs:  # the log in the order of the trackers
-            rec, pair = done[spec.name], (spec.name, data.id)
-            log.results.append(rec)
-            if spec.name not in ran:
-                log.skipped.append(pair)
-                if progress:
-                    print(f"bench: {spec.name} on {data.id}: finished earlier, skipped", file=sys.stderr)
+    seqs = list(sequences)
+    facts = [_spec_facts(s) for s in specs]
+    codes = [c for c, _ in facts]
+    done: dict[tuple[int, int], dict] = {}
+    keys: dict[tuple[int, int], dict | None] = {}
+    todo: dict[int, list[int]] = {}
+    for si, data in enumerate(seqs):
+        for ti, spec in enumerate(specs):
+            fields = keys[si, ti] = cache_fields(spec, codes[ti], data)
+            key = cache_key(fields)
+            path = (cache_path(cache_dir, spec.name, data.id, key) if cache_dir is not None and key
+                    else result_path(results_dir, spec.name, data.id))
+            rec, why = (None, "forced") if force else cached_result(path, key)
+            if rec is None:
+                todo.setdefault(si, []).append(ti)
+                if progress and why not in ("no entry", "forced"):
+                    print(f"bench: {spec.name} on {data.id}: {why}, run again", file=sys.stderr)
                 continue
-            log.ran.append(pair)
-            if rec["status"] == "crashed":
-                log.crashed.append(pair)
+            if progress:
+                print(f"bench: {spec.name} on {data.id}: cached, not run", file=sys.stderr)
+            done[si, ti] = rec
+            if cache_dir is not None:  # the output gets its own copy
+                dest = result_path(results_dir, spec.name, data.id)
+                if cached_result(dest, key)[0] is None:
+                    write_result(rec, results_dir)
+    bad: dict[int, str] = {}
+    n_pairs, k = sum(len(v) for v in todo.values()), 0
+
+    def finish(si: int, recs: list[dict], note: str) -> None:
+        nonlocal k
+        data = seqs[si]
+        for rec in recs:
+            ti = next(t for t, s in enumerate(specs) if s.name == rec["tracker"])
+            seal(rec, keys[si, ti])
+            write_result(rec, results_dir)
+            if cache_dir is not None and rec["cache"]["key"] and rec["status"] == "ok":
+                _atomic_write(cache_path(cache_dir, rec["tracker"], data.id, rec["cache"]["key"]),
+                              json.dumps(jsonable(rec), allow_nan=False) + "\n")
+            done[si, ti] = rec
+            k += 1
             if progress:
                 what = (f"CRASHED at frame {rec['error']['frame']}: {rec['error']['type']}: "
                         f"{rec['error']['message']}" if rec["status"] == "crashed"
                         else f"AO {rec['summary']['average_overlap']:.3f}")
                 own = sum(t for t in rec["frames"]["time_s"] if t is not None)
-                print(f"bench: {spec.name} on {data.id}: {what} "
-                      f"({own:.2f} s its own, in a {wall:.1f} s pass of {len(todo)} trackers)", file=sys.stderr)
+                print(f"bench: [{k}/{n_pairs}] {rec['tracker']} on {data.id}: {what} "
+                      f"({own:.2f} s its own, {note})", file=sys.stderr)
+
+    def unreadable(si: int, msg: str) -> None:
+        bad.setdefault(si, msg)
+        if progress:
+            print(f"bench: {seqs[si].id}: left out, the store fails verification: {msg}", file=sys.stderr)
+
+    if jobs == 1 or n_pairs <= 1:
+        for si, tis in todo.items():
+            data = seqs[si]
+            t0 = time.perf_counter()
+            try:
+                full = data if data.frames else load_sequence(data.path, seq_id=data.id, truth=data.truth)
+                recs = track_sequences([specs[t] for t in tis], full)  # one pass: each frame read once
+            except StoreError as exc:  # a corrupt store: isolate the sequence, rank the others
+                unreadable(si, str(exc))
+                continue
+            finish(si, recs, f"in a {time.perf_counter() - t0:.1f} s pass of {len(tis)} tracker(s)")
+            del full
+    else:
+        import multiprocessing
+
+        units = _units(todo, specs, [h for _, h in facts])
+        work = [(u, seqs[si].path, seqs[si].id, seqs[si].truth, tis) for u, (si, tis) in enumerate(units)]
+        start = time.perf_counter()
+        with multiprocessing.get_context("fork").Pool(min(jobs, len(units)), _worker_init, (specs,)) as pool:
+            for u, recs, err in pool.imap_unordered(_worker_run, work):
+                si = units[u][0]
+                if err is not None:
+                    unreadable(si, err)
+                elif si not in bad:
+                    finish(si, recs, f"{time.perf_counter() - start:.0f} s into {jobs} workers")
+    for si, data in enumerate(seqs):  # the log in the order of the sequences and trackers
+        if si in bad:
+            log.unreadable.append((data.id, bad[si]))
+            continue
+        ran = set(todo.get(si, []))
+        for ti, spec in enumerate(specs):
+            rec, pair = done[si, ti], (spec.name, data.id)
+            log.results.append(rec)
+            if ti not in ran:
+                log.skipped.append(pair)
+                continue
+            log.ran.append(pair)
+            if rec["status"] == "crashed":
+                log.crashed.append(pair)
+        log.sequences.append(data)
     return log
+

@@ -139,6 +139,10 @@ class Sequence:
         """Array ``name`` of frame ``index`` (verified), e.g. ``seq.read("histogram", 3)``."""
         return self._reader.read(name, int(index))
 
+    def content_sha256(self) -> str:
+        """The store's content fingerprint (:meth:`sim.store.StoreReader.content_sha256`)."""
+        return self._reader.content_sha256()
+
     def load(self, names, *, progress: bool = False, label: str | None = None) -> None:
         """Read the arrays ``names`` whole, frame by frame (every chunk verified), as
         :meth:`array` keeps them; those the store lacks, or already read, are skipped.

@@ -787,6 +787,12 @@ class StoreReader:
         self._sums = out
         return out
 
+    def content_sha256(self) -> str:
+        """SHA-256 (hex) over every frame's checksum, in frame order: a fingerprint of the
+        store's content (each frame's decoded arrays), whatever the codecs or the way it was
+        written; a re-simulated store whose bytes differ gets another (result caches)."""
+        return hashlib.sha256(self._checksums().tobytes()).hexdigest()
+
     def _fail(self, i: int, name: str, problem: str) -> StoreError:
         return StoreError(f"{self.path}: frame {i}, array {name!r}: {problem}; "
                           f"re-render it with `gmapd simulate ... --out {self.path} --resume`")

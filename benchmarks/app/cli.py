@@ -270,7 +270,9 @@ def bench(
     data: Optional[Path] = typer.Option(None, "--data", help="where suite sequences are stored/simulated (default OUT/sequences)"),
     sequence: Optional[list[Path]] = typer.Option(None, "--sequence", help="benchmark this store instead of a suite (repeatable)"),
     tracker_module: Optional[list[str]] = typer.Option(None, "--tracker-module", help="an outside tracker with the GOT-10k interface, package.module:Class, run unmodified (repeatable)"),
-    force: bool = typer.Option(False, "--force", help="rerun (tracker, sequence) pairs already finished"),
+    force: bool = typer.Option(False, "--force", help="run every (tracker, sequence) pair again, whatever the results cache holds"),
+    jobs: Optional[int] = typer.Option(None, "--jobs", help="worker processes for the (sequence, tracker) pairs (default: the usable cores; 1: in this process); the scores are the same whatever N"),
+    cache: Optional[Path] = typer.Option(None, "--cache", help="a results cache directory shared between outputs (default: OUT/results is the cache)"),
     quiet: bool = typer.Option(False, "--quiet", help="no progress lines"),
     truth: str = typer.Option("body", "--truth", help="truth box scored against and given as the first box: body (the paper's reference), deployed (with the propeller discs) or imaged (pixels returning >= half a full pixel's signal)"),
     rank_by: Optional[str] = typer.Option(None, "--rank-by", help="rank by this column first (e.g. success_auc or AUC; default: P@2px, then CLE, then size error)"),
@@ -282,6 +284,8 @@ def bench(
 
     if frames is not None and frames < 2:
         raise InputError(f"--frames: must be >= 2, got {frames}")
+    if jobs is not None and jobs < 1:
+        raise InputError(f"--jobs: must be >= 1 (worker processes), got {jobs}")
     from benchmarks.leaderboard import rank_columns
     from sim.truth_boxes import TRUTH_BOXES
 
@@ -293,10 +297,11 @@ def bench(
         raise InputError(f"--{exc}") from None
     _out_path(out, directory=True)
     _out_path(data, "--data", directory=True)
+    _out_path(cache, "--cache", directory=True)
     res = benchmarks.run(suite=suite, trackers=trackers, out=out, seeds=_int_list(seeds, "--seeds"),
                          frames=frames, sequences=sequence or None, data=data, import_dir=import_dir,
                          tracker_modules=tracker_module or None, force=force, progress=not quiet,
-                         truth=truth, rank_by=rank_by,
+                         truth=truth, rank_by=rank_by, jobs=jobs, cache_dir=cache,
                          wide=wide)
     if quiet:
         from benchmarks.leaderboard import print_table

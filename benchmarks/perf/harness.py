@@ -1,35 +1,44 @@
-"""Benchmark harness, end to end against the leaderboard alone on cached sequences, and
+"""``gmapd bench`` on stored sequences, cold and warm, in one process and in workers, and
 the paper suite's bench time extrapolated from it.
 
-:func:`run` times, in one process, on one suite (``default``: 300 frames of six
-sequences, every registered tracker):
+:func:`run` times, on one suite's stores (``default``: 300 frames of six sequences, or
+``paper`` cut with ``frames``), every registered tracker, each figure in the same call:
 
-* ``end_to_end_s``: :func:`benchmarks.bench.run` from nothing: simulate the suite's
-  stores, track every (tracker, sequence) pair, build and write the leaderboard, the
-  plots and the HTML report (``simulate_s`` of it: the stores alone, timed first);
-  skipped (None) when ``data`` holds the stores already;
-* per sequence, every tracker rerun on the stored sequence as ``gmapd bench`` does it
-  (:func:`benchmarks.harness.load_sequence`, then one pass of
-  :func:`benchmarks.harness.evaluate` for all trackers, each frame read once), wall and
-  CPU time (``time.process_time``): ``track_cached_s`` / ``track_cached_cpu_s`` in all,
-  ``per_frame_ms`` by scene;
-* ``leaderboard_cached_s``: the bench again, stores and results cached (loading the
-  sequences' truth, the leaderboard, plots and report), and ``leaderboard_only_s``
-  without plots and report;
-* ``paper_estimate_s``: ``gmapd bench --suite paper`` on stored sequences, extrapolated:
-  each paper entry's frames x seeds at its scene's measured time per frame, plus the
-  cached leaderboard's time scaled by the number of sequences. The paper suite's stores
-  take the better part of an hour to simulate here; this is the estimate a run of
-  minutes can give (``extrapolated`` True says so).
+* ``simulate_s``: the stores, when ``data`` does not hold them yet (None otherwise);
+* ``read_truth_s`` / ``read_frames_s``: what a bench reads of every store, the truth and
+  attributes alone (:func:`benchmarks.harness.load_sequence` ``images=False``) and the
+  frames the trackers see (``images=True``, the histograms still per frame);
+* ``cold_s[N]`` / ``cold_cpu_s[N]``: :func:`benchmarks.bench.run` with ``jobs=N``
+  (1 and the usable cores), no cache (a fresh output), plots and report included; CPU
+  of this process and its workers (``time.process_time`` + ``RUSAGE_CHILDREN``);
+* ``warm_s``: the same bench again, every pair from the cache (truth read, leaderboard,
+  plots, report), and ``warm_board_only_s`` without plots and report;
+* ``per_tracker``: each tracker's own time over the suite, from its result files of the
+  one-process cold run: ``track_s`` (wall of its ``init`` / ``update`` calls, the FPS
+  column), ``cpu_s`` (their CPU time) and ``io_s`` (the histogram read and its
+  ``prepare``, the I/O ms column);
+* ``stages_s``: the one-process cold run split: read frames, I/O, track, and the rest
+  (scoring, writing results, leaderboard, figures, report: cold minus the others);
+* ``paper_cold_s[N]``: the target suite's cold bench extrapolated: its frames at the
+  measured cold cost per frame (cold minus warm over the frames run) plus the warm run
+  scaled by its number of sequences; ``paper_warm_s`` the warm run so scaled;
+  ``extrapolated`` says whether it was (False when ``suite`` is the target at full length);
+* ``floor_s``: the CPU time of the two costliest trackers' own calls (MIL and CSRT here)
+  per frame, over the target suite's frames, divided by the usable cores: no schedule of
+  those trackers on this machine beats it.
 
-``goals(rows)`` gives the issue's row ``bench_paper_s`` (:mod:`benchmarks.perf.goals`).
+``goals(rows)`` gives the issue's row ``bench_paper_s`` (:mod:`benchmarks.perf.goals`):
+the cold figure with the default jobs, the honest one; warm, floor and per-tracker costs
+in its detail.
 
-``python -m benchmarks.perf.harness [--suite default] [--data DIR] [--json FILE]``.
+``python -m benchmarks.perf.harness [--suite default] [--frames N] [--data DIR] [--json FILE]``.
 """
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import resource
 import sys
 import tempfile
 import time
@@ -51,103 +60,125 @@ def paper_frames(suite: str = "paper") -> dict[str, int]:
     return out
 
 
-def _entry_scene(sid: str) -> str:
-    return sid.rsplit("-s", 1)[0].replace("__", "/")
+def _cpu() -> float:
+    """CPU seconds of this process and of its waited-for children (the bench's workers)."""
+    ch = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return time.process_time() + ch.ru_utime + ch.ru_stime
 
 
-def run(suite: str = "default", trackers=None, *, data=None, target_suite: str = "paper") -> list[dict]:
-    """Time the harness on ``suite``; one row (see the module docstring).
+def _timed(fn):
+    c0, t0 = _cpu(), time.perf_counter()
+    out = fn()
+    return out, time.perf_counter() - t0, _cpu() - c0
+
+
+def run(suite: str = "default", trackers=None, *, data=None, target_suite: str = "paper",
+        frames: int | None = None, jobs: int | None = None) -> list[dict]:
+    """Time ``gmapd bench`` on ``suite`` (``frames``: its frame counts cut); one row (see
+    the module docstring).
 
     ``data``: a directory holding (or to hold) the suite's stores, kept (default: a
     temporary directory, simulated here). ``target_suite``: the suite whose bench time is
-    extrapolated.
+    extrapolated. ``jobs``: the parallel run's workers (default the usable cores).
     """
-    row: dict = {"benchmark": "harness", "suite": suite, "target_suite": target_suite}
+    cores = harness.usable_cores()
+    jobs = harness.check_jobs(jobs)
+    row: dict = {"benchmark": "harness", "suite": suite, "frames_cut": frames, "target_suite": target_suite,
+                 "cores": cores, "jobs": jobs, "load_avg_1min_start": os.getloadavg()[0]}
     with tempfile.TemporaryDirectory() as tmp:
-        out = Path(tmp) / "bench"
-        data_dir = Path(data) if data is not None else out / "sequences"
-        had = False
-        if data is not None:  # stores there already: no end-to-end figure
-            try:
-                bench.suite_stores(suite, data_dir, simulate=False, progress=False)
-                had = True
-            except StoreError:
-                pass
-        t0 = time.perf_counter()
-        stores = bench.suite_stores(suite, data_dir, progress=False)
-        row["simulate_s"] = None if had else time.perf_counter() - t0
-        t1 = time.perf_counter()
-        res = bench.run(suite, trackers, out, data=data_dir, progress=False)
-        row["end_to_end_s"] = None if had else time.perf_counter() - t0
-        row["first_bench_s"] = time.perf_counter() - t1
-        row["sequences"] = len(stores)
-        row["pairs"] = len(res.ran)
-        # every tracker rerun on the stored sequences, sequence by sequence, as bench does
-        specs = harness.resolve_trackers(trackers)  # the trackers bench.run runs
-        per_scene: dict[str, list[float]] = {}
-        per_scene_cpu: dict[str, list[float]] = {}
-        wall = cpu = 0.0
-        frames = 0
-        for sid, path in stores:
-            c0, t0 = time.process_time(), time.perf_counter()
-            d = harness.load_sequence(path, seq_id=sid)
-            harness.evaluate([d], specs, Path(tmp) / "rerun", force=True)
-            w, c = time.perf_counter() - t0, time.process_time() - c0
-            wall, cpu, frames = wall + w, cpu + c, frames + d.n_frames
-            per_scene.setdefault(_entry_scene(sid), []).append(w / d.n_frames)
-            per_scene_cpu.setdefault(_entry_scene(sid), []).append(c / d.n_frames)
-        row["track_cached_s"], row["track_cached_cpu_s"], row["frames"] = wall, cpu, frames
-        row["trackers"] = len(specs)
-        row["per_frame_ms"] = {k: 1e3 * sum(v) / len(v) for k, v in per_scene.items()}
-        row["per_frame_cpu_ms"] = {k: 1e3 * sum(v) / len(v) for k, v in per_scene_cpu.items()}
-        t0 = time.perf_counter()
-        res = bench.run(suite, trackers, out, data=data_dir, progress=False)
-        row["leaderboard_cached_s"] = time.perf_counter() - t0
+        data_dir = Path(data) if data is not None else Path(tmp) / "sequences"
+        try:
+            stores = bench.suite_stores(suite, data_dir, frames=frames, simulate=False, progress=False)
+            row["simulate_s"] = None
+        except StoreError:
+            stores, row["simulate_s"], _ = _timed(lambda: bench.suite_stores(suite, data_dir, frames=frames,
+                                                                             progress=False))
+        kw = dict(suite=suite, trackers=trackers, data=data_dir, frames=frames, progress=False)
+        _, row["read_truth_s"], _ = _timed(lambda: [harness.load_sequence(p, seq_id=s, images=False)
+                                                    for s, p in stores])
+        loaded, row["read_frames_s"], _ = _timed(lambda: [harness.load_sequence(p, seq_id=s) for s, p in stores])
+        n_frames = {s: d.n_frames for s, d in zip((s for s, _ in stores), loaded)}
+        del loaded
+        row["sequences"], row["frames"] = len(stores), sum(n_frames.values())
+        row["cold_s"], row["cold_cpu_s"] = {}, {}
+        for j in dict.fromkeys((1, jobs)):
+            out = Path(tmp) / f"cold-j{j}"
+            res, row["cold_s"][str(j)], row["cold_cpu_s"][str(j)] = _timed(lambda: bench.run(out=out, jobs=j, **kw))
+            row["pairs"] = len(res.ran)
+        cached = Path(tmp) / f"cold-j{jobs}"
+        res, row["warm_s"], row["warm_cpu_s"] = _timed(lambda: bench.run(out=cached, jobs=jobs, **kw))
         row["pairs_rerun_when_cached"] = len(res.ran)
-        t0 = time.perf_counter()
-        bench.run(suite, trackers, out, data=data_dir, progress=False, plots=False, report=False)
-        row["leaderboard_only_s"] = time.perf_counter() - t0
-    if row["end_to_end_s"] is not None:
-        row["end_to_end_over_leaderboard"] = row["end_to_end_s"] / row["leaderboard_cached_s"]
-    # the target suite's bench on stored sequences, extrapolated scene by scene
+        _, row["warm_board_only_s"], _ = _timed(lambda: bench.run(out=cached, jobs=jobs, plots=False,
+                                                                  report=False, **kw))
+        per: dict[str, dict] = {}
+        for rec_path in sorted((Path(tmp) / "cold-j1" / "results").glob("*/*.json")):
+            rec = harness.read_result(rec_path)
+            f = rec["frames"]
+            t = per.setdefault(rec["tracker"], {"track_s": 0.0, "cpu_s": 0.0, "io_s": 0.0, "frames": 0})
+            t["track_s"] += sum(v for v in f["time_s"] if v is not None)
+            t["cpu_s"] += sum(v for v in f["cpu_s"] if v is not None)
+            t["io_s"] += sum(v for v in f["io_s"] if v is not None)
+            t["frames"] += sum(v is not None for v in f["time_s"])
+        row["per_tracker"] = per
+    track = sum(t["track_s"] for t in per.values())
+    io = sum(t["io_s"] for t in per.values())
+    row["stages_s"] = {"read_frames": row["read_frames_s"], "io": io, "track": track,
+                       "score_write_board_figures": row["cold_s"]["1"] - row["read_frames_s"] - io - track}
+    # the target suite, extrapolated: frames at the cold cost per frame, plus the warm part
     want = paper_frames(target_suite)
-    mean_ms = sum(row["per_frame_ms"].values()) / len(row["per_frame_ms"])
-    mean_cpu = sum(row["per_frame_cpu_ms"].values()) / len(row["per_frame_cpu_ms"])
     n_target = sum(len(e["seeds"]) for e in catalog.load_suite(target_suite)["entries"])
-    board = row["leaderboard_cached_s"] * n_target / max(len(stores), 1)
-    row["paper_frames"] = sum(want.values())
-    row["paper_estimate_s"] = board + sum(n * row["per_frame_ms"].get(s, mean_ms) for s, n in want.items()) / 1e3
-    row["paper_estimate_cpu_s"] = board + sum(n * row["per_frame_cpu_ms"].get(s, mean_cpu)
-                                              for s, n in want.items()) / 1e3
-    row["paper_scenes_not_measured"] = sorted(set(want) - set(row["per_frame_ms"]))
-    row["extrapolated"] = True
+    row["paper_frames"] = target_frames = sum(want.values())
+    scale_seq = n_target / max(len(stores), 1)
+    row["paper_warm_s"] = row["warm_s"] * scale_seq
+    row["paper_cold_s"] = {j: row["paper_warm_s"] + (row["cold_s"][j] - row["warm_s"]) * target_frames / row["frames"]
+                           for j in row["cold_s"]}
+    row["paper_cold_cpu_s"] = {j: row["warm_cpu_s"] * scale_seq
+                               + (row["cold_cpu_s"][j] - row["warm_cpu_s"]) * target_frames / row["frames"]
+                               for j in row["cold_cpu_s"]}
+    row["extrapolated"] = not (suite == target_suite and frames is None)
+    costly = sorted(per, key=lambda k: per[k]["cpu_s"], reverse=True)[:2]
+    row["floor_trackers"] = costly
+    row["floor_s"] = sum(per[k]["cpu_s"] / max(per[k]["frames"], 1) for k in costly) * target_frames / cores
+    row["load_avg_1min"] = os.getloadavg()[0]
     return [row]
 
 
 def goals(rows: list[dict]) -> dict[str, dict]:
-    """The issue's row ``bench_paper_s`` from :func:`run`'s row."""
+    """The issue's row ``bench_paper_s`` from :func:`run`'s row: the cold bench with the
+    default jobs (the honest figure), warm, floor and per-tracker costs in the detail."""
     out = {}
     for r in rows:
-        if "paper_estimate_s" not in r:
+        if "paper_cold_s" not in r:
             continue
-        scenes = ", ".join(f"{k} {v:.0f}" for k, v in sorted(r["per_frame_ms"].items()))
+        j = str(r["jobs"])
+        ms = ", ".join(f"{k} {1e3 * v['track_s'] / max(v['frames'], 1):.1f}/{1e3 * v['cpu_s'] / max(v['frames'], 1):.1f}"
+                       for k, v in sorted(r["per_tracker"].items(), key=lambda kv: -kv[1]["cpu_s"]))
+        cut = f" cut to {r['frames_cut']} frames" if r["frames_cut"] else ""
+        how = (f"extrapolated from suite {r['suite']}{cut} ({r['frames']} frames, {r['sequences']} sequences, "
+               f"{len(r['per_tracker'])} trackers) to the {r['paper_frames']} frames of suite {r['target_suite']}"
+               if r["extrapolated"] else f"suite {r['target_suite']} measured")
         out["bench_paper_s"] = {
-            "after": r["paper_estimate_s"], "cpu": r["paper_estimate_cpu_s"],
-            "detail": f"extrapolated from suite {r['suite']} ({r['frames']} frames, {r['trackers']} trackers, one "
-                      f"pass per sequence) to the {r['paper_frames']} frames of suite {r['target_suite']}; ms per "
-                      f"frame, all trackers: {scenes}; cached leaderboard {r['leaderboard_cached_s']:.1f} s"}
+            "after": r["paper_cold_s"][j], "cpu": r["paper_cold_cpu_s"][j],
+            "detail": f"cold (no cache), --jobs {j} on {r['cores']} cores; {how}; --jobs 1 "
+                      f"{r['paper_cold_s']['1']:.0f} s; warm (every pair cached) {r['paper_warm_s']:.0f} s; floor "
+                      f"{r['floor_s']:.0f} s ({' + '.join(r['floor_trackers'])} own CPU / {r['cores']} cores); "
+                      f"ms per frame own wall/CPU: {ms}; load {r['load_avg_1min_start']:.1f}-{r['load_avg_1min']:.1f}"}
     return out
 
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--suite", default="default")
+    ap.add_argument("--frames", type=int, default=None, help="cut the suite's sequences to N frames")
+    ap.add_argument("--jobs", type=int, default=None, help="workers of the parallel run (default: the usable cores)")
     ap.add_argument("--data", default=None, help="directory of the suite's stores (kept; simulated when missing)")
     ap.add_argument("--json", default=None)
     a = ap.parse_args(argv)
-    rows = run(a.suite, data=a.data)
+    rows = run(a.suite, data=a.data, frames=a.frames, jobs=a.jobs)
     for r in rows:
-        print("  ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in r.items()))
+        print(json.dumps(r, indent=1, default=str))
+    for k, g in goals(rows).items():
+        print(f"{k}: {g['after']:.1f} s (CPU {g['cpu']:.1f} s): {g['detail']}")
     if a.json:
         Path(a.json).write_text(json.dumps(rows, indent=1))
     return 0

@@ -209,7 +209,7 @@ def test_cli_bench_and_track(drawn, cli, tmp_path):
                  "results/oracle/drawn-s0.json", "plots/precision.png"):
         assert (tmp_path / "out" / name).is_file(), name
     r = cli("bench", "--sequence", store, "--trackers", "oracle", "--out", tmp_path / "out")
-    assert r.returncode == 0 and "finished earlier, skipped" in r.stderr
+    assert r.returncode == 0 and "cached, not run" in r.stderr
     r = cli("track", store, "--tracker", "oracle", "--out", tmp_path / "t" / "o.json")
     assert r.returncode == 0, r.stderr
     assert "precision_2px" in r.stdout and (tmp_path / "t" / "o.txt").is_file()
@@ -217,7 +217,9 @@ def test_cli_bench_and_track(drawn, cli, tmp_path):
     for args, needle in ((("bench", "--sequence", store, "--trackers", "nosuch", "--out", tmp_path / "x"),
                           "unknown tracker 'nosuch'"),
                          (("track", tmp_path / "nowhere", "--tracker", "oracle"), "does not exist"),
-                         (("bench", "--seeds", "a,b", "--out", tmp_path / "x"), "--seeds")):
+                         (("bench", "--seeds", "a,b", "--out", tmp_path / "x"), "--seeds"),
+                         (("bench", "--sequence", store, "--jobs", "0", "--out", tmp_path / "x"), "--jobs"),
+                         (("bench", "--sequence", store, "--jobs", "-1", "--out", tmp_path / "x"), "--jobs")):
         r = cli(*args)
         assert r.returncode == 2, (args, r.stderr)
         assert r.stderr.startswith("error: ") and needle in r.stderr and len(r.stderr.strip().splitlines()) == 1
