@@ -15,17 +15,26 @@ Protocol (got-10k / OTB one-pass evaluation, OPE)
 * Frames before ``f0`` are recorded as "no target" without calling the tracker. The
   initialisation frame is recorded but **not scored** (GOT-10k skips it too: a tracker
   given the true box would score it for free). Scores are over frames ``f0 + 1 .. N-1``.
-* One pass per sequence: the trackers to run on it run side by side, frame by frame
-  (:func:`track_sequences`), so each frame is read and decoded once for all of them.
+* One pass per sequence (``jobs=1``): the trackers to run on it run side by side, frame by
+  frame (:func:`track_sequences`), so each frame is read and decoded once for all of them.
 * Timing: a tracker's FPS is its own work on a frame already in memory. Before each
   frame's ``init`` / ``update`` calls the harness reads what the trackers see (a store
   frame's TDC histogram, once, when a tracker whose ``sees`` holds ``"histogram"`` is
   running; handed to each of them read-only) and calls each tracker's ``prepare(frame)``
   if it has one (the 8-bit image of OpenCV and outside trackers); that time is the
   frame's ``io_s`` of the tracker (reported as "I/O ms" per frame, apart from FPS).
-  Then ``update`` is timed per frame with ``time.perf_counter`` (``time_s``); ``init`` is
-  timed and stored but does not count towards FPS. The whole-array read of a store's
-  intensity, range and truth (once per sequence, for every tracker) is in neither.
+  Then ``update`` is timed per frame with ``time.perf_counter`` (``time_s``, the FPS) and
+  ``time.process_time`` (``cpu_s``: the CPU of the call, every thread of the process);
+  ``init`` is timed and stored but does not count towards FPS. The whole-array read of a
+  store's intensity, range and truth (once per sequence, for every tracker) is in neither.
+* Parallel runs (``jobs`` > 1, :func:`evaluate`): each (sequence, tracker) pair is a unit
+  of work (the trackers that read the histogram together, one read for all), handed out in
+  order to forked worker processes; a worker keeps the last sequence it read, so it reads
+  a sequence once for the trackers it runs on it. A worker runs one tracker at a time on
+  one thread (OpenCV's thread pool set to 1), so with ``jobs`` <= the cores each tracker
+  has a core to itself: FPS stays the wall time of its own calls; on a machine loaded by
+  other work the wall time grows and ``cpu_s`` does not (it is in the result files). The
+  results (boxes, scores, ranks) are the same whatever ``jobs``; only the times differ.
 * A tracker that raises (in its constructor, ``init`` or ``update``), or returns a state
   that is not a valid :class:`tracker.TrackState`, is *isolated*: its result file records
   ``status = "crashed"`` with the frame, the exception and its traceback; other trackers
@@ -45,14 +54,27 @@ A JSON result holds ``format = "gmapd-track-result"``, ``format_version``, ``tra
 ``status`` (``"ok"`` | ``"crashed"``), ``error`` (null or ``{type, message, frame,
 traceback}``), ``init_frame``, ``scored_from``, ``frames`` (per-frame lists
 ``center_px`` [x, y] | null, ``corners_px`` 4 x [x, y] | null, ``size_m`` [W, H] | null,
-``lost``, ``score``, ``time_s``, ``io_s``; null for frames never reached), ``init_time_s``,
-``summary`` (:func:`benchmarks.metrics.summarise` over the scored frames, NaN as null;
-``track_loss_frame`` indexes the full sequence), ``software`` and ``created_unix``.
+``lost``, ``score``, ``time_s``, ``cpu_s``, ``io_s``; null for frames never reached),
+``init_time_s``, ``summary`` (:func:`benchmarks.metrics.summarise` over the scored frames,
+NaN as null; ``track_loss_frame`` indexes the full sequence), ``software``,
+``created_unix`` and ``cache`` (the seal: ``key``, the ``fields`` behind it and
+``record_sha256``, the hash of the rest of the record).
 
 Files are written to a temporary name and renamed, so a killed run never leaves a
-result that looks finished. On a rerun a pair is skipped when its JSON exists with
-``status = "ok"`` for the same tracker parameters and the same store fingerprint;
-crashed pairs are run again (the tracker may have been fixed).
+result that looks finished.
+
+The results cache (as got10k's experiments and the VOT toolkit skip a pair whose results
+exist): a pair is not run again when its result file carries the same key,
+:func:`cache_key` of :func:`cache_fields` -- the store's content
+(:meth:`sim.sequence.Sequence.content_sha256`, over its frame checksums: a re-simulated
+store whose bytes differ misses), the tracker's name, parameters and code version
+(:func:`code_version`: the source of its module and of the project modules it imports,
+and the versions of numpy, scipy, OpenCV), the truth box and the designation -- and the
+record hashes to its seal; a mismatch, a corrupt entry (the hash, or the JSON, fails) or
+a crashed one runs the pair again; ``force`` runs every pair. The result files beside the
+report are the cache, or a directory shared between outputs (``cache_dir``, entries
+named by their key). Cached results are scored again for the leaderboard (the current
+metrics); their times are those of the run that made them.
 """
 from __future__ import annotations
 
@@ -913,13 +935,9 @@ _WORKER: dict = {}
 
 
 def _worker_init(specs) -> None:
-    """In a worker process (forked: ``specs`` are inherited, not pickled): one thread per
-    tracker (OpenCV's own pool off), so that workers side by side do not share cores."""
+    """In a worker process (forked: ``specs`` are inherited, not pickled)."""
     _WORKER.clear()
     _WORKER["specs"] = specs
-    cv2 = sys.modules.get("cv2")
-    if cv2 is not None:
-        cv2.setNumThreads(1)
 
 
 def _worker_run(unit):
@@ -1057,13 +1075,24 @@ def evaluate(sequences: Iterable[SequenceData], trackers, results_dir, *, force:
         units = _units(todo, specs, [h for _, h in facts])
         work = [(u, seqs[si].path, seqs[si].id, seqs[si].truth, tis) for u, (si, tis) in enumerate(units)]
         start = time.perf_counter()
-        with multiprocessing.get_context("fork").Pool(min(jobs, len(units)), _worker_init, (specs,)) as pool:
-            for u, recs, err in pool.imap_unordered(_worker_run, work):
-                si = units[u][0]
-                if err is not None:
-                    unreadable(si, err)
-                elif si not in bad:
-                    finish(si, recs, f"{time.perf_counter() - start:.0f} s into {jobs} workers")
+        # one thread per tracker (OpenCV's pool set to 1), so that workers side by side do
+        # not share cores; set here, before the fork: a forked child that tore down the
+        # pool it inherited would wait forever on threads it does not have
+        cv2 = sys.modules.get("cv2")
+        threads = cv2.getNumThreads() if cv2 is not None else None
+        try:
+            if cv2 is not None:
+                cv2.setNumThreads(1)
+            with multiprocessing.get_context("fork").Pool(min(jobs, len(units)), _worker_init, (specs,)) as pool:
+                for u, recs, err in pool.imap_unordered(_worker_run, work):
+                    si = units[u][0]
+                    if err is not None:
+                        unreadable(si, err)
+                    elif si not in bad:
+                        finish(si, recs, f"{time.perf_counter() - start:.0f} s into {jobs} workers")
+        finally:
+            if cv2 is not None:
+                cv2.setNumThreads(threads)
     for si, data in enumerate(seqs):  # the log in the order of the sequences and trackers
         if si in bad:
             log.unreadable.append((data.id, bad[si]))

@@ -10,8 +10,9 @@ import pytest
 import benchmarks
 from benchmarks import harness
 
-TIMING = ("fps", "io_ms")
-"""Leaderboard metrics that are times (they differ run to run); everything else must not."""
+TIMING = ("fps", "io_ms", "created_unix")
+"""Leaderboard fields that are times or the time it was made (they differ run to run);
+everything else must not."""
 
 REAL = ["oracle", "kalman", "improved-meanshift", "range-gated", "opencv-mil", "opencv-csrt", "opencv-kcf"]
 
@@ -154,7 +155,7 @@ def test_a_corrupt_entry_is_run_again_never_trusted(drawn, tmp_path, damage):
         path.write_text(json.dumps(rec))
     again = _bench([store], ["oracle"], tmp_path / "out")
     assert again.ran == [("oracle", "drawn-s0")]
-    assert again.board["overall"] == first.board["overall"]
+    assert _untimed(again.board["overall"]) == _untimed(first.board["overall"])
     assert harness.cached_result(path, harness.read_result(path)["cache"]["key"])[1] == "cached"
 
 
