@@ -956,11 +956,14 @@ def _worker_run(unit):
         return u, None, str(exc)
 
 
-def _units(todo: dict[int, list[int]], specs, sees) -> list[tuple[int, list[int]]]:
-    """Work units for the workers, sequence by sequence: each tracker alone, but the
-    trackers that read the histogram together (one read of it for all of them)."""
+def _units(todo: dict[int, list[int]], sees, n_frames) -> list[tuple[int, list[int]]]:
+    """Work units for the workers, sequence by sequence, the longest sequences first (the
+    last units handed out are then short: less time with a worker idle at the end): each
+    tracker alone, but the trackers that read the histogram together (one read of it for
+    all of them)."""
     out = []
-    for si, tis in todo.items():
+    for si in sorted(todo, key=lambda i: -n_frames[i]):
+        tis = todo[si]
         hist = [t for t in tis if sees[t]]
         if hist:
             out.append((si, hist))
@@ -1072,7 +1075,7 @@ def evaluate(sequences: Iterable[SequenceData], trackers, results_dir, *, force:
     else:
         import multiprocessing
 
-        units = _units(todo, specs, [h for _, h in facts])
+        units = _units(todo, [h for _, h in facts], [d.n_frames for d in seqs])
         work = [(u, seqs[si].path, seqs[si].id, seqs[si].truth, tis) for u, (si, tis) in enumerate(units)]
         start = time.perf_counter()
         # one thread per tracker (OpenCV's pool set to 1), so that workers side by side do

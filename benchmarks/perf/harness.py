@@ -161,7 +161,8 @@ def goals(rows: list[dict]) -> dict[str, dict]:
             "after": r["paper_cold_s"][j], "cpu": r["paper_cold_cpu_s"][j],
             "detail": f"cold (no cache), --jobs {j} on {r['cores']} cores; {how}; --jobs 1 "
                       f"{r['paper_cold_s']['1']:.0f} s; warm (every pair cached) {r['paper_warm_s']:.0f} s; floor "
-                      f"{r['floor_s']:.0f} s ({' + '.join(r['floor_trackers'])} own CPU / {r['cores']} cores); "
+                      f"{r['floor_s']:.0f} s ({' + '.join(r['floor_trackers'])} own CPU / {r['cores']} cores); all CPU / cores "
+                      f"{r['paper_cold_cpu_s'][j] / r['cores']:.0f} s (the wall of an idle machine, perfect scaling); "
                       f"ms per frame own wall/CPU: {ms}; load {r['load_avg_1min_start']:.1f}-{r['load_avg_1min']:.1f}"}
     return out
 
