@@ -935,7 +935,13 @@ _WORKER: dict = {}
 
 
 def _worker_init(specs) -> None:
-    """In a worker process (forked: ``specs`` are inherited, not pickled)."""
+    """In a worker process (forked: ``specs`` are inherited, not pickled). The parent's
+    signal handlers are not the worker's: the pool ends its workers with SIGTERM, and
+    Ctrl-C is the parent's to handle (it ends the pool)."""
+    import signal
+
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     _WORKER.clear()
     _WORKER["specs"] = specs
 

@@ -115,7 +115,7 @@ def test_result_files_layout(drawn, tmp_path):
 
 
 def test_rerun_skips_finished_pairs(drawn, tk, tmp_path):
-    calls = {"n": 0}
+    calls = {"n": 0}  # calls in this process: jobs=1
 
     class Counting(tk.ShiftedOracle):
         def init(self, frame, box=None):
@@ -125,19 +125,19 @@ def test_rerun_skips_finished_pairs(drawn, tk, tmp_path):
     stores = [drawn("drawn-s0", n_frames=6), drawn("drawn-s1", n_frames=6, seed=1)]
     trk = ["oracle", ("counting", Counting)]
     first = benchmarks.run(sequences=stores, trackers=trk, out=tmp_path / "out", plots=False,
-                           report=False, progress=False)
+                           report=False, progress=False, jobs=1)
     assert calls["n"] == 2 and len(first.ran) == 4 and first.skipped == []
     res = tmp_path / "out" / "results"
     mtimes = {p: p.stat().st_mtime_ns for p in res.rglob("*.json")}
     second = benchmarks.run(sequences=stores, trackers=trk, out=tmp_path / "out", plots=False,
-                            report=False, progress=False)
+                            report=False, progress=False, jobs=1)
     assert calls["n"] == 2 and second.ran == []
     assert sorted(second.skipped) == sorted(first.ran)
     assert {p: p.stat().st_mtime_ns for p in res.rglob("*.json")} == mtimes
     assert second.board["overall"] == first.board["overall"]  # same scores from the files
     # a changed store (new fingerprint) or force reruns
     forced = benchmarks.run(sequences=stores[:1], trackers=trk, out=tmp_path / "out", plots=False,
-                            report=False, progress=False, force=True)
+                            report=False, progress=False, force=True, jobs=1)
     assert calls["n"] == 3 and len(forced.ran) == 2
 
 
