@@ -176,3 +176,27 @@ def test_bad_jobs_is_an_error_naming_it(drawn, tmp_path, bad):
     with pytest.raises(ValueError, match=re.escape("jobs: must be a whole number >= 1")):
         _bench([drawn("drawn-s0", n_frames=4)], ["oracle"], tmp_path / "out", jobs=bad)
     assert not (tmp_path / "out").exists()
+
+
+def test_a_worker_reads_a_sequence_once_for_the_trackers_it_runs(drawn, tmp_path, monkeypatch):
+    """Workers are forked: a wrapper around the loader, patched here, logs each read to a
+    file as (process, store)."""
+    import os
+
+    reads = tmp_path / "reads.txt"
+    real = harness.load_sequence
+
+    def logged(path, **kw):
+        if kw.get("images", True):
+            with open(reads, "a") as f:
+                f.write(f"{os.getpid()} {path}\n")
+        return real(path, **kw)
+
+    monkeypatch.setattr(harness, "load_sequence", logged)
+    stores = [drawn("drawn-s0", n_frames=6), drawn("drawn-s1", n_frames=6, seed=1)]
+    names = ["oracle", "kalman", "meanshift", "improved-meanshift", "opencv-kcf"]
+    res = _bench(stores, names, tmp_path / "out", jobs=2)
+    assert len(res.ran) == 10
+    lines = reads.read_text().splitlines()
+    assert len(lines) == len(set(lines)) and {ln.split()[0] for ln in lines} - {str(os.getpid())}
+    assert len(lines) <= 2 * len(stores)  # at most once per worker and sequence, not once per pair
