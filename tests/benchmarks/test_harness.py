@@ -115,7 +115,7 @@ def test_result_files_layout(drawn, tmp_path):
 
 
 def test_rerun_skips_finished_pairs(drawn, tk, tmp_path):
-    calls = {"n": 0}
+    calls = {"n": 0}  # calls in this process: jobs=1
 
     class Counting(tk.ShiftedOracle):
         def init(self, frame, box=None):
@@ -125,19 +125,19 @@ def test_rerun_skips_finished_pairs(drawn, tk, tmp_path):
     stores = [drawn("drawn-s0", n_frames=6), drawn("drawn-s1", n_frames=6, seed=1)]
     trk = ["oracle", ("counting", Counting)]
     first = benchmarks.run(sequences=stores, trackers=trk, out=tmp_path / "out", plots=False,
-                           report=False, progress=False)
+                           report=False, progress=False, jobs=1)
     assert calls["n"] == 2 and len(first.ran) == 4 and first.skipped == []
     res = tmp_path / "out" / "results"
     mtimes = {p: p.stat().st_mtime_ns for p in res.rglob("*.json")}
     second = benchmarks.run(sequences=stores, trackers=trk, out=tmp_path / "out", plots=False,
-                            report=False, progress=False)
+                            report=False, progress=False, jobs=1)
     assert calls["n"] == 2 and second.ran == []
     assert sorted(second.skipped) == sorted(first.ran)
     assert {p: p.stat().st_mtime_ns for p in res.rglob("*.json")} == mtimes
     assert second.board["overall"] == first.board["overall"]  # same scores from the files
     # a changed store (new fingerprint) or force reruns
     forced = benchmarks.run(sequences=stores[:1], trackers=trk, out=tmp_path / "out", plots=False,
-                            report=False, progress=False, force=True)
+                            report=False, progress=False, force=True, jobs=1)
     assert calls["n"] == 3 and len(forced.ran) == 2
 
 
@@ -209,7 +209,7 @@ def test_cli_bench_and_track(drawn, cli, tmp_path):
                  "results/oracle/drawn-s0.json", "plots/precision.png"):
         assert (tmp_path / "out" / name).is_file(), name
     r = cli("bench", "--sequence", store, "--trackers", "oracle", "--out", tmp_path / "out")
-    assert r.returncode == 0 and "finished earlier, skipped" in r.stderr
+    assert r.returncode == 0 and "cached, not run" in r.stderr
     r = cli("track", store, "--tracker", "oracle", "--out", tmp_path / "t" / "o.json")
     assert r.returncode == 0, r.stderr
     assert "precision_2px" in r.stdout and (tmp_path / "t" / "o.txt").is_file()
@@ -217,7 +217,9 @@ def test_cli_bench_and_track(drawn, cli, tmp_path):
     for args, needle in ((("bench", "--sequence", store, "--trackers", "nosuch", "--out", tmp_path / "x"),
                           "unknown tracker 'nosuch'"),
                          (("track", tmp_path / "nowhere", "--tracker", "oracle"), "does not exist"),
-                         (("bench", "--seeds", "a,b", "--out", tmp_path / "x"), "--seeds")):
+                         (("bench", "--seeds", "a,b", "--out", tmp_path / "x"), "--seeds"),
+                         (("bench", "--sequence", store, "--jobs", "0", "--out", tmp_path / "x"), "--jobs"),
+                         (("bench", "--sequence", store, "--jobs", "-1", "--out", tmp_path / "x"), "--jobs")):
         r = cli(*args)
         assert r.returncode == 2, (args, r.stderr)
         assert r.stderr.startswith("error: ") and needle in r.stderr and len(r.stderr.strip().splitlines()) == 1
