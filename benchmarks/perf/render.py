@@ -275,10 +275,14 @@ def goals(rows: list[dict]) -> dict[str, dict]:
                        f"{floor['outside_cpu_ms']:.1f} ms CPU")
         out["render_steady_ms"] = {"after": r["new_wall_ms"], "cpu": r["new_cpu_ms"], "before": r["old_wall_ms"],
                                    "detail": detail}
-    if not out:  # no scene rows (run without a scene): the suite reads the per-target rows
-        from .suite import fallback_goals
-
-        out = fallback_goals("render", rows)
+    if not out:  # no scene rows (a run without the scene): the elf4 per-target row
+        for r in rows:
+            if r.get("mode") == "crop" and r.get("target") == "elf4":
+                out["render_steady_ms"] = {
+                    "after": 1e3 * r["steady_frame_s"],
+                    "detail": f"elf4 at 51 m, {r['window_px']} px window at {r['spp']} spp, median of "
+                              f"{r['frames']} moved frames (min {1e3 * r['steady_min_s']:.1f} ms); first frame "
+                              f"{r['first_frame_s']:.2f} s"}
     return out
 
 

@@ -91,7 +91,7 @@ def run_all(*, quick: bool = False, memory: tuple[int, int] | None = None, scale
     step("pipeline_long_range", f"pipeline: {LONG_RANGE_SCENE} (1000 pulses), whole chain against the render alone",
          lambda: pipeline.pipeline_rows(4 if quick else 10, scene=LONG_RANGE_SCENE, repeats=1 if quick else 2))
     if scale:
-        step("scale", "scale: 1 against 2 Dask workers", lambda: pipeline.scale_rows(frames=8 if quick else 24))
+        step("scale", "scale: 1 against 2 Dask workers", lambda: pipeline.scale_rows(frames=32 if quick else 96))
     counts = memory or ((20, 80) if quick else (100, 400))
     step("memory", f"memory: recede sequence, {counts[0]} against {counts[1]} frames",
          lambda: pipeline.memory_rows(tuple(counts), overrides=memory_overrides))
@@ -116,15 +116,7 @@ def fallback_goals(key: str, rows: list[dict]) -> dict[str, dict]:
     """The goals rows read from the rows of result ``key`` whose module defines no
     ``goals()`` (the row formats of render, pipeline, scale and memory as they are)."""
     out: dict[str, dict] = {}
-    if key == "render":  # per-target rows (a run without the scene rows, which render.goals() reads)
-        for r in rows:
-            if r.get("mode") == "crop" and r.get("target") == "elf4":
-                out["render_steady_ms"] = {
-                    "after": 1e3 * r["steady_frame_s"],
-                    "detail": f"elf4 at 51 m, {r['window_px']} px window at {r['spp']} spp, median of "
-                              f"{r['frames']} moved frames (min {1e3 * r['steady_min_s']:.1f} ms); first frame "
-                              f"{r['first_frame_s']:.2f} s"}
-    elif key in ("pipeline", "pipeline_long_range"):
+    if key in ("pipeline", "pipeline_long_range"):
         for r in rows:
             scene = r.get("scene", "elf4_hover_100m")
             if scene == "elf4_hover_100m":
