@@ -262,6 +262,21 @@ def signal_sampler(spp: int) -> dict:
     return {"type": "stratified" if pow4 else "independent", "sample_count": spp}
 
 
+def _interrupt_in(exc: BaseException) -> BaseException | None:
+    """The interrupt (a ``BaseException`` that is not an ``Exception``: KeyboardInterrupt,
+    the CLI's SIGTERM, SystemExit) in the cause/context chain of ``exc``, or None.
+    Dr.Jit reports an exception raised inside a frozen call as a RuntimeError whose cause
+    is the original, so a Ctrl-C during a replay would otherwise look like a refusal."""
+    seen = set()
+    e = exc
+    while e is not None and id(e) not in seen:
+        seen.add(id(e))
+        if not isinstance(e, Exception):
+            return e
+        e = e.__cause__ or e.__context__
+    return None
+
+
 class Renderer:
     """Transient renderer of one scenario; build once, render many poses.
 
@@ -961,6 +976,9 @@ class Renderer:
                     if collecting:
                         gc.enable()
         except RuntimeError as exc:
+            interrupt = _interrupt_in(exc)
+            if interrupt is not None:  # Ctrl-C or SIGTERM inside the replay: not a refusal
+                raise interrupt from None
             self.last_refusal = exc
             self._kernels.pop(w, None)
             self.freeze_fallbacks += 1

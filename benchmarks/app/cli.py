@@ -31,9 +31,40 @@ class Terminated(BaseException):
     KeyboardInterrupt): the command unwinds as when interrupted, then exits 143."""
 
 
+def _importing(frame) -> bool:
+    """Whether ``frame`` runs inside an import. Some libraries guard their optional
+    imports with ``except BaseException`` (trimesh's do), so an interrupt raised there
+    would be swallowed and the command would run on (measured: a SIGTERM 1.5 s into
+    ``gmapd simulate`` gave exit 0 and the whole store)."""
+    while frame is not None:
+        if frame.f_code.co_filename.startswith("<frozen importlib"):
+            return True
+        frame = frame.f_back
+    return False
+
+
+def _later(signum: int) -> None:
+    """Deliver ``signum`` to this process again in 0.1 s (after the import under way)."""
+    import os
+
+    t = threading.Timer(0.1, os.kill, (os.getpid(), signum))
+    t.daemon = True
+    t.start()
+
+
 def _on_sigterm(signum, frame) -> None:
+    if _importing(frame):
+        _later(signum)
+        return
     signal.signal(signal.SIGTERM, signal.SIG_DFL)  # a second SIGTERM ends the process at once
     raise Terminated
+
+
+def _on_sigint(signum, frame) -> None:
+    if _importing(frame):
+        _later(signum)
+        return
+    raise KeyboardInterrupt
 
 
 def _input_errors():
@@ -93,8 +124,11 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     in_main = threading.current_thread() is threading.main_thread()  # where signal handlers can be set
     before = signal.signal(signal.SIGTERM, _on_sigterm) if in_main else None
+    before_int = signal.signal(signal.SIGINT, _on_sigint) if in_main else None
     try:
         rv = app(args=args, prog_name="gmapd", standalone_mode=False)
+        if rv == 130:  # typer turns a KeyboardInterrupt into exit code 130, silently
+            print("error: interrupted", file=sys.stderr)
         if isinstance(rv, int) and rv:
             return rv
     except _input_errors() as exc:
@@ -125,6 +159,7 @@ def main(argv: list[str] | None = None) -> int:
     finally:
         if in_main:
             signal.signal(signal.SIGTERM, signal.SIG_DFL if before is None else before)
+            signal.signal(signal.SIGINT, signal.default_int_handler if before_int is None else before_int)
     return 0
 
 

@@ -183,3 +183,23 @@ def test_store_is_the_same_with_and_without_freeze(tmp_path, monkeypatch):
         monkeypatch.setenv(FREEZE_ENV, flag)
         paths[flag] = simulate(scn, tmp_path / f"freeze{flag}", frames=4, progress=False).path
     assert manifest(paths["1"]) == manifest(paths["0"])
+
+
+def test_an_interrupt_inside_a_frozen_call_is_not_taken_for_a_refusal():
+    """Dr.Jit reports an exception raised inside a frozen call as a RuntimeError caused by
+    it: a Ctrl-C there must stop the run, not be traced again as a refused replay."""
+    from sim.render import _interrupt_in
+
+    def wrapped(inner):
+        try:
+            try:
+                raise inner
+            except BaseException as e:
+                raise RuntimeError("drjit.freeze: the function raised") from e
+        except RuntimeError as outer:
+            return outer
+
+    ki = KeyboardInterrupt()
+    assert _interrupt_in(wrapped(ki)) is ki
+    assert _interrupt_in(wrapped(ValueError("registry"))) is None
+    assert _interrupt_in(RuntimeError("The number of registry entries did not match")) is None
