@@ -61,6 +61,12 @@ def _frames(seed=0, n=36):
 
 def digest(name: str) -> str:
     frames, box = _frames()
+    return run_digest(name, frames, box)
+
+
+def run_digest(name: str, frames, box=None) -> str:
+    """SHA-256 of tracker ``name``'s states (centre, corners, size, lost, score) and
+    predicted range over ``frames`` (the first box given to trackers that need one)."""
     t = tracker.create(name)
     states = [t.init(frames[0], box=box) if t.needs_box else t.init(frames[0])]
     ranges = [getattr(t, "predicted_range_m", lambda: None)()]

@@ -15,14 +15,13 @@ corners, size, lost flag, score and predicted range); the pinned values are thos
 trackers before the speed-ups of session 5 (commit 20e5642), on this machine's numpy.
 """
 import functools
-import hashlib
 
 import numpy as np
 import pytest
 from scipy.special import ndtr
 
-import tracker
 from sim.frame import Frame
+from tests.tracker.test_pinned_outputs import run_digest
 from tracker import synthetic
 
 SHAPE = (64, 64)
@@ -98,19 +97,7 @@ def _frames(kind: str):
 
 
 def digest(kind: str, name: str) -> str:
-    frames = _frames(kind)
-    t = tracker.create(name)
-    states = [t.init(frames[0])]
-    ranges = [getattr(t, "predicted_range_m", lambda: None)()]
-    for f in frames[1:]:
-        states.append(t.update(f))
-        ranges.append(getattr(t, "predicted_range_m", lambda: None)())
-    h = hashlib.sha256()
-    for s, r in zip(states, ranges):
-        for v in (s.center_px, s.corners_px, s.size_m):
-            h.update(b"-" if v is None else np.asarray(v, np.float64).tobytes())
-        h.update(repr((bool(s.lost), float(s.score), r)).encode())
-    return h.hexdigest()
+    return run_digest(name, _frames(kind))
 
 
 @pytest.mark.parametrize("kind,name", sorted(PINNED))
